@@ -1,0 +1,143 @@
+#ifndef VO_CORE_OPTIONS_H_
+#define VO_CORE_OPTIONS_H_
+
+#include <cstdint>
+#include <string>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+
+namespace vo {
+
+enum class DetectorType { kFast, kGftt, kOrb, kSift };
+enum class DepthSource {
+  kSparse,      // row search on the rectified pair, subpixel, left-right check.
+  kStereoBm,    // OpenCV StereoBM dense disparity, sampled at the features.
+  kStereoSgbm,  // OpenCV StereoSGBM dense disparity, sampled at the features.
+};
+enum class TemporalMatcher {
+  kKlt,         // pyramidal Lucas-Kanade on both images, predicted by the last motion.
+  kDescriptor,  // descriptor matching with a ratio test (needs ORB or SIFT).
+};
+
+// Names used by the CLI, the YAML config and the wire: "fast", "gftt", "orb",
+// "sift"; "sparse", "bm", "sgbm"; "klt", "descriptor".
+absl::string_view ToString(DetectorType v);
+absl::string_view ToString(DepthSource v);
+absl::string_view ToString(TemporalMatcher v);
+absl::StatusOr<DetectorType> ParseDetectorType(absl::string_view name);
+absl::StatusOr<DepthSource> ParseDepthSource(absl::string_view name);
+absl::StatusOr<TemporalMatcher> ParseTemporalMatcher(absl::string_view name);
+
+struct FeatureOptions {
+  DetectorType detector = DetectorType::kFast;
+  // Bucketing: the image is cut into cells and each keeps its strongest
+  // corners, so the motion is constrained by the whole field of view rather
+  // than by the most textured patch (libviso2, Kitt 2010).
+  int bucket_width_px = 64;
+  int bucket_height_px = 48;
+  int max_features_per_bucket = 6;
+  // FAST threshold; lowered in a cell-free retry when a frame is weak.
+  int fast_threshold = 16;
+  // Minimum distance between two kept corners, pixels.
+  int min_distance_px = 8;
+  // Corners closer than this to the border are dropped: their patches and KLT
+  // windows would leave the image.
+  int border_px = 12;
+
+  absl::Status Validate() const;
+};
+
+struct StereoMatchOptions {
+  // Half size of the matching window: (2r+1)^2 pixels.
+  int patch_radius_px = 4;
+  int min_disparity_px = 1;
+  int max_disparity_px = 192;
+  // Zero-mean SAD acceptance: mean absolute difference per pixel.
+  double max_mean_abs_diff = 18.0;
+  // The best cost must beat the second best (away from the minimum) by this
+  // ratio, to refuse repetitive texture.
+  double uniqueness_ratio = 0.9;
+  // Left-right check tolerance, pixels.
+  double max_lr_error_px = 1.0;
+
+  absl::Status Validate() const;
+};
+
+struct DenseStereoOptions {
+  int num_disparities = 128;  // multiple of 16.
+  int block_size = 11;        // odd; SGBM uses it as its window too.
+
+  absl::Status Validate() const;
+};
+
+struct TemporalOptions {
+  TemporalMatcher matcher = TemporalMatcher::kKlt;
+  int klt_window_px = 15;  // odd.
+  int klt_pyramid_levels = 3;
+  int klt_max_iterations = 20;
+  // Circular check (left t-1 -> left t -> right t -> right t-1 -> left t-1):
+  // largest loop-closure error accepted, pixels.
+  double max_circular_error_px = 1.0;
+  // Largest row difference between left and right at time t, pixels.
+  double max_row_error_px = 1.0;
+  // Lowe ratio test for descriptor matching.
+  double ratio = 0.8;
+
+  absl::Status Validate() const;
+};
+
+struct RansacOptions {
+  int max_iterations = 200;
+  double inlier_threshold_px = 1.5;
+  double confidence = 0.999;
+  uint64_t seed = 42;
+
+  absl::Status Validate() const;
+};
+
+struct RefinementOptions {
+  int max_iterations = 15;
+  // Huber loss width, pixels: quadratic inside, linear outside.
+  double huber_px = 1.0;
+  // After refinement the inliers are re-selected with this threshold and the
+  // pose refined once more.
+  double final_inlier_threshold_px = 1.5;
+
+  absl::Status Validate() const;
+};
+
+struct KeyframeOptions {
+  // Below both thresholds the frame is treated as "not moved": the reference
+  // frame is kept so a stopped vehicle does not integrate noise.
+  double min_translation_m = 0.03;
+  double min_rotation_deg = 0.1;
+
+  absl::Status Validate() const;
+};
+
+struct StereoOdometryOptions {
+  FeatureOptions features;
+  DepthSource depth = DepthSource::kSparse;
+  StereoMatchOptions stereo;
+  DenseStereoOptions dense;
+  TemporalOptions temporal;
+  RansacOptions ransac;
+  RefinementOptions refinement;
+  KeyframeOptions keyframe;
+  // Fewer inliers than this: the frame is kLost and the pose follows the
+  // constant-velocity prediction.
+  int min_inliers = 12;
+  // Only points closer than this many baselines are used (depth noise grows
+  // with z^2).
+  double max_depth_baselines = 120.0;
+  // Worker threads inside one Track() call. Results are identical for any value.
+  int num_threads = 2;
+
+  absl::Status Validate() const;
+};
+
+}  // namespace vo
+
+#endif  // VO_CORE_OPTIONS_H_

@@ -1,0 +1,105 @@
+#ifndef VO_CORE_STEREO_ODOMETRY_H_
+#define VO_CORE_STEREO_ODOMETRY_H_
+
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include <opencv2/core.hpp>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "vo/core/options.h"
+#include "vo/core/rigid3.h"
+#include "vo/core/stereo_rig.h"
+
+namespace vo {
+
+// One rectified stereo pair.
+struct StereoFrame {
+  int64_t timestamp_ns = 0;
+  cv::Mat left;   // CV_8UC1, rig.image_size.
+  cv::Mat right;  // CV_8UC1, rig.image_size.
+  // Optional depth supplied by the caller (e.g. a stereo network on the
+  // robot): CV_32FC1 disparity of the left image in pixels, rig.image_size;
+  // values <= 0 or non-finite mean "no depth". When present it replaces the
+  // engine's own depth source for this frame.
+  cv::Mat disparity;
+};
+
+enum class TrackingState {
+  kInitializing,  // first frame: nothing to compare against yet.
+  kTracking,
+  kLost,  // motion could not be measured; the pose is a prediction.
+};
+absl::string_view ToString(TrackingState state);
+
+struct StageTimings {
+  double pyramid_ms = 0.0;
+  double detect_ms = 0.0;
+  double stereo_ms = 0.0;
+  double temporal_ms = 0.0;
+  double motion_ms = 0.0;
+  double total_ms = 0.0;
+};
+
+struct TrackResult {
+  int64_t timestamp_ns = 0;
+  TrackingState state = TrackingState::kInitializing;
+  // Motion of this frame: point_in_prev = prev_from_curr * point_in_curr.
+  Rigid3d prev_from_curr;
+  // Accumulated pose; world is the first camera (or the initial pose given to
+  // Create): point_in_world = world_from_cam * point_in_cam.
+  Rigid3d world_from_cam;
+  int num_features = 0;          // corners tracked into or detected in this frame.
+  int num_stereo_matches = 0;    // of those, with a valid left-right match.
+  int num_temporal_matches = 0;  // associations with the reference frame.
+  int num_inliers = 0;           // of those, consistent with the motion.
+  double reprojection_rmse_px = 0.0;  // over the inliers, left and right.
+  // True when this frame became the new reference frame.
+  bool is_keyframe = false;
+  // Why a frame is kLost (empty otherwise).
+  std::string message;
+  StageTimings timings;
+};
+
+// Frame-to-frame stereo visual odometry for one rectified stereo rig.
+//
+// Each frame is compared with a reference frame (the last frame that moved
+// enough; see KeyframeOptions): features from the reference (3D from its
+// stereo depth) are associated with the new frame and the motion is estimated
+// by RANSAC on minimal sets and a robust Gauss-Newton refinement of the
+// reprojection error in both images. The first call only initialises.
+//
+// Not thread-safe: one instance per session, called from one thread at a time.
+// Track() may use options.num_threads worker threads internally; its results do
+// not depend on that number.
+class StereoOdometry {
+ public:
+  // InvalidArgument when the rig or the options are invalid.
+  static absl::StatusOr<std::unique_ptr<StereoOdometry>> Create(
+      const StereoRig& rig, const StereoOdometryOptions& options = {},
+      const Rigid3d& world_from_cam0 = {});
+  ~StereoOdometry();
+
+  // Images: 8-bit grey, rectified, rig.image_size. Errors leave the state
+  // untouched (the frame is simply not consumed): InvalidArgument for empty
+  // images, wrong type or size, a bad disparity map; FailedPrecondition for a
+  // timestamp that does not strictly increase.
+  // Losing track is not an error: OK with state == kLost.
+  absl::StatusOr<TrackResult> Track(const StereoFrame& frame);
+
+  const Rigid3d& world_from_cam() const;
+  const StereoRig& rig() const;
+  const StereoOdometryOptions& options() const;
+  int64_t num_frames() const;
+
+ private:
+  class Impl;
+  explicit StereoOdometry(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace vo
+
+#endif  // VO_CORE_STEREO_ODOMETRY_H_

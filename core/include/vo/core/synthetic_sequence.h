@@ -1,0 +1,75 @@
+#ifndef VO_CORE_SYNTHETIC_SEQUENCE_H_
+#define VO_CORE_SYNTHETIC_SEQUENCE_H_
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "vo/core/rigid3.h"
+#include "vo/core/stereo_odometry.h"
+#include "vo/core/stereo_rig.h"
+
+namespace vo {
+
+enum class SyntheticTrajectory {
+  kMixed,       // straight, left turn, stop, acceleration, right turn.
+  kStraight,    // constant speed straight ahead.
+  kTurns,       // alternating left and right turns.
+  kStop,        // drive, stop for a while, drive on.
+  kAccelerate,  // from standstill to highway speed.
+};
+absl::StatusOr<SyntheticTrajectory> ParseSyntheticTrajectory(absl::string_view name);
+absl::string_view ToString(SyntheticTrajectory t);
+// "mixed, straight, turns, stop, accelerate".
+std::string SyntheticTrajectoryNames();
+
+struct SyntheticSequenceOptions {
+  int num_frames = 200;
+  uint64_t seed = 1;
+  SyntheticTrajectory trajectory = SyntheticTrajectory::kMixed;
+  // Camera: KITTI-like by default.
+  cv::Size image_size{1241, 376};
+  double fx = 718.856;
+  double baseline_m = 0.537;
+  double frame_rate_hz = 10.0;
+  // Sensor effects.
+  double noise_sigma = 2.0;  // grey levels, Gaussian.
+  double blur_sigma = 0.6;   // pixels, Gaussian (0 for none).
+  // A stretch of the road side with periodic texture (stereo-ambiguous).
+  bool repetitive_texture = true;
+
+  absl::Status Validate() const;
+};
+
+// A textured 3D world (road, facades, boxes and poles, procedural texture)
+// rendered by ray casting. Deterministic for a seed.
+class SyntheticWorld {
+ public:
+  static absl::StatusOr<SyntheticWorld> Create(const SyntheticSequenceOptions& options);
+
+  const StereoRig& rig() const { return rig_; }
+  // Exact ground truth: world_from_cam of the left camera for every frame.
+  const std::vector<Rigid3d>& world_from_cam() const { return poses_; }
+  // Renders frame `index` (left and right, noise and blur applied with a
+  // per-frame seed so any frame can be rendered alone).
+  StereoFrame RenderFrame(int index) const;
+
+ private:
+  SyntheticSequenceOptions options_;
+  StereoRig rig_;
+  std::vector<Rigid3d> poses_;
+  struct Scene;
+  std::shared_ptr<const Scene> scene_;
+};
+
+// Writes a KITTI-layout sequence (image_0, image_1, calib.txt, times.txt,
+// poses.txt) to `dir`, creating it. Frames are rendered one at a time.
+absl::Status WriteSyntheticSequence(const std::string& dir,
+                                    const SyntheticSequenceOptions& options);
+
+}  // namespace vo
+
+#endif  // VO_CORE_SYNTHETIC_SEQUENCE_H_

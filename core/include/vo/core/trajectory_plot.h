@@ -1,0 +1,34 @@
+#ifndef VO_CORE_TRAJECTORY_PLOT_H_
+#define VO_CORE_TRAJECTORY_PLOT_H_
+
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "vo/core/rigid3.h"
+
+namespace vo {
+
+struct PlotOptions {
+  int width_px = 1000;
+  int height_px = 800;  // the top view; the error panel is added below it.
+  std::string title = "stereo-vo trajectory (top view, x-z)";
+};
+
+// Top view (x right, z up the page) of the estimate and, if not empty, the
+// ground truth, with metre axes, a grid and a legend; with ground truth a
+// panel of per-frame position error is drawn below. Equal axis scales.
+absl::StatusOr<cv::Mat> RenderTrajectoryPlot(const std::vector<Rigid3d>& estimate,
+                                             const std::vector<Rigid3d>& ground_truth,
+                                             const PlotOptions& options = {});
+absl::Status WriteTrajectoryPlot(const std::string& png_path,
+                                 const std::vector<Rigid3d>& estimate,
+                                 const std::vector<Rigid3d>& ground_truth,
+                                 const PlotOptions& options = {});
+
+}  // namespace vo
+
+#endif  // VO_CORE_TRAJECTORY_PLOT_H_

@@ -1,0 +1,1 @@
+# Owned by the proto work; filled in as it lands.

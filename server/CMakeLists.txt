@@ -1,0 +1,1 @@
+# Owned by the server work; filled in as it lands.

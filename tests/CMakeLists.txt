@@ -1,0 +1,1 @@
+# Owned by the tests work; filled in as it lands.
