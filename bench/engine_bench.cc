@@ -1,0 +1,165 @@
+// Engine benchmark: runs StereoOdometry over a KITTI-layout sequence with the
+// images decoded up front (so decoding is excluded, as in the peers' figures),
+// repeats the run, and prints the median per-stage milliseconds per frame and
+// the accuracy. Usage:
+//   vo_bench_engine --sequence=DIR [--repeat=3] [--lengths=10,20,...,80]
+//                   [--num_threads=2] [--detector=fast] [--depth=sparse]
+//                   [--temporal=klt] [--frames=N] [--output=poses.txt]
+#include <algorithm>
+#include <cstdio>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/strings/str_format.h"
+#include "vo/core/evaluation.h"
+#include "vo/core/kitti_sequence.h"
+#include "vo/core/stereo_odometry.h"
+#include "vo/core/trajectory_io.h"
+
+ABSL_FLAG(std::string, sequence, "", "KITTI-layout sequence folder");
+ABSL_FLAG(int, repeat, 3, "number of runs; medians are over all frames of all runs");
+ABSL_FLAG(int, frames, 0, "use only the first N frames (0: all)");
+ABSL_FLAG(std::string, lengths, "10,20,30,40,50,60,70,80", "segment lengths, metres");
+ABSL_FLAG(int, num_threads, 2, "engine threads");
+ABSL_FLAG(std::string, detector, "fast", "fast|gftt|orb|sift");
+ABSL_FLAG(std::string, depth, "sparse", "sparse|bm|sgbm");
+ABSL_FLAG(std::string, temporal, "klt", "klt|descriptor");
+ABSL_FLAG(std::string, output, "", "write the estimated poses (KITTI format)");
+ABSL_FLAG(bool, verbose, false, "print one line per frame");
+ABSL_FLAG(int, bucket_w, -1, "override features.bucket_width_px");
+ABSL_FLAG(int, bucket_h, -1, "override features.bucket_height_px");
+ABSL_FLAG(int, per_bucket, -1, "override features.max_features_per_bucket");
+ABSL_FLAG(int, fast_threshold, -1, "override features.fast_threshold");
+ABSL_FLAG(double, kf_translation, -1, "override keyframe.min_translation_m");
+ABSL_FLAG(double, inlier_px, -1, "override ransac + final inlier thresholds");
+ABSL_FLAG(double, huber_px, -1, "override refinement.huber_px");
+ABSL_FLAG(int, klt_window, -1, "override temporal.klt_window_px");
+ABSL_FLAG(int, klt_levels, -1, "override temporal.klt_pyramid_levels");
+ABSL_FLAG(double, max_depth_baselines, -1, "override max_depth_baselines");
+ABSL_FLAG(double, circular_px, -1, "override temporal.max_circular_error_px");
+
+namespace {
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+int Fail(const absl::Status& s) {
+  std::fprintf(stderr, "error: %s\n", s.ToString().c_str());
+  return 1;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  absl::ParseCommandLine(argc, argv);
+  cv::setNumThreads(1);  // the engine owns its parallelism
+  auto seq = vo::KittiSequence::Open(absl::GetFlag(FLAGS_sequence));
+  if (!seq.ok()) return Fail(seq.status());
+  vo::StereoOdometryOptions options;
+  options.num_threads = absl::GetFlag(FLAGS_num_threads);
+  auto det = vo::ParseDetectorType(absl::GetFlag(FLAGS_detector));
+  auto depth = vo::ParseDepthSource(absl::GetFlag(FLAGS_depth));
+  auto temporal = vo::ParseTemporalMatcher(absl::GetFlag(FLAGS_temporal));
+  if (!det.ok()) return Fail(det.status());
+  if (!depth.ok()) return Fail(depth.status());
+  if (!temporal.ok()) return Fail(temporal.status());
+  options.features.detector = *det;
+  options.depth = *depth;
+  options.temporal.matcher = *temporal;
+  if (absl::GetFlag(FLAGS_bucket_w) > 0) options.features.bucket_width_px = absl::GetFlag(FLAGS_bucket_w);
+  if (absl::GetFlag(FLAGS_bucket_h) > 0) options.features.bucket_height_px = absl::GetFlag(FLAGS_bucket_h);
+  if (absl::GetFlag(FLAGS_per_bucket) > 0) options.features.max_features_per_bucket = absl::GetFlag(FLAGS_per_bucket);
+  if (absl::GetFlag(FLAGS_fast_threshold) > 0) options.features.fast_threshold = absl::GetFlag(FLAGS_fast_threshold);
+  if (absl::GetFlag(FLAGS_kf_translation) >= 0) options.keyframe.min_translation_m = absl::GetFlag(FLAGS_kf_translation);
+  if (absl::GetFlag(FLAGS_inlier_px) > 0) {
+    options.ransac.inlier_threshold_px = absl::GetFlag(FLAGS_inlier_px);
+    options.refinement.final_inlier_threshold_px = absl::GetFlag(FLAGS_inlier_px);
+  }
+  if (absl::GetFlag(FLAGS_huber_px) > 0) options.refinement.huber_px = absl::GetFlag(FLAGS_huber_px);
+  if (absl::GetFlag(FLAGS_klt_window) > 0) options.temporal.klt_window_px = absl::GetFlag(FLAGS_klt_window);
+  if (absl::GetFlag(FLAGS_klt_levels) >= 0) options.temporal.klt_pyramid_levels = absl::GetFlag(FLAGS_klt_levels);
+  if (absl::GetFlag(FLAGS_max_depth_baselines) > 0) options.max_depth_baselines = absl::GetFlag(FLAGS_max_depth_baselines);
+  if (absl::GetFlag(FLAGS_circular_px) > 0) options.temporal.max_circular_error_px = absl::GetFlag(FLAGS_circular_px);
+  if (absl::Status s = options.Validate(); !s.ok()) return Fail(s);
+
+  int n = seq->num_frames();
+  if (absl::GetFlag(FLAGS_frames) > 0) n = std::min(n, absl::GetFlag(FLAGS_frames));
+  std::vector<vo::StereoFrame> frames;
+  for (int i = 0; i < n; ++i) {
+    auto f = seq->LoadFrame(i);
+    if (!f.ok()) return Fail(f.status());
+    frames.push_back(*f);
+  }
+
+  std::vector<double> total, pyr, det_ms, stereo, temporal_ms, motion;
+  std::vector<vo::Rigid3d> poses;
+  int lost = 0;
+  for (int r = 0; r < absl::GetFlag(FLAGS_repeat); ++r) {
+    auto odo = vo::StereoOdometry::Create(seq->rig(), options);
+    if (!odo.ok()) return Fail(odo.status());
+    poses.clear();
+    lost = 0;
+    for (int i = 0; i < n; ++i) {
+      auto res = (*odo)->Track(frames[i]);
+      if (!res.ok()) return Fail(res.status());
+      poses.push_back(res->world_from_cam);
+      if (res->state == vo::TrackingState::kLost) ++lost;
+      if (i == 0) continue;  // initialisation is not a tracking frame
+      total.push_back(res->timings.total_ms);
+      pyr.push_back(res->timings.pyramid_ms);
+      det_ms.push_back(res->timings.detect_ms);
+      stereo.push_back(res->timings.stereo_ms);
+      temporal_ms.push_back(res->timings.temporal_ms);
+      motion.push_back(res->timings.motion_ms);
+      if (absl::GetFlag(FLAGS_verbose) && r == 0) {
+        const auto& t = res->prev_from_curr.translation;
+        std::fprintf(stderr,
+                     "%4d %-8s feat %4d stereo %4d temp %4d inl %4d rmse %.2f kf %d "
+                     "t=(%.3f %.3f %.3f) %.1f ms %s\n",
+                     i, std::string(vo::ToString(res->state)).c_str(), res->num_features,
+                     res->num_stereo_matches, res->num_temporal_matches, res->num_inliers,
+                     res->reprojection_rmse_px, res->is_keyframe, t.x(), t.y(), t.z(),
+                     res->timings.total_ms, res->message.c_str());
+      }
+    }
+  }
+  std::printf("frames %d  lost %d  threads %d  median ms/frame: total %.2f | pyramid %.2f "
+              "detect %.2f stereo %.2f temporal %.2f motion %.2f\n",
+              n, lost, options.num_threads, Median(total), Median(pyr), Median(det_ms),
+              Median(stereo), Median(temporal_ms), Median(motion));
+
+  if (!absl::GetFlag(FLAGS_output).empty()) {
+    vo::Trajectory traj;
+    for (const auto& p : poses) traj.push_back({0.0, p});
+    if (auto s = vo::WriteTrajectory(absl::GetFlag(FLAGS_output), traj,
+                                     vo::TrajectoryFormat::kKitti);
+        !s.ok()) {
+      return Fail(s);
+    }
+  }
+  if (seq->ground_truth_path()) {
+    auto gt = vo::ReadTrajectory(*seq->ground_truth_path());
+    if (!gt.ok()) return Fail(gt.status());
+    auto lengths = vo::ParseSegmentLengths(absl::GetFlag(FLAGS_lengths));
+    if (!lengths.ok()) return Fail(lengths.status());
+    vo::EvaluationOptions eo;
+    eo.segment_lengths_m = *lengths;
+    std::vector<vo::Rigid3d> gt_poses = vo::PosesOf(*gt);
+    gt_poses.resize(std::min(gt_poses.size(), poses.size()));
+    auto ev = vo::EvaluateTrajectory(gt_poses, poses, eo);
+    if (!ev.ok()) return Fail(ev.status());
+    std::printf("segments %d  t_err %.4f %%  r_err %.5f deg/m  ATE %.3f m  ATE(aligned) %.3f m  "
+                "final %.3f m\n",
+                ev->num_segments, ev->t_err_pct.value_or(-1), ev->r_err_deg_per_m.value_or(-1),
+                ev->ate_rmse_m, ev->ate_aligned_rmse_m, ev->final_err_m);
+  }
+  return 0;
+}

@@ -1,0 +1,138 @@
+#include "feature_detector.h"
+
+#include <algorithm>
+#include <numeric>
+
+#include <opencv2/features2d.hpp>
+#include <opencv2/imgproc.hpp>
+
+namespace vo::internal {
+namespace {
+
+struct Candidate {
+  cv::Point2f pt;
+  float response;
+};
+
+// Occupancy at min-distance resolution: a cell is taken when a kept point lies
+// in it; a new point must find its 3x3 neighbourhood free.
+class OccupancyGrid {
+ public:
+  OccupancyGrid(cv::Size size, int cell) : cell_(std::max(1, cell)) {
+    cols_ = size.width / cell_ + 1;
+    rows_ = size.height / cell_ + 1;
+    taken_.assign(static_cast<size_t>(cols_) * rows_, 0);
+  }
+  bool Free(cv::Point2f p) const {
+    const int cx = static_cast<int>(p.x) / cell_, cy = static_cast<int>(p.y) / cell_;
+    for (int y = std::max(0, cy - 1); y <= std::min(rows_ - 1, cy + 1); ++y) {
+      for (int x = std::max(0, cx - 1); x <= std::min(cols_ - 1, cx + 1); ++x) {
+        if (taken_[y * cols_ + x]) return false;
+      }
+    }
+    return true;
+  }
+  void Take(cv::Point2f p) {
+    const int cx = std::clamp(static_cast<int>(p.x) / cell_, 0, cols_ - 1);
+    const int cy = std::clamp(static_cast<int>(p.y) / cell_, 0, rows_ - 1);
+    taken_[cy * cols_ + cx] = 1;
+  }
+
+ private:
+  int cell_, cols_ = 0, rows_ = 0;
+  std::vector<uint8_t> taken_;
+};
+
+std::vector<Candidate> DetectCandidates(const cv::Mat& image, const FeatureOptions& o) {
+  std::vector<cv::KeyPoint> keypoints;
+  switch (o.detector) {
+    case DetectorType::kGftt: {
+      std::vector<cv::Point2f> corners;
+      // Shi-Tomasi: the corner measure KLT itself relies on.
+      cv::goodFeaturesToTrack(image, corners, 4000, 0.001, std::max(1, o.min_distance_px / 2),
+                              cv::noArray(), 3, false);
+      for (const auto& c : corners) {
+        // goodFeaturesToTrack returns corners sorted by quality: keep that order.
+        keypoints.emplace_back(c, 1.f, -1.f, 4000.f - static_cast<float>(keypoints.size()));
+      }
+      break;
+    }
+    default: {
+      // FAST for FAST and for the descriptor detectors' keypoint-free paths.
+      cv::FAST(image, keypoints, o.fast_threshold, true);
+      if (keypoints.size() < 400) {
+        // A dark or flat frame: a lower threshold still finds usable corners.
+        keypoints.clear();
+        cv::FAST(image, keypoints, std::max(4, o.fast_threshold / 2), true);
+      }
+      break;
+    }
+  }
+  std::vector<Candidate> out;
+  out.reserve(keypoints.size());
+  const float w = static_cast<float>(image.cols - o.border_px);
+  const float h = static_cast<float>(image.rows - o.border_px);
+  for (const auto& k : keypoints) {
+    if (k.pt.x < o.border_px || k.pt.y < o.border_px || k.pt.x >= w || k.pt.y >= h) continue;
+    out.push_back({k.pt, k.response});
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<cv::Point2f> DetectBucketedCorners(const cv::Mat& image,
+                                               const FeatureOptions& options,
+                                               const std::vector<cv::Point2f>& existing) {
+  const int bw = options.bucket_width_px, bh = options.bucket_height_px;
+  const int cols = (image.cols + bw - 1) / bw, rows = (image.rows + bh - 1) / bh;
+  std::vector<int> count(static_cast<size_t>(cols) * rows, 0);
+  OccupancyGrid grid(image.size(), options.min_distance_px);
+  auto bucket_of = [&](cv::Point2f p) {
+    const int bx = std::clamp(static_cast<int>(p.x) / bw, 0, cols - 1);
+    const int by = std::clamp(static_cast<int>(p.y) / bh, 0, rows - 1);
+    return by * cols + bx;
+  };
+  for (const auto& p : existing) {
+    ++count[bucket_of(p)];
+    grid.Take(p);
+  }
+
+  std::vector<Candidate> candidates = DetectCandidates(image, options);
+  std::sort(candidates.begin(), candidates.end(), [](const Candidate& a, const Candidate& b) {
+    if (a.response != b.response) return a.response > b.response;
+    if (a.pt.y != b.pt.y) return a.pt.y < b.pt.y;
+    return a.pt.x < b.pt.x;
+  });
+  std::vector<cv::Point2f> out;
+  for (const auto& c : candidates) {
+    const int b = bucket_of(c.pt);
+    if (count[b] >= options.max_features_per_bucket || !grid.Free(c.pt)) continue;
+    ++count[b];
+    grid.Take(c.pt);
+    out.push_back(c.pt);
+  }
+  return out;
+}
+
+std::vector<int> BucketSelect(const std::vector<cv::Point2f>& points,
+                              const std::vector<float>& rank, cv::Size image_size,
+                              const FeatureOptions& options) {
+  const int bw = options.bucket_width_px, bh = options.bucket_height_px;
+  const int cols = (image_size.width + bw - 1) / bw, rows = (image_size.height + bh - 1) / bh;
+  std::vector<int> order(points.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(),
+                   [&](int a, int b) { return rank[a] < rank[b]; });
+  std::vector<int> count(static_cast<size_t>(cols) * rows, 0);
+  std::vector<int> kept;
+  for (int i : order) {
+    const int bx = std::clamp(static_cast<int>(points[i].x) / bw, 0, cols - 1);
+    const int by = std::clamp(static_cast<int>(points[i].y) / bh, 0, rows - 1);
+    if (count[by * cols + bx]++ < options.max_features_per_bucket) kept.push_back(i);
+  }
+  std::sort(kept.begin(), kept.end());
+  return kept;
+}
+
+}  // namespace vo::internal

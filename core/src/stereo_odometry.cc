@@ -1,0 +1,581 @@
+#include "vo/core/stereo_odometry.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <functional>
+#include <limits>
+
+#include <opencv2/imgproc.hpp>
+#include <opencv2/video/tracking.hpp>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "descriptor_tracker.h"
+#include "feature_detector.h"
+#include "motion_estimator.h"
+#include "stereo_matcher.h"
+#include "thread_pool.h"
+
+namespace vo {
+namespace {
+
+using internal::ThreadPool;
+
+// Above this speed a measured motion is treated as a failure, not as motion:
+// 250 km/h is beyond any platform this engine is meant for.
+constexpr double kMaxSpeedMps = 70.0;
+// Points nearer than this (metres) are mostly stereo-matching noise on the car's hood.
+constexpr double kMinFeatureDepthM = 0.5;
+// Half size of the stereo refinement window: 11x11 is large enough to average
+// noise and small enough to stay on one surface at depth edges.
+constexpr int kStereoRefineRadiusPx = 5;
+
+double MsSince(std::chrono::steady_clock::time_point start) {
+  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
+      .count();
+}
+
+// Scales a motion by `s` on the manifold (s = dt_now / dt_then), for the
+// constant-velocity prediction when frames are dropped.
+Rigid3d ScaleMotion(const Rigid3d& m, double s) {
+  const Eigen::AngleAxisd aa(m.rotation);
+  return Rigid3d(Eigen::Quaterniond(Eigen::AngleAxisd(aa.angle() * s, aa.axis())),
+                 m.translation * s);
+}
+
+struct Feature {
+  cv::Point2f left;
+  cv::Point2f right;
+  Eigen::Vector3d point_in_cam;  // triangulated in the frame that observed it
+  int age = 0;                   // frames this feature has been tracked
+};
+
+// A frame features are tracked from.
+struct Reference {
+  int64_t timestamp_ns = 0;
+  Rigid3d world_from_cam;
+  cv::Mat left, right;
+  std::vector<cv::Mat> left_pyramid, right_pyramid;
+  std::vector<Feature> features;
+  internal::DescriptorFrame descriptors;  // descriptor matcher only
+};
+
+// The current frame's images, pyramids and optional dense disparity.
+struct CurrentFrame {
+  const StereoFrame* frame = nullptr;
+  std::vector<cv::Mat> left_pyramid, right_pyramid;
+  cv::Mat disparity;  // CV_32F, empty when depth is sparse
+};
+
+}  // namespace
+
+class StereoOdometry::Impl {
+ public:
+  Impl(const StereoRig& rig, const StereoOdometryOptions& options, const Rigid3d& world_from_cam0)
+      : rig_(rig),
+        options_(options),
+        pool_(options.num_threads),
+        world_from_cam_(world_from_cam0) {}
+
+  absl::StatusOr<TrackResult> Track(const StereoFrame& frame);
+
+  const Rigid3d& world_from_cam() const { return world_from_cam_; }
+  const StereoRig& rig() const { return rig_; }
+  const StereoOdometryOptions& options() const { return options_; }
+  int64_t num_frames() const { return num_frames_; }
+
+ private:
+  absl::Status ValidateFrame(const StereoFrame& frame) const;
+  bool UsesDenseDepth(const StereoFrame& frame) const {
+    return !frame.disparity.empty() || options_.depth != DepthSource::kSparse;
+  }
+  bool UsesDescriptors() const {
+    return options_.temporal.matcher == TemporalMatcher::kDescriptor;
+  }
+  void Prepare(const StereoFrame& frame, CurrentFrame* cur, TrackResult* result);
+  // Triangulates a left/right pair; false when depth is out of the usable range.
+  bool Triangulate(cv::Point2f left, cv::Point2f right, Eigen::Vector3d* point) const;
+  // Builds the next reference from the current frame: `kept` features
+  // (tracked, with current positions) plus new corners in the empty buckets.
+  Reference MakeReference(const CurrentFrame& cur, std::vector<Feature> kept,
+                          const Rigid3d& world_from_cam, TrackResult* result);
+  // Subpixel right positions by a brightness-invariant row refinement from
+  // right_guess (NaN where it fails). Plain Lucas-Kanade here would be biased
+  // on edges by the exposure difference of the two cameras; on KITTI that
+  // showed up as a ~0.5 % scale error.
+  std::vector<cv::Point2f> RefineStereo(const CurrentFrame& cur,
+                                        const std::vector<cv::Point2f>& left,
+                                        const std::vector<cv::Point2f>& right_guess);
+  // Associates reference features with the current frame (KLT or dense).
+  void AssociateKlt(const CurrentFrame& cur, const Rigid3d& curr_from_ref_guess,
+                    std::vector<internal::StereoObservation>* obs,
+                    std::vector<Feature>* tracked, TrackResult* result);
+
+  const StereoRig rig_;
+  const StereoOdometryOptions options_;
+  ThreadPool pool_;
+
+  Rigid3d world_from_cam_;
+  bool has_reference_ = false;
+  Reference reference_;
+  bool has_velocity_ = false;
+  Rigid3d velocity_prev_from_curr_;
+  double velocity_dt_s_ = 0.1;
+  int64_t last_timestamp_ns_ = 0;
+  int64_t num_frames_ = 0;
+};
+
+absl::Status StereoOdometry::Impl::ValidateFrame(const StereoFrame& frame) const {
+  auto check_image = [&](const cv::Mat& image, const char* name) -> absl::Status {
+    if (image.empty()) return absl::InvalidArgumentError(absl::StrCat(name, " image is empty"));
+    if (image.type() != CV_8UC1) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          name, " image has OpenCV type ", image.type(), ", expected 8-bit grey (CV_8UC1)"));
+    }
+    if (image.size() != rig_.image_size) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "%s image is %dx%d, calibration expects %dx%d", name, image.cols, image.rows,
+          rig_.image_size.width, rig_.image_size.height));
+    }
+    return absl::OkStatus();
+  };
+  if (auto s = check_image(frame.left, "left"); !s.ok()) return s;
+  if (auto s = check_image(frame.right, "right"); !s.ok()) return s;
+  if (!frame.disparity.empty()) {
+    if (frame.disparity.type() != CV_32FC1 || frame.disparity.size() != rig_.image_size) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "disparity map is %dx%d of OpenCV type %d, expected %dx%d CV_32FC1",
+          frame.disparity.cols, frame.disparity.rows, frame.disparity.type(),
+          rig_.image_size.width, rig_.image_size.height));
+    }
+  }
+  if (num_frames_ > 0 && frame.timestamp_ns <= last_timestamp_ns_) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("timestamp ", frame.timestamp_ns, " ns does not increase (last was ",
+                     last_timestamp_ns_, " ns)"));
+  }
+  return absl::OkStatus();
+}
+
+bool StereoOdometry::Impl::Triangulate(cv::Point2f left, cv::Point2f right,
+                                       Eigen::Vector3d* point) const {
+  const double disparity = left.x - right.x;
+  if (!(disparity > 0.0)) return false;
+  const double z = rig_.fx * rig_.baseline_m / disparity;
+  if (z < kMinFeatureDepthM || z > options_.max_depth_baselines * rig_.baseline_m) return false;
+  // Average the two rows: rectification leaves them equal up to noise.
+  const double v = 0.5 * (left.y + right.y);
+  *point = Eigen::Vector3d((left.x - rig_.cx) * z / rig_.fx, (v - rig_.cy) * z / rig_.fy, z);
+  return true;
+}
+
+void StereoOdometry::Impl::Prepare(const StereoFrame& frame, CurrentFrame* cur,
+                                   TrackResult* result) {
+  cur->frame = &frame;
+  const auto start = std::chrono::steady_clock::now();
+  const cv::Size win(options_.temporal.klt_window_px, options_.temporal.klt_window_px);
+  const int levels = options_.temporal.klt_pyramid_levels;
+  std::vector<std::function<void()>> tasks;
+  if (!UsesDescriptors()) {
+    tasks.push_back([&] { cv::buildOpticalFlowPyramid(frame.left, cur->left_pyramid, win, levels); });
+    tasks.push_back(
+        [&] { cv::buildOpticalFlowPyramid(frame.right, cur->right_pyramid, win, levels); });
+  }
+  if (!frame.disparity.empty()) {
+    cur->disparity = frame.disparity;
+  } else if (options_.depth != DepthSource::kSparse) {
+    tasks.push_back([&] {
+      cur->disparity =
+          internal::ComputeDenseDisparity(frame.left, frame.right, options_.depth, options_.dense);
+    });
+  }
+  pool_.Run(tasks);
+  result->timings.pyramid_ms = MsSince(start);
+}
+
+Reference StereoOdometry::Impl::MakeReference(const CurrentFrame& cur, std::vector<Feature> kept,
+                                              const Rigid3d& world_from_cam,
+                                              TrackResult* result) {
+  const StereoFrame& frame = *cur.frame;
+  Reference ref;
+  ref.timestamp_ns = frame.timestamp_ns;
+  ref.world_from_cam = world_from_cam;
+  ref.left = frame.left;
+  ref.right = frame.right;
+  ref.left_pyramid = cur.left_pyramid;
+  ref.right_pyramid = cur.right_pyramid;
+
+  if (UsesDescriptors()) {
+    auto start = std::chrono::steady_clock::now();
+    ref.descriptors = internal::DetectAndMatchStereo(frame.left, frame.right, options_, &pool_);
+    result->timings.detect_ms += MsSince(start);
+    for (size_t i = 0; i < ref.descriptors.left_points.size(); ++i) {
+      Feature f;
+      f.left = ref.descriptors.left_points[i];
+      f.right = ref.descriptors.right_points[i];
+      if (!Triangulate(f.left, f.right, &f.point_in_cam)) f.point_in_cam.setConstant(NAN);
+      ref.features.push_back(f);
+    }
+    result->num_features = static_cast<int>(ref.descriptors.num_left_keypoints);
+    result->num_stereo_matches = static_cast<int>(ref.features.size());
+    return ref;
+  }
+
+  // Older tracks first: they have survived many checks (SOFT's track-age prior).
+  {
+    std::vector<cv::Point2f> pts;
+    std::vector<float> rank;
+    for (const Feature& f : kept) {
+      pts.push_back(f.left);
+      rank.push_back(-static_cast<float>(f.age));
+    }
+    std::vector<Feature> selected;
+    for (int i : internal::BucketSelect(pts, rank, rig_.image_size, options_.features)) {
+      selected.push_back(kept[i]);
+    }
+    kept.swap(selected);
+  }
+
+  auto start = std::chrono::steady_clock::now();
+  std::vector<cv::Point2f> existing;
+  existing.reserve(kept.size());
+  for (const Feature& f : kept) existing.push_back(f.left);
+  const std::vector<cv::Point2f> corners =
+      internal::DetectBucketedCorners(frame.left, options_.features, existing);
+  result->timings.detect_ms += MsSince(start);
+
+  start = std::chrono::steady_clock::now();
+  std::vector<Feature> fresh;
+  if (!cur.disparity.empty()) {
+    for (const cv::Point2f& c : corners) {
+      const float d = internal::SampleDisparity(cur.disparity, c);
+      if (!std::isfinite(d)) continue;
+      Feature f;
+      f.left = c;
+      f.right = cv::Point2f(c.x - d, c.y);
+      if (Triangulate(f.left, f.right, &f.point_in_cam)) fresh.push_back(f);
+    }
+  } else {
+    std::vector<float> right_u;
+    internal::MatchAlongRows(frame.left, frame.right, corners, options_.stereo, &pool_, &right_u);
+    // Tracked features are re-matched too: their right position came from a
+    // KLT chain of its own, and letting the left and right chains drift apart
+    // would turn disparity noise into a random walk (and, through z = fb/d,
+    // into a depth bias that inflates the translation).
+    std::vector<cv::Point2f> left_pts, right_pts;
+    std::vector<int> source;  // >= 0: index into kept; -1: fresh corner
+    for (size_t i = 0; i < kept.size(); ++i) {
+      left_pts.push_back(kept[i].left);
+      right_pts.push_back(kept[i].right);
+      source.push_back(static_cast<int>(i));
+    }
+    for (size_t i = 0; i < corners.size(); ++i) {
+      if (!std::isfinite(right_u[i])) continue;
+      left_pts.push_back(corners[i]);
+      right_pts.push_back(cv::Point2f(right_u[i], corners[i].y));
+      source.push_back(-1);
+    }
+    const std::vector<cv::Point2f> refined = RefineStereo(cur, left_pts, right_pts);
+    std::vector<Feature> rematched;
+    for (size_t i = 0; i < left_pts.size(); ++i) {
+      if (!std::isfinite(refined[i].x)) continue;
+      Feature f = source[i] >= 0 ? kept[source[i]] : Feature();
+      f.left = left_pts[i];
+      f.right = refined[i];
+      if (!Triangulate(f.left, f.right, &f.point_in_cam)) continue;
+      (source[i] >= 0 ? rematched : fresh).push_back(f);
+    }
+    kept.swap(rematched);
+  }
+  result->timings.stereo_ms += MsSince(start);
+
+  result->num_features = static_cast<int>(kept.size() + corners.size());
+  result->num_stereo_matches = static_cast<int>(kept.size() + fresh.size());
+  ref.features = std::move(kept);
+  ref.features.insert(ref.features.end(), fresh.begin(), fresh.end());
+  return ref;
+}
+
+std::vector<cv::Point2f> StereoOdometry::Impl::RefineStereo(
+    const CurrentFrame& cur, const std::vector<cv::Point2f>& left,
+    const std::vector<cv::Point2f>& right_guess) {
+  const int n = static_cast<int>(left.size());
+  std::vector<cv::Point2f> refined(n);
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  pool_.ParallelFor(n, [&](int begin, int end) {
+    for (int i = begin; i < end; ++i) {
+      const float u = internal::RefineAlongRow(cur.frame->left, cur.frame->right, left[i],
+                                               right_guess[i].x, kStereoRefineRadiusPx, 1.5f);
+      refined[i] = std::isfinite(u) ? cv::Point2f(u, left[i].y) : cv::Point2f(nan, nan);
+    }
+  });
+  return refined;
+}
+
+void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur,
+                                        const Rigid3d& curr_from_ref_guess,
+                                        std::vector<internal::StereoObservation>* obs,
+                                        std::vector<Feature>* tracked, TrackResult* result) {
+  const StereoFrame& frame = *cur.frame;
+  const auto& ref = reference_;
+  const int n = static_cast<int>(ref.features.size());
+  const bool dense = !cur.disparity.empty();
+  const float w = static_cast<float>(rig_.image_size.width);
+  const float h = static_cast<float>(rig_.image_size.height);
+  auto inside = [&](cv::Point2f p, float margin) {
+    return p.x >= margin && p.y >= margin && p.x < w - 1 - margin && p.y < h - 1 - margin;
+  };
+
+  // Predict every feature's position from the constant-velocity motion: with a
+  // good start KLT converges for the large flow of fast driving and turns.
+  std::vector<cv::Point2f> ref_left(n), ref_right(n), guess_left(n), guess_right(n);
+  for (int i = 0; i < n; ++i) {
+    const Feature& f = ref.features[i];
+    ref_left[i] = f.left;
+    ref_right[i] = f.right;
+    guess_left[i] = f.left;
+    guess_right[i] = f.right;
+    const Eigen::Vector3d p = curr_from_ref_guess * f.point_in_cam;
+    if (p.z() > kMinFeatureDepthM) {
+      const cv::Point2f gl(static_cast<float>(rig_.fx * p.x() / p.z() + rig_.cx),
+                           static_cast<float>(rig_.fy * p.y() / p.z() + rig_.cy));
+      const cv::Point2f gr(
+          static_cast<float>(rig_.fx * (p.x() - rig_.baseline_m) / p.z() + rig_.cx), gl.y);
+      if (inside(gl, 0) && inside(gr, 0)) {
+        guess_left[i] = gl;
+        guess_right[i] = gr;
+      }
+    }
+  }
+
+  const auto start = std::chrono::steady_clock::now();
+  const cv::Size win(options_.temporal.klt_window_px, options_.temporal.klt_window_px);
+  const cv::TermCriteria criteria(cv::TermCriteria::COUNT | cv::TermCriteria::EPS,
+                                  options_.temporal.klt_max_iterations, 0.01);
+  std::vector<uint8_t> status_left(n, 0), status_right(n, dense ? 1 : 0);
+  std::vector<float> err_left, err_right;
+  // Left and right tracks are independent: one task each, so both cores work
+  // and the result is the same with one thread.
+  std::vector<std::function<void()>> tasks;
+  tasks.push_back([&] {
+    cv::calcOpticalFlowPyrLK(ref.left_pyramid, cur.left_pyramid, ref_left, guess_left,
+                             status_left, err_left, win, options_.temporal.klt_pyramid_levels,
+                             criteria, cv::OPTFLOW_USE_INITIAL_FLOW);
+  });
+  if (!dense) {
+    tasks.push_back([&] {
+      cv::calcOpticalFlowPyrLK(ref.right_pyramid, cur.right_pyramid, ref_right, guess_right,
+                               status_right, err_right, win,
+                               options_.temporal.klt_pyramid_levels, criteria,
+                               cv::OPTFLOW_USE_INITIAL_FLOW);
+    });
+  }
+  if (n > 0) pool_.Run(tasks);
+  result->timings.temporal_ms = MsSince(start);
+
+  // Circular check: left(ref) -> left(t) by KLT, left(t) -> right(t) by a row
+  // search, which must land where right(ref) -> right(t) by KLT landed; the
+  // loop back to left(ref) is the reference's own stereo match.
+  std::vector<uint8_t> ok(n, 0);
+  const float margin = static_cast<float>(options_.stereo.patch_radius_px + 1);
+  pool_.ParallelFor(n, [&](int begin, int end) {
+    for (int i = begin; i < end; ++i) {
+      if (!status_left[i] || !status_right[i]) continue;
+      cv::Point2f& l = guess_left[i];
+      cv::Point2f& r = guess_right[i];
+      if (!inside(l, margin)) continue;
+      if (dense) {
+        const float d = internal::SampleDisparity(cur.disparity, l);
+        if (!std::isfinite(d)) continue;
+        r = cv::Point2f(l.x - d, l.y);
+      } else {
+        if (!inside(r, margin)) continue;
+        if (std::abs(l.y - r.y) > options_.temporal.max_row_error_px) continue;
+        const float closed = internal::MatchNearGuess(frame.left, frame.right, l, r.x, 3,
+                                                      options_.stereo);
+        if (!std::isfinite(closed) ||
+            std::abs(closed - r.x) > options_.temporal.max_circular_error_px) {
+          continue;
+        }
+      }
+      if (!(l.x - r.x > 0.f)) continue;
+      ok[i] = 1;
+    }
+  });
+
+  for (int i = 0; i < n; ++i) {
+    if (!ok[i]) continue;
+    internal::StereoObservation o;
+    o.point_in_ref = ref.features[i].point_in_cam;
+    o.left_px = Eigen::Vector2d(guess_left[i].x, guess_left[i].y);
+    o.right_px = Eigen::Vector2d(guess_right[i].x, guess_right[i].y);
+    obs->push_back(o);
+    Feature f = ref.features[i];
+    f.left = guess_left[i];
+    f.right = guess_right[i];
+    tracked->push_back(f);
+  }
+  result->num_temporal_matches = static_cast<int>(obs->size());
+}
+
+absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame) {
+  if (absl::Status s = ValidateFrame(frame); !s.ok()) return s;
+  const auto start = std::chrono::steady_clock::now();
+  TrackResult result;
+  result.timestamp_ns = frame.timestamp_ns;
+
+  try {
+    CurrentFrame cur;
+    Prepare(frame, &cur, &result);
+
+    if (!has_reference_) {
+      reference_ = MakeReference(cur, {}, world_from_cam_, &result);
+      has_reference_ = true;
+      result.state = TrackingState::kInitializing;
+      result.is_keyframe = true;
+      result.world_from_cam = world_from_cam_;
+      result.num_temporal_matches = 0;
+    } else {
+      const double dt_s = 1e-9 * static_cast<double>(frame.timestamp_ns - last_timestamp_ns_);
+      const Rigid3d world_from_prev = world_from_cam_;
+      // Constant velocity, scaled when frames were dropped.
+      Rigid3d predicted_prev_from_curr;
+      if (has_velocity_) {
+        const double s = std::clamp(dt_s / std::max(1e-6, velocity_dt_s_), 0.0, 5.0);
+        predicted_prev_from_curr = ScaleMotion(velocity_prev_from_curr_, s);
+      }
+      const Rigid3d world_from_curr_guess = world_from_prev * predicted_prev_from_curr;
+      const Rigid3d curr_from_ref_guess =
+          world_from_curr_guess.Inverse() * reference_.world_from_cam;
+
+      std::vector<internal::StereoObservation> obs;
+      std::vector<Feature> tracked;
+      if (UsesDescriptors()) {
+        const auto t0 = std::chrono::steady_clock::now();
+        internal::DescriptorFrame current =
+            internal::DetectAndMatchStereo(frame.left, frame.right, options_, &pool_);
+        result.timings.detect_ms += MsSince(t0);
+        const auto t1 = std::chrono::steady_clock::now();
+        for (const auto& [ri, ci] :
+             internal::MatchTemporalCircular(reference_.descriptors, current, options_)) {
+          const Feature& f = reference_.features[ri];
+          if (!f.point_in_cam.allFinite()) continue;
+          internal::StereoObservation o;
+          o.point_in_ref = f.point_in_cam;
+          o.left_px = Eigen::Vector2d(current.left_points[ci].x, current.left_points[ci].y);
+          o.right_px = Eigen::Vector2d(current.right_points[ci].x, current.right_points[ci].y);
+          obs.push_back(o);
+        }
+        result.num_temporal_matches = static_cast<int>(obs.size());
+        result.timings.temporal_ms += MsSince(t1);
+      } else {
+        AssociateKlt(cur, curr_from_ref_guess, &obs, &tracked, &result);
+      }
+
+      const auto motion_start = std::chrono::steady_clock::now();
+      internal::MotionEstimate motion;
+      if (static_cast<int>(obs.size()) >= options_.min_inliers) {
+        motion = internal::EstimateMotion(obs, rig_, options_.ransac, options_.refinement,
+                                          curr_from_ref_guess, options_.min_inliers);
+      } else {
+        motion.success = false;
+        motion.message = absl::StrCat("only ", obs.size(), " temporal matches (need ",
+                                      options_.min_inliers, ")");
+      }
+      result.timings.motion_ms = MsSince(motion_start);
+
+      const double ref_dt_s =
+          1e-9 * static_cast<double>(frame.timestamp_ns - reference_.timestamp_ns);
+      if (motion.success && motion.curr_from_ref.IsFinite() &&
+          motion.curr_from_ref.translation.norm() > kMaxSpeedMps * std::max(ref_dt_s, 0.01)) {
+        motion.success = false;
+        motion.message = absl::StrFormat("implausible motion of %.2f m in %.3f s",
+                                         motion.curr_from_ref.translation.norm(), ref_dt_s);
+      }
+      if (motion.success && !motion.curr_from_ref.IsFinite()) {
+        motion.success = false;
+        motion.message = "motion estimate is not finite";
+      }
+
+      if (motion.success) {
+        result.state = TrackingState::kTracking;
+        result.num_inliers = static_cast<int>(motion.inlier_indices.size());
+        result.reprojection_rmse_px = motion.rmse_px;
+        world_from_cam_ = reference_.world_from_cam * motion.curr_from_ref.Inverse();
+        const bool moved =
+            motion.curr_from_ref.translation.norm() >= options_.keyframe.min_translation_m ||
+            motion.curr_from_ref.AngleRad() * 180.0 / M_PI >= options_.keyframe.min_rotation_deg;
+        // Keep the reference while standing still, unless its features are
+        // running out (then a fresh reference costs nothing in accuracy).
+        const bool weak = result.num_inliers < 3 * options_.min_inliers;
+        if (moved || weak || UsesDescriptors()) {
+          std::vector<Feature> kept;
+          if (!UsesDescriptors()) {
+            for (int idx : motion.inlier_indices) {
+              Feature f = tracked[idx];
+              if (!Triangulate(f.left, f.right, &f.point_in_cam)) continue;
+              ++f.age;
+              kept.push_back(f);
+            }
+          }
+          const int num_temporal = result.num_temporal_matches;
+          reference_ = MakeReference(cur, std::move(kept), world_from_cam_, &result);
+          result.num_temporal_matches = num_temporal;
+          result.is_keyframe = true;
+        } else {
+          result.num_features = static_cast<int>(reference_.features.size());
+          result.num_stereo_matches = result.num_temporal_matches;
+        }
+      } else {
+        // Lost: follow the prediction and start afresh from this frame so the
+        // next good frame recovers.
+        result.state = TrackingState::kLost;
+        result.message = motion.message;
+        world_from_cam_ = world_from_curr_guess;
+        const int num_temporal = result.num_temporal_matches;
+        reference_ = MakeReference(cur, {}, world_from_cam_, &result);
+        result.num_temporal_matches = num_temporal;
+        result.is_keyframe = true;
+      }
+      result.world_from_cam = world_from_cam_;
+      result.prev_from_curr = world_from_prev.Inverse() * world_from_cam_;
+      if (result.state == TrackingState::kTracking && dt_s > 0) {
+        velocity_prev_from_curr_ = result.prev_from_curr;
+        velocity_dt_s_ = dt_s;
+        has_velocity_ = true;
+      }
+    }
+  } catch (const cv::Exception& e) {
+    return absl::InternalError(absl::StrCat("OpenCV failed while tracking: ", e.what()));
+  }
+
+  last_timestamp_ns_ = frame.timestamp_ns;
+  ++num_frames_;
+  result.timings.total_ms = MsSince(start);
+  return result;
+}
+
+StereoOdometry::StereoOdometry(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+StereoOdometry::~StereoOdometry() = default;
+
+absl::StatusOr<std::unique_ptr<StereoOdometry>> StereoOdometry::Create(
+    const StereoRig& rig, const StereoOdometryOptions& options, const Rigid3d& world_from_cam0) {
+  if (absl::Status s = rig.Validate(); !s.ok()) return s;
+  if (absl::Status s = options.Validate(); !s.ok()) return s;
+  if (!world_from_cam0.IsFinite()) {
+    return absl::InvalidArgumentError("initial pose world_from_cam0 is not finite");
+  }
+  return std::unique_ptr<StereoOdometry>(
+      new StereoOdometry(std::make_unique<Impl>(rig, options, world_from_cam0)));
+}
+
+absl::StatusOr<TrackResult> StereoOdometry::Track(const StereoFrame& frame) {
+  return impl_->Track(frame);
+}
+const Rigid3d& StereoOdometry::world_from_cam() const { return impl_->world_from_cam(); }
+const StereoRig& StereoOdometry::rig() const { return impl_->rig(); }
+const StereoOdometryOptions& StereoOdometry::options() const { return impl_->options(); }
+int64_t StereoOdometry::num_frames() const { return impl_->num_frames(); }
+
+}  // namespace vo
