@@ -1,0 +1,345 @@
+#include "vo/core/stereo_odometry.h"
+
+#include <cmath>
+#include <iostream>
+#include <memory>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "stereo_matcher.h"
+#include "test_support.h"
+#include "vo/core/evaluation.h"
+#include "vo/core/kitti_sequence.h"
+#include "vo/core/synthetic_sequence.h"
+#include "vo/core/trajectory_io.h"
+
+namespace vo {
+namespace {
+
+using ::testing::HasSubstr;
+
+struct RunOutput {
+  std::vector<Rigid3d> poses;
+  std::vector<TrackResult> results;
+};
+
+std::vector<StereoFrame> RenderAll(const SyntheticWorld& world, int num_frames) {
+  std::vector<StereoFrame> frames;
+  for (int i = 0; i < num_frames; ++i) frames.push_back(world.RenderFrame(i));
+  return frames;
+}
+
+RunOutput RunEngine(const StereoRig& rig, const std::vector<StereoFrame>& frames,
+              const StereoOdometryOptions& options) {
+  RunOutput out;
+  auto odo = StereoOdometry::Create(rig, options);
+  EXPECT_TRUE(odo.ok()) << odo.status();
+  if (!odo.ok()) return out;
+  for (const StereoFrame& frame : frames) {
+    auto r = (*odo)->Track(frame);
+    EXPECT_TRUE(r.ok()) << r.status();
+    if (!r.ok()) return out;
+    EXPECT_TRUE(r->world_from_cam.IsFinite());
+    EXPECT_TRUE(r->prev_from_curr.IsFinite());
+    out.poses.push_back(r->world_from_cam);
+    out.results.push_back(*r);
+  }
+  return out;
+}
+
+SyntheticSequenceOptions MixedDrive(int frames) {
+  SyntheticSequenceOptions o;
+  o.num_frames = frames;
+  o.seed = 11;
+  o.trajectory = SyntheticTrajectory::kMixed;
+  o.noise_sigma = 2.0;
+  o.blur_sigma = 0.6;
+  o.repetitive_texture = true;
+  return o;
+}
+
+EvaluationOptions ShortSegments() {
+  EvaluationOptions e;
+  e.segment_lengths_m = {10, 20, 30, 40, 50};
+  return e;
+}
+
+// The whole pipeline on a rendered drive with turns, a stop, sensor noise,
+// blur and repetitive texture.
+TEST(StereoOdometry, RecoversTrajectoryOnSyntheticDriveWithTurnsAndStop) {
+  auto world = SyntheticWorld::Create(MixedDrive(160));
+  ASSERT_TRUE(world.ok()) << world.status();
+  const RunOutput run = RunEngine(world->rig(), RenderAll(*world, 160), {});
+  ASSERT_EQ(run.poses.size(), 160u);
+  int lost = 0;
+  for (const auto& r : run.results) lost += r.state == TrackingState::kLost;
+  EXPECT_EQ(lost, 0);
+
+  const auto& gt = world->world_from_cam();
+  auto eval = EvaluateTrajectory({gt.begin(), gt.begin() + 160}, run.poses, ShortSegments());
+  ASSERT_TRUE(eval.ok()) << eval.status();
+  ASSERT_GT(eval->num_segments, 0);
+  EXPECT_LT(*eval->t_err_pct, 0.2);
+  EXPECT_LT(*eval->r_err_deg_per_m, 0.005);
+  std::cerr << "[ measured ] synthetic mixed drive: t_err " << *eval->t_err_pct << " %, r_err "
+            << *eval->r_err_deg_per_m << " deg/m over " << eval->num_segments << " segments\n";
+
+  // No drift while stopped: find frames where ground truth does not move and
+  // check the estimate does not either.
+  int stopped = 0;
+  double drift_m = 0.0;
+  for (int i = 1; i < 160; ++i) {
+    if ((gt[i].translation - gt[i - 1].translation).norm() < 1e-9) {
+      ++stopped;
+      drift_m += (run.poses[i].translation - run.poses[i - 1].translation).norm();
+    }
+  }
+  ASSERT_GE(stopped, 10) << "the mixed drive should contain a stop";
+  EXPECT_LT(drift_m, 0.01) << "over " << stopped << " stopped frames";
+  std::cerr << "[ measured ] drift while stopped: " << drift_m << " m over " << stopped
+            << " frames\n";
+}
+
+TEST(StereoOdometry, FirstFrameInitialisesAtTheGivenPose) {
+  auto world = SyntheticWorld::Create(MixedDrive(3));
+  ASSERT_TRUE(world.ok());
+  const Rigid3d start(Eigen::Quaterniond(Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitY())),
+                      Eigen::Vector3d(1, 2, 3));
+  auto odo = StereoOdometry::Create(world->rig(), {}, start);
+  ASSERT_TRUE(odo.ok());
+  auto r = (*odo)->Track(world->RenderFrame(0));
+  ASSERT_TRUE(r.ok());
+  EXPECT_EQ(r->state, TrackingState::kInitializing);
+  EXPECT_THAT(r->world_from_cam, testing::Rigid3dNear(start, 1e-9, 1e-12));
+  EXPECT_GT(r->num_stereo_matches, 200);
+}
+
+TEST(StereoOdometry, ReportsLostOnTexturelessImagesThenRecovers) {
+  auto world = SyntheticWorld::Create(MixedDrive(30));
+  ASSERT_TRUE(world.ok());
+  auto odo = StereoOdometry::Create(world->rig(), {});
+  ASSERT_TRUE(odo.ok());
+  std::vector<TrackingState> states;
+  for (int i = 0; i < 30; ++i) {
+    StereoFrame f = world->RenderFrame(i);
+    if (i >= 10 && i < 14) {  // lens cap on
+      f.left.setTo(0);
+      f.right.setTo(0);
+    }
+    auto r = (*odo)->Track(f);
+    ASSERT_TRUE(r.ok()) << r.status();
+    ASSERT_TRUE(r->world_from_cam.IsFinite());
+    ASSERT_TRUE(r->prev_from_curr.IsFinite());
+    states.push_back(r->state);
+    if (r->state == TrackingState::kLost) {
+      EXPECT_FALSE(r->message.empty());
+    }
+  }
+  for (int i = 10; i < 14; ++i) EXPECT_EQ(states[i], TrackingState::kLost) << i;
+  // Frame 14 is the first textured one again (a fresh reference), 15 tracks.
+  for (int i = 15; i < 30; ++i) EXPECT_EQ(states[i], TrackingState::kTracking) << i;
+}
+
+TEST(StereoOdometry, LostFramesFollowConstantVelocity) {
+  auto world = SyntheticWorld::Create(MixedDrive(12));
+  ASSERT_TRUE(world.ok());
+  auto odo = StereoOdometry::Create(world->rig(), {});
+  ASSERT_TRUE(odo.ok());
+  TrackResult before, lost;
+  for (int i = 0; i < 11; ++i) {
+    StereoFrame f = world->RenderFrame(i);
+    if (i == 10) {
+      f.left.setTo(0);
+      f.right.setTo(0);
+    }
+    auto r = (*odo)->Track(f);
+    ASSERT_TRUE(r.ok());
+    (i == 9 ? before : lost) = *r;
+  }
+  ASSERT_EQ(lost.state, TrackingState::kLost);
+  EXPECT_THAT(lost.prev_from_curr, testing::Rigid3dNear(before.prev_from_curr, 1e-6, 1e-6));
+}
+
+TEST(StereoOdometry, BadFramesAreRejectedWithoutChangingState) {
+  auto world = SyntheticWorld::Create(MixedDrive(3));
+  ASSERT_TRUE(world.ok());
+  auto odo = StereoOdometry::Create(world->rig(), {});
+  ASSERT_TRUE(odo.ok());
+  StereoFrame good = world->RenderFrame(0);
+  ASSERT_TRUE((*odo)->Track(good).ok());
+
+  StereoFrame small = world->RenderFrame(1);
+  cv::resize(small.left, small.left, cv::Size(640, 200));
+  auto r = (*odo)->Track(small);
+  EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(r.status().message()), HasSubstr("left image is 640x200"));
+
+  StereoFrame empty = world->RenderFrame(1);
+  empty.right = cv::Mat();
+  EXPECT_EQ((*odo)->Track(empty).status().code(), absl::StatusCode::kInvalidArgument);
+
+  StereoFrame colour = world->RenderFrame(1);
+  cv::cvtColor(colour.left, colour.left, cv::COLOR_GRAY2BGR);
+  EXPECT_EQ((*odo)->Track(colour).status().code(), absl::StatusCode::kInvalidArgument);
+
+  StereoFrame bad_disparity = world->RenderFrame(1);
+  bad_disparity.disparity = cv::Mat(10, 10, CV_32F, cv::Scalar(1));
+  EXPECT_EQ((*odo)->Track(bad_disparity).status().code(), absl::StatusCode::kInvalidArgument);
+
+  StereoFrame replay = world->RenderFrame(1);
+  replay.timestamp_ns = good.timestamp_ns;
+  r = (*odo)->Track(replay);
+  EXPECT_EQ(r.status().code(), absl::StatusCode::kFailedPrecondition);
+
+  EXPECT_EQ((*odo)->num_frames(), 1);
+  auto next = (*odo)->Track(world->RenderFrame(1));
+  ASSERT_TRUE(next.ok());
+  EXPECT_EQ(next->state, TrackingState::kTracking);
+}
+
+TEST(StereoOdometry, CreateRejectsBadRigAndOptions) {
+  StereoRig rig;
+  rig.fx = rig.fy = 700;
+  rig.cx = 320;
+  rig.cy = 120;
+  rig.baseline_m = 0;
+  rig.image_size = cv::Size(640, 240);
+  EXPECT_EQ(StereoOdometry::Create(rig).status().code(), absl::StatusCode::kInvalidArgument);
+  rig.baseline_m = 0.5;
+  StereoOdometryOptions bad;
+  bad.num_threads = 0;
+  EXPECT_EQ(StereoOdometry::Create(rig, bad).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_TRUE(StereoOdometry::Create(rig).ok());
+}
+
+TEST(StereoOdometry, ResultsDoNotDependOnThreadCount) {
+  auto world = SyntheticWorld::Create(MixedDrive(15));
+  ASSERT_TRUE(world.ok());
+  StereoOdometryOptions one, two;
+  one.num_threads = 1;
+  two.num_threads = 2;
+  const std::vector<StereoFrame> frames = RenderAll(*world, 15);
+  const RunOutput a = RunEngine(world->rig(), frames, one);
+  const RunOutput b = RunEngine(world->rig(), frames, two);
+  ASSERT_EQ(a.poses.size(), b.poses.size());
+  for (size_t i = 0; i < a.poses.size(); ++i) {
+    EXPECT_EQ(a.poses[i].translation, b.poses[i].translation) << i;
+    EXPECT_EQ(a.poses[i].rotation.coeffs(), b.poses[i].rotation.coeffs()) << i;
+    EXPECT_EQ(a.results[i].num_inliers, b.results[i].num_inliers) << i;
+  }
+}
+
+// The alternative front ends work end to end (looser bounds: they are options,
+// not the default).
+TEST(StereoOdometry, AlternativeFrontEndsTrackSyntheticDrive) {
+  auto world = SyntheticWorld::Create(MixedDrive(60));
+  ASSERT_TRUE(world.ok());
+  const auto& gt = world->world_from_cam();
+  struct Variant {
+    const char* name;
+    StereoOdometryOptions options;
+    double max_t_err_pct;
+  };
+  std::vector<Variant> variants;
+  {
+    Variant v{"sgbm depth", {}, 3.0};
+    v.options.depth = DepthSource::kStereoSgbm;
+    variants.push_back(v);
+  }
+  {
+    Variant v{"bm depth", {}, 3.0};
+    v.options.depth = DepthSource::kStereoBm;
+    variants.push_back(v);
+  }
+  {
+    Variant v{"orb descriptors", {}, 3.0};
+    v.options.features.detector = DetectorType::kOrb;
+    v.options.temporal.matcher = TemporalMatcher::kDescriptor;
+    variants.push_back(v);
+  }
+  {
+    Variant v{"gftt", {}, 0.5};
+    v.options.features.detector = DetectorType::kGftt;
+    variants.push_back(v);
+  }
+  const std::vector<StereoFrame> frames = RenderAll(*world, 60);
+  for (const Variant& v : variants) {
+    const RunOutput run = RunEngine(world->rig(), frames, v.options);
+    ASSERT_EQ(run.poses.size(), 60u) << v.name;
+    EvaluationOptions e;
+    e.segment_lengths_m = {10, 20};
+    auto eval = EvaluateTrajectory({gt.begin(), gt.begin() + 60}, run.poses, e);
+    ASSERT_TRUE(eval.ok()) << v.name;
+    ASSERT_GT(eval->num_segments, 0) << v.name;
+    EXPECT_LT(*eval->t_err_pct, v.max_t_err_pct) << v.name;
+    std::cerr << "[ measured ] " << v.name << ": t_err " << *eval->t_err_pct << " %, r_err "
+              << *eval->r_err_deg_per_m << " deg/m\n";
+  }
+}
+
+TEST(StereoOdometry, ClientDisparityReplacesOwnDepth) {
+  auto world = SyntheticWorld::Create(MixedDrive(20));
+  ASSERT_TRUE(world.ok());
+  StereoOdometryOptions sgbm;
+  sgbm.depth = DepthSource::kStereoSgbm;
+  auto own = StereoOdometry::Create(world->rig(), sgbm);
+  auto supplied = StereoOdometry::Create(world->rig(), {});
+  auto doubled = StereoOdometry::Create(world->rig(), {});
+  ASSERT_TRUE(own.ok() && supplied.ok() && doubled.ok());
+  double own_m = 0, doubled_m = 0;
+  for (int i = 0; i < 20; ++i) {
+    const StereoFrame f = world->RenderFrame(i);
+    auto a = (*own)->Track(f);
+    StereoFrame g = f;
+    g.disparity = internal::ComputeDenseDisparity(f.left, f.right, DepthSource::kStereoSgbm,
+                                                  sgbm.dense);
+    auto b = (*supplied)->Track(g);
+    // Twice the disparity is half the depth, so half the translation.
+    g.disparity = g.disparity * 2.0;
+    auto c = (*doubled)->Track(g);
+    ASSERT_TRUE(a.ok() && b.ok() && c.ok());
+    // The caller's map goes through exactly the engine's dense path.
+    EXPECT_EQ(a->world_from_cam.translation, b->world_from_cam.translation) << i;
+    own_m += a->prev_from_curr.translation.norm();
+    doubled_m += c->prev_from_curr.translation.norm();
+  }
+  ASSERT_GT(own_m, 1.0);
+  EXPECT_NEAR(doubled_m / own_m, 0.5, 0.05);
+}
+
+TEST(StereoOdometry, SharedKittiClipStaysAccurate) {
+  const auto dir = testing::SharedDataDir("kitti_seq00_0000-0099");
+  if (!dir) GTEST_SKIP() << "../shared/data/kitti_seq00_0000-0099 not found: skipping KITTI accuracy";
+  auto seq = KittiSequence::Open(*dir);
+  ASSERT_TRUE(seq.ok()) << seq.status();
+  auto odo = StereoOdometry::Create(seq->rig(), {});
+  ASSERT_TRUE(odo.ok());
+  std::vector<Rigid3d> poses;
+  int lost = 0;
+  for (int i = 0; i < seq->num_frames(); ++i) {
+    auto frame = seq->LoadFrame(i);
+    ASSERT_TRUE(frame.ok()) << frame.status();
+    auto r = (*odo)->Track(*frame);
+    ASSERT_TRUE(r.ok()) << r.status();
+    lost += r->state == TrackingState::kLost;
+    poses.push_back(r->world_from_cam);
+  }
+  EXPECT_EQ(lost, 0);
+  auto gt = ReadTrajectory(*seq->ground_truth_path());
+  ASSERT_TRUE(gt.ok());
+  EvaluationOptions e;
+  e.segment_lengths_m = {10, 20, 30, 40, 50, 60, 70, 80};
+  auto eval = EvaluateTrajectory(PosesOf(*gt), poses, e);
+  ASSERT_TRUE(eval.ok()) << eval.status();
+  EXPECT_EQ(eval->num_segments, 37);
+  EXPECT_LT(*eval->t_err_pct, 3.0);
+  EXPECT_LT(*eval->r_err_deg_per_m, 0.025);
+  std::cerr << "[ measured ] KITTI 00 clip: t_err " << *eval->t_err_pct << " %, r_err "
+            << *eval->r_err_deg_per_m << " deg/m, ATE " << eval->ate_rmse_m << " m\n";
+}
+
+}  // namespace
+}  // namespace vo
