@@ -15,6 +15,12 @@ namespace vo {
 struct PlotOptions {
   int width_px = 1000;
   int height_px = 800;  // the top view; the error panel is added below it.
+  // Height of the per-frame position error panel drawn below the top view when
+  // ground truth is given: the image is height_px + error_panel_height_px tall.
+  int error_panel_height_px = 250;
+  // Line colours (BGR). The error curve uses the estimate colour.
+  cv::Scalar estimate_bgr = cv::Scalar(200, 80, 0);
+  cv::Scalar ground_truth_bgr = cv::Scalar(0, 150, 0);
   std::string title = "stereo-vo trajectory (top view, x-z)";
 };
 
