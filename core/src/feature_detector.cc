@@ -9,11 +9,6 @@
 namespace vo::internal {
 namespace {
 
-struct Candidate {
-  cv::Point2f pt;
-  float response;
-};
-
 // Occupancy at min-distance resolution: a cell is taken when a kept point lies
 // in it; a new point must find its 3x3 neighbourhood free.
 class OccupancyGrid {
@@ -43,7 +38,7 @@ class OccupancyGrid {
   std::vector<uint8_t> taken_;
 };
 
-std::vector<Candidate> DetectCandidates(const cv::Mat& image, const FeatureOptions& o) {
+std::vector<Corner> DetectCandidates(const cv::Mat& image, const FeatureOptions& o) {
   std::vector<cv::KeyPoint> keypoints;
   switch (o.detector) {
     case DetectorType::kGftt: {
@@ -68,7 +63,7 @@ std::vector<Candidate> DetectCandidates(const cv::Mat& image, const FeatureOptio
       break;
     }
   }
-  std::vector<Candidate> out;
+  std::vector<Corner> out;
   out.reserve(keypoints.size());
   const float w = static_cast<float>(image.cols - o.border_px);
   const float h = static_cast<float>(image.rows - o.border_px);
@@ -81,13 +76,23 @@ std::vector<Candidate> DetectCandidates(const cv::Mat& image, const FeatureOptio
 
 }  // namespace
 
-std::vector<cv::Point2f> DetectBucketedCorners(const cv::Mat& image,
-                                               const FeatureOptions& options,
+std::vector<Corner> DetectCorners(const cv::Mat& image, const FeatureOptions& options) {
+  std::vector<Corner> corners = DetectCandidates(image, options);
+  std::sort(corners.begin(), corners.end(), [](const Corner& a, const Corner& b) {
+    if (a.response != b.response) return a.response > b.response;
+    if (a.pt.y != b.pt.y) return a.pt.y < b.pt.y;
+    return a.pt.x < b.pt.x;
+  });
+  return corners;
+}
+
+std::vector<cv::Point2f> SelectBucketedCorners(const std::vector<Corner>& sorted_corners,
+                                               cv::Size image_size, const FeatureOptions& options,
                                                const std::vector<cv::Point2f>& existing) {
   const int bw = options.bucket_width_px, bh = options.bucket_height_px;
-  const int cols = (image.cols + bw - 1) / bw, rows = (image.rows + bh - 1) / bh;
+  const int cols = (image_size.width + bw - 1) / bw, rows = (image_size.height + bh - 1) / bh;
   std::vector<int> count(static_cast<size_t>(cols) * rows, 0);
-  OccupancyGrid grid(image.size(), options.min_distance_px);
+  OccupancyGrid grid(image_size, options.min_distance_px);
   auto bucket_of = [&](cv::Point2f p) {
     const int bx = std::clamp(static_cast<int>(p.x) / bw, 0, cols - 1);
     const int by = std::clamp(static_cast<int>(p.y) / bh, 0, rows - 1);
@@ -97,15 +102,8 @@ std::vector<cv::Point2f> DetectBucketedCorners(const cv::Mat& image,
     ++count[bucket_of(p)];
     grid.Take(p);
   }
-
-  std::vector<Candidate> candidates = DetectCandidates(image, options);
-  std::sort(candidates.begin(), candidates.end(), [](const Candidate& a, const Candidate& b) {
-    if (a.response != b.response) return a.response > b.response;
-    if (a.pt.y != b.pt.y) return a.pt.y < b.pt.y;
-    return a.pt.x < b.pt.x;
-  });
   std::vector<cv::Point2f> out;
-  for (const auto& c : candidates) {
+  for (const auto& c : sorted_corners) {
     const int b = bucket_of(c.pt);
     if (count[b] >= options.max_features_per_bucket || !grid.Free(c.pt)) continue;
     ++count[b];
@@ -113,6 +111,12 @@ std::vector<cv::Point2f> DetectBucketedCorners(const cv::Mat& image,
     out.push_back(c.pt);
   }
   return out;
+}
+
+std::vector<cv::Point2f> DetectBucketedCorners(const cv::Mat& image,
+                                               const FeatureOptions& options,
+                                               const std::vector<cv::Point2f>& existing) {
+  return SelectBucketedCorners(DetectCorners(image, options), image.size(), options, existing);
 }
 
 std::vector<int> BucketSelect(const std::vector<cv::Point2f>& points,

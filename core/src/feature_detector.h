@@ -9,7 +9,22 @@
 
 namespace vo::internal {
 
-// Detects corners and keeps the strongest few per bucket, skipping buckets
+struct Corner {
+  cv::Point2f pt;
+  float response = 0.f;
+};
+
+// All corners of the configured detector inside the border, strongest first
+// (ties broken by position, so the order is deterministic).
+std::vector<Corner> DetectCorners(const cv::Mat& image, const FeatureOptions& options);
+
+// Keeps the strongest few corners per bucket, skipping buckets (and
+// neighbourhoods) already occupied by `existing` points.
+std::vector<cv::Point2f> SelectBucketedCorners(const std::vector<Corner>& sorted_corners,
+                                               cv::Size image_size, const FeatureOptions& options,
+                                               const std::vector<cv::Point2f>& existing);
+
+// DetectCorners + SelectBucketedCorners. Detects corners and keeps the strongest few per bucket, skipping buckets
 // (and neighbourhoods) already occupied by `existing` points, so tracked
 // features are kept and only the gaps are refilled. Deterministic: ties in
 // response are broken by position.

@@ -15,10 +15,13 @@ constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 // Zero-mean SAD of the (2r+1)^2 patch of `a` centred at (ua, v) against the
 // patches of `b` centred at (x, v) for x in [x_lo, x_hi]. Costs are per pixel
 // (mean absolute difference). The caller guarantees every patch is inside.
+// The loops run over candidates innermost, so they vectorise: this is the
+// engine's hottest loop.
 void ZsadCosts(const cv::Mat& a, const cv::Mat& b, int ua, int v, int r, int x_lo, int x_hi,
                std::vector<float>* costs) {
   const int side = 2 * r + 1;
   const int n = side * side;
+  const int count = x_hi - x_lo + 1;
   int patch[31 * 31];
   int sum_a = 0;
   for (int dy = -r, k = 0; dy <= r; ++dy) {
@@ -30,29 +33,38 @@ void ZsadCosts(const cv::Mat& a, const cv::Mat& b, int ua, int v, int r, int x_l
   }
   for (int k = 0; k < n; ++k) patch[k] = patch[k] * n - sum_a;
 
-  // Column sums of b's band give every candidate's mean in O(1).
+  // Column sums of b's band give every candidate's window sum in O(1).
   const int c_lo = x_lo - r, c_hi = x_hi + r;
-  std::vector<int> colsum(c_hi - c_lo + 1, 0);
+  thread_local std::vector<int> colsum, window, acc;
+  colsum.assign(c_hi - c_lo + 1, 0);
   for (int dy = -r; dy <= r; ++dy) {
     const uint8_t* row = b.ptr<uint8_t>(v + dy);
     for (int c = c_lo; c <= c_hi; ++c) colsum[c - c_lo] += row[c];
   }
-  int window = 0;
-  for (int c = 0; c < side; ++c) window += colsum[c];
-
-  costs->assign(x_hi - x_lo + 1, 0.f);
-  const float norm = 1.f / static_cast<float>(n * n);
-  for (int x = x_lo; x <= x_hi; ++x) {
-    if (x > x_lo) window += colsum[x - x_lo + 2 * r] - colsum[x - x_lo - 1];
-    int cost = 0;
-    for (int dy = -r, k = 0; dy <= r; ++dy) {
-      const uint8_t* row = b.ptr<uint8_t>(v + dy) + x - r;
-      for (int dx = 0; dx < side; ++dx, ++k) {
-        cost += std::abs(patch[k] - (row[dx] * n - window));
+  window.assign(count, 0);
+  int w = 0;
+  for (int c = 0; c < side; ++c) w += colsum[c];
+  for (int i = 0; i < count; ++i) {
+    if (i > 0) w += colsum[i + 2 * r] - colsum[i - 1];
+    window[i] = w;
+  }
+  acc.assign(count, 0);
+  int* acc_p = acc.data();
+  const int* win_p = window.data();
+  for (int dy = -r, k = 0; dy <= r; ++dy) {
+    const uint8_t* row = b.ptr<uint8_t>(v + dy);
+    for (int dx = -r; dx <= r; ++dx, ++k) {
+      const int target = patch[k];
+      const uint8_t* src = row + x_lo + dx;
+      for (int i = 0; i < count; ++i) {
+        const int d = target - (static_cast<int>(src[i]) * n - win_p[i]);
+        acc_p[i] += d < 0 ? -d : d;
       }
     }
-    (*costs)[x - x_lo] = static_cast<float>(cost) * norm;
   }
+  costs->resize(count);
+  const float norm = 1.f / static_cast<float>(n * n);
+  for (int i = 0; i < count; ++i) (*costs)[i] = static_cast<float>(acc_p[i]) * norm;
 }
 
 // Index of the minimum and the parabola offset in [-0.5, 0.5].
@@ -131,7 +143,7 @@ float MatchNearGuess(const cv::Mat& left, const cv::Mat& right, cv::Point2f p,
   const int x_lo = std::max(r, g - radius);
   const int x_hi = std::min(right.cols - 1 - r, g + radius);
   if (x_hi - x_lo < 2) return kNaN;
-  std::vector<float> costs;
+  thread_local std::vector<float> costs;
   ZsadCosts(left, right, u, v, r, x_lo, x_hi, &costs);
   const int best = ArgMin(costs);
   if (best == 0 || best + 1 == static_cast<int>(costs.size())) return kNaN;  // not a minimum
@@ -155,7 +167,7 @@ float RefineAlongRow(const cv::Mat& left, const cv::Mat& right, cv::Point2f p,
                      float right_u_guess, int radius, float max_shift_px) {
   const int side = 2 * radius + 1;
   const int n = side * side;
-  const float margin = static_cast<float>(radius + 2);
+  const float margin = static_cast<float>(radius + 3);
   auto inside = [&](float x, float y) {
     return x >= margin && y >= margin && x < left.cols - margin && y < left.rows - margin;
   };
@@ -172,15 +184,20 @@ float RefineAlongRow(const cv::Mat& left, const cv::Mat& right, cv::Point2f p,
   }
   mean_l /= n;
   float u = right_u_guess;
+  // One bilinear sample per pixel: the row of samples at u + j, j in
+  // [-r-1, r+1], gives both the values and the central-difference gradient.
+  float samples[33];
   float rp[31 * 31], gp[31 * 31];
   for (int iter = 0; iter < 10; ++iter) {
     if (!inside(u, p.y)) return kNaN;
     float mean_r = 0.f, mean_g = 0.f;
     for (int dy = -radius, k = 0; dy <= radius; ++dy) {
+      for (int j = -radius - 1; j <= radius + 1; ++j) {
+        samples[j + radius + 1] = Bilinear(right, u + j, p.y + dy);
+      }
       for (int dx = -radius; dx <= radius; ++dx, ++k) {
-        rp[k] = Bilinear(right, u + dx, p.y + dy);
-        gp[k] = 0.5f * (Bilinear(right, u + dx + 1.f, p.y + dy) -
-                        Bilinear(right, u + dx - 1.f, p.y + dy));
+        rp[k] = samples[dx + radius + 1];
+        gp[k] = 0.5f * (samples[dx + radius + 2] - samples[dx + radius]);
         mean_r += rp[k];
         mean_g += gp[k];
       }
@@ -197,7 +214,7 @@ float RefineAlongRow(const cv::Mat& left, const cv::Mat& right, cv::Point2f p,
     const float du = std::clamp(-jtr / jtj, -1.f, 1.f);
     u += du;
     if (std::abs(u - right_u_guess) > max_shift_px) return kNaN;
-    if (std::abs(du) < 0.005f) break;
+    if (std::abs(du) < 0.01f) break;
   }
   return u;
 }

@@ -66,6 +66,7 @@ struct CurrentFrame {
   const StereoFrame* frame = nullptr;
   std::vector<cv::Mat> left_pyramid, right_pyramid;
   cv::Mat disparity;  // CV_32F, empty when depth is sparse
+  std::vector<internal::Corner> corners;  // left-image corners, strongest first
 };
 
 }  // namespace
@@ -178,7 +179,14 @@ void StereoOdometry::Impl::Prepare(const StereoFrame& frame, CurrentFrame* cur,
   const int levels = options_.temporal.klt_pyramid_levels;
   std::vector<std::function<void()>> tasks;
   if (!UsesDescriptors()) {
-    tasks.push_back([&] { cv::buildOpticalFlowPyramid(frame.left, cur->left_pyramid, win, levels); });
+    // Corners are found while the other core builds the right pyramid; they
+    // are only used if this frame becomes a reference, which most do.
+    tasks.push_back([&] {
+      cv::buildOpticalFlowPyramid(frame.left, cur->left_pyramid, win, levels);
+      const auto detect_start = std::chrono::steady_clock::now();
+      cur->corners = internal::DetectCorners(frame.left, options_.features);
+      result->timings.detect_ms += MsSince(detect_start);
+    });
     tasks.push_back(
         [&] { cv::buildOpticalFlowPyramid(frame.right, cur->right_pyramid, win, levels); });
   }
@@ -191,7 +199,9 @@ void StereoOdometry::Impl::Prepare(const StereoFrame& frame, CurrentFrame* cur,
     });
   }
   pool_.Run(tasks);
-  result->timings.pyramid_ms = MsSince(start);
+  // Detection overlaps the right pyramid; pyramid_ms is the wall time of the
+  // overlapped block minus the detection itself.
+  result->timings.pyramid_ms = std::max(0.0, MsSince(start) - result->timings.detect_ms);
 }
 
 Reference StereoOdometry::Impl::MakeReference(const CurrentFrame& cur, std::vector<Feature> kept,
@@ -242,7 +252,7 @@ Reference StereoOdometry::Impl::MakeReference(const CurrentFrame& cur, std::vect
   existing.reserve(kept.size());
   for (const Feature& f : kept) existing.push_back(f.left);
   const std::vector<cv::Point2f> corners =
-      internal::DetectBucketedCorners(frame.left, options_.features, existing);
+      internal::SelectBucketedCorners(cur.corners, rig_.image_size, options_.features, existing);
   result->timings.detect_ms += MsSince(start);
 
   start = std::chrono::steady_clock::now();
