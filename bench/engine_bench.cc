@@ -23,6 +23,7 @@
 ABSL_FLAG(std::string, sequence, "", "KITTI-layout sequence folder");
 ABSL_FLAG(int, repeat, 3, "number of runs; medians are over all frames of all runs");
 ABSL_FLAG(int, frames, 0, "use only the first N frames (0: all)");
+ABSL_FLAG(int, stride, 1, "use every Nth frame (simulates N times the speed)");
 ABSL_FLAG(std::string, lengths, "10,20,30,40,50,60,70,80", "segment lengths, metres");
 ABSL_FLAG(int, num_threads, 2, "engine threads");
 ABSL_FLAG(std::string, detector, "fast", "fast|gftt|orb|sift");
@@ -93,11 +94,15 @@ int main(int argc, char** argv) {
   int n = seq->num_frames();
   if (absl::GetFlag(FLAGS_frames) > 0) n = std::min(n, absl::GetFlag(FLAGS_frames));
   std::vector<vo::StereoFrame> frames;
-  for (int i = 0; i < n; ++i) {
+  std::vector<int> frame_ids;
+  const int stride = std::max(1, absl::GetFlag(FLAGS_stride));
+  for (int i = 0; i < n; i += stride) {
     auto f = seq->LoadFrame(i);
     if (!f.ok()) return Fail(f.status());
     frames.push_back(*f);
+    frame_ids.push_back(i);
   }
+  n = static_cast<int>(frames.size());
 
   std::vector<double> total, pyr, det_ms, stereo, temporal_ms, motion;
   std::vector<vo::Rigid3d> poses;
@@ -152,7 +157,12 @@ int main(int argc, char** argv) {
     if (!lengths.ok()) return Fail(lengths.status());
     vo::EvaluationOptions eo;
     eo.segment_lengths_m = *lengths;
-    std::vector<vo::Rigid3d> gt_poses = vo::PosesOf(*gt);
+    eo.step_frames = std::max(1, 10 / stride);
+    const std::vector<vo::Rigid3d> all_gt = vo::PosesOf(*gt);
+    std::vector<vo::Rigid3d> gt_poses;
+    for (int id : frame_ids) {
+      if (id < static_cast<int>(all_gt.size())) gt_poses.push_back(all_gt[id]);
+    }
     gt_poses.resize(std::min(gt_poses.size(), poses.size()));
     auto ev = vo::EvaluateTrajectory(gt_poses, poses, eo);
     if (!ev.ok()) return Fail(ev.status());

@@ -108,6 +108,19 @@ class StereoOdometry::Impl {
   std::vector<cv::Point2f> RefineStereo(const CurrentFrame& cur,
                                         const std::vector<cv::Point2f>& left,
                                         const std::vector<cv::Point2f>& right_guess);
+  // EstimateMotion, or a failed estimate that says why there was nothing to estimate from.
+  internal::MotionEstimate EstimateOrExplain(const std::vector<internal::StereoObservation>& obs,
+                                             const Rigid3d& curr_from_ref_guess) const {
+    if (static_cast<int>(obs.size()) < options_.min_inliers) {
+      internal::MotionEstimate failed;
+      failed.curr_from_ref = curr_from_ref_guess;
+      failed.message = absl::StrCat("only ", obs.size(), " temporal matches (need ",
+                                    options_.min_inliers, ")");
+      return failed;
+    }
+    return internal::EstimateMotion(obs, rig_, options_.ransac, options_.refinement,
+                                    curr_from_ref_guess, options_.min_inliers);
+  }
   // Associates reference features with the current frame (KLT or dense).
   void AssociateKlt(const CurrentFrame& cur, const Rigid3d& curr_from_ref_guess,
                     std::vector<internal::StereoObservation>* obs,
@@ -484,16 +497,29 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
       }
 
       const auto motion_start = std::chrono::steady_clock::now();
-      internal::MotionEstimate motion;
-      if (static_cast<int>(obs.size()) >= options_.min_inliers) {
-        motion = internal::EstimateMotion(obs, rig_, options_.ransac, options_.refinement,
-                                          curr_from_ref_guess, options_.min_inliers);
-      } else {
-        motion.success = false;
-        motion.message = absl::StrCat("only ", obs.size(), " temporal matches (need ",
-                                      options_.min_inliers, ")");
-      }
+      internal::MotionEstimate motion = EstimateOrExplain(obs, curr_from_ref_guess);
       result.timings.motion_ms = MsSince(motion_start);
+      if (!motion.success && has_velocity_ && !UsesDescriptors()) {
+        // A sudden change of motion (braking hard, a kerb, a dropped frame the
+        // timestamps do not show) can put the prediction far enough off for
+        // KLT to fail. Retry once from "no motion since the last frame",
+        // where the pyramid's own search range takes over.
+        const Rigid3d still_guess = world_from_prev.Inverse() * reference_.world_from_cam;
+        std::vector<internal::StereoObservation> retry_obs;
+        std::vector<Feature> retry_tracked;
+        TrackResult retry_result = result;
+        AssociateKlt(cur, still_guess, &retry_obs, &retry_tracked, &retry_result);
+        const auto retry_start = std::chrono::steady_clock::now();
+        internal::MotionEstimate retry = EstimateOrExplain(retry_obs, still_guess);
+        retry_result.timings.motion_ms += MsSince(retry_start);
+        retry_result.timings.temporal_ms += result.timings.temporal_ms;
+        if (retry.success) {
+          motion = std::move(retry);
+          obs = std::move(retry_obs);
+          tracked = std::move(retry_tracked);
+          result = retry_result;
+        }
+      }
 
       const double ref_dt_s =
           1e-9 * static_cast<double>(frame.timestamp_ns - reference_.timestamp_ns);
