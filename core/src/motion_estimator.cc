@@ -1,0 +1,713 @@
+#include "motion_estimator.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <random>
+#include <utility>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
+#include <Eigen/SVD>
+
+#include "absl/strings/str_cat.h"
+
+namespace vo::internal {
+namespace {
+
+using Vector6d = Eigen::Matrix<double, 6, 1>;
+using Matrix6d = Eigen::Matrix<double, 6, 6>;
+
+// Only observations whose disparity is at least this can seed a minimal
+// sample: the sample is triangulated in the current frame, and below a
+// fraction of a pixel the depth is mostly noise. Such points still vote and
+// still take part in the refinement, which does not need their disparity.
+constexpr double kMinSampleDisparityPx = 0.25;
+// Minimal-sample shape test: twice the triangle area over the squared longest
+// edge (the height relative to the longest edge). Slivers give a rotation
+// about their long axis that is barely constrained, and they waste a scoring
+// pass, so they are redrawn.
+constexpr double kMinSampleShape = 0.02;
+constexpr double kMinSampleEdgeM = 1e-3;
+// Gauss-Newton steps on the 3 points' reprojection error after the closed-form
+// alignment (see MinimalHypothesis).
+constexpr int kHypothesisGaussNewtonSteps = 2;
+// Levenberg-Marquardt schedule. The start comes from RANSAC, close to the
+// optimum, so the damping starts tiny (the first step is nearly Gauss-Newton)
+// and only grows when a step fails to lower the cost.
+constexpr double kInitialLambda = 1e-6;
+constexpr double kMaxLambda = 1e8;
+// Convergence. A step of 1e-6 (metres and radians together) moves no pixel
+// by more than ~1e-3 px at KITTI focal lengths, and Gauss-Newton's next step
+// would be far smaller still; a relative cost decrease below 1e-6 (Ceres's
+// default function tolerance) means the remaining steps only polish digits
+// that the pixel noise does not support. Each iteration is a pass over all
+// inliers, the most expensive part of EstimateMotion.
+constexpr double kMinStepSquaredNorm = 1e-12;
+constexpr double kMinRelativeCostDecrease = 1e-6;
+// Smallest accepted eigenvalue ratio of the Jacobi-scaled (unit diagonal)
+// normal matrix. The scaling removes the metre-versus-radian units, so what
+// is left measures how close two motion directions are to being
+// indistinguishable. Measured on synthetic KITTI-rig scenes: ~0.2 for points
+// over the whole image at 3..60 m, ~6e-3 at 50..80 m, ~5e-4 for a 20x20 px
+// patch, ~3e-5 for a 3x3 px patch; exact degeneracy (all points on one spot
+// or one 3D line) gives ~1e-15. 1e-6 refuses only the hopeless cases; finer
+// judgements are the caller's, from MotionEstimate::information.
+constexpr double kMinReciprocalCondition = 1e-6;
+
+struct Camera {
+  double fx, fy, cx, cy, fx_baseline;
+};
+
+// The estimator's view of a pose: the rotation as a matrix, because every
+// scoring pass applies it to hundreds of points.
+struct PoseMatrix {
+  explicit PoseMatrix(const Rigid3d& pose)
+      : rotation(pose.rotation.toRotationMatrix()),
+        translation(pose.translation) {}
+  Eigen::Matrix3d rotation;
+  Eigen::Vector3d translation;
+};
+
+bool IsValidObservation(const StereoObservation& o) {
+  return o.point_in_ref.allFinite() && o.left_px.allFinite() &&
+         o.right_px.allFinite() && std::isfinite(o.weight) && o.weight > 0.0;
+}
+
+// Exp(delta) * pose for delta = (v, w): translation first, then rotation. Uses
+// the exact SE(3) exponential, so long damped steps in the refinement follow
+// the screw motion rather than a first-order approximation of it.
+Rigid3d ExpLeft(const Vector6d& delta, const Rigid3d& pose) {
+  const Eigen::Vector3d v = delta.head<3>();
+  const Eigen::Vector3d w = delta.tail<3>();
+  const double theta2 = w.squaredNorm();
+  const double theta = std::sqrt(theta2);
+  Eigen::Matrix3d w_hat;
+  w_hat << 0.0, -w.z(), w.y(), w.z(), 0.0, -w.x(), -w.y(), w.x(), 0.0;
+  Eigen::Quaterniond dq;
+  double a, b;  // V = I + a [w]x + b [w]x^2.
+  if (theta < 1e-8) {
+    // Taylor expansions; the quaternion is renormalised by Rigid3d.
+    dq = Eigen::Quaterniond(1.0, 0.5 * w.x(), 0.5 * w.y(), 0.5 * w.z());
+    a = 0.5;
+    b = 1.0 / 6.0;
+  } else {
+    const double half_sin = std::sin(0.5 * theta) / theta;
+    dq = Eigen::Quaterniond(std::cos(0.5 * theta), half_sin * w.x(),
+                            half_sin * w.y(), half_sin * w.z());
+    a = (1.0 - std::cos(theta)) / theta2;
+    b = (theta - std::sin(theta)) / (theta2 * theta);
+  }
+  const Eigen::Vector3d v_left =
+      v + a * (w_hat * v) + b * (w_hat * (w_hat * v));
+  return Rigid3d(dq * pose.rotation, dq * pose.translation + v_left);
+}
+
+// Max over the two images of the squared 2D reprojection error, or +inf for a
+// point at or behind the camera. The max (rather than the 4D norm) means a
+// point is an inlier only if it agrees in both images: a bad right match
+// corrupts the point's depth even when the left match is perfect.
+inline double MaxSquaredImageError(const StereoObservation& o,
+                                   const Camera& cam, const PoseMatrix& pose) {
+  const Eigen::Vector3d p = pose.rotation * o.point_in_ref + pose.translation;
+  if (!(p.z() > kMinDepthM)) return std::numeric_limits<double>::infinity();
+  const double inv_z = 1.0 / p.z();
+  const double u_left = cam.fx * p.x() * inv_z + cam.cx;
+  const double v = cam.fy * p.y() * inv_z + cam.cy;
+  const double u_right = u_left - cam.fx_baseline * inv_z;
+  const double dul = u_left - o.left_px.x();
+  const double dvl = v - o.left_px.y();
+  const double dur = u_right - o.right_px.x();
+  const double dvr = v - o.right_px.y();
+  return std::max(dul * dul + dvl * dvl, dur * dur + dvr * dvr);
+}
+
+// Number of inliers of `pose` among observations[valid[...]], and the sum of
+// their squared errors (for tie-breaking). Returns -1 as soon as it is clear
+// that fewer than `min_count` inliers can be reached: most random hypotheses
+// are wrong, and this stops their scoring pass early.
+int CountInliers(const std::vector<StereoObservation>& observations,
+                 const std::vector<int>& valid, const Camera& cam,
+                 const PoseMatrix& pose, double threshold2, int min_count,
+                 double* sum_squared_error) {
+  const int n = static_cast<int>(valid.size());
+  int count = 0;
+  double sum = 0.0;
+  for (int j = 0; j < n; ++j) {
+    const double e2 = MaxSquaredImageError(observations[valid[j]], cam, pose);
+    if (e2 < threshold2) {
+      ++count;
+      sum += e2;
+    } else if (count + (n - 1 - j) < min_count) {
+      return -1;
+    }
+  }
+  *sum_squared_error = sum;
+  return count;
+}
+
+void SelectInliers(const std::vector<StereoObservation>& observations,
+                   const std::vector<int>& valid, const Camera& cam,
+                   const Rigid3d& pose, double threshold_px,
+                   std::vector<int>* inliers) {
+  const PoseMatrix pose_matrix(pose);
+  const double threshold2 = threshold_px * threshold_px;
+  inliers->clear();
+  for (const int i : valid) {
+    if (MaxSquaredImageError(observations[i], cam, pose_matrix) < threshold2) {
+      inliers->push_back(i);
+    }
+  }
+}
+
+double HuberCost(double norm, double huber) {
+  return norm <= huber ? 0.5 * norm * norm : huber * (norm - 0.5 * huber);
+}
+
+// Gauss-Newton normal equations H delta = -g of the weighted Huber cost.
+struct NormalEquations {
+  Matrix6d hessian;
+  Vector6d gradient;
+  double cost = 0.0;
+};
+
+// Builds the normal equations over observations[indices[0..n)] at `pose`
+// (iteratively reweighted: each observation's weight times the Huber weight of
+// its 4D residual norm, one weight per point because a mismatch corrupts the
+// point as a whole). Returns false if anything is non-finite.
+//
+// This is the hot loop of the refinement, so it does not go through
+// StereoReprojectionResidual's 4x6 Jacobian. Every row of that Jacobian is
+// a^T [I, -[p]x] for a pixel gradient a = d pixel / d p, so per point
+//   H += M^T A M,  g += M^T q,  M = [I, -[p]x],
+// with the 3x3 A = sum_rows w a a^T and q = sum_rows w a r. Blockwise that is
+// H_tt += A, H_tr += A P, H_rr += P^T A P, g_t += q, g_r += p x q, where
+// P = [p]x^T. About half the flops of accumulating the 4x6 rows, and A is
+// sparse: the v rows of both images are equal and the u rows have no y part.
+bool Linearize(const std::vector<StereoObservation>& observations,
+               const int* indices, int n, const Camera& cam,
+               const Rigid3d& pose, double huber, NormalEquations* ne) {
+  const PoseMatrix pm(pose);
+  const double huber2 = huber * huber;
+  const double behind_cost = HuberCost(2.0 * kBehindCameraResidualPx, huber);
+  // Upper triangles of H_tt (A01 is always 0) and H_rr, all of H_tr.
+  double tt00 = 0.0, tt02 = 0.0, tt11 = 0.0, tt12 = 0.0, tt22 = 0.0;
+  double tr[3][3] = {};
+  double rr00 = 0.0, rr01 = 0.0, rr02 = 0.0, rr11 = 0.0, rr12 = 0.0, rr22 = 0.0;
+  double gt[3] = {};
+  double gr[3] = {};
+  double cost = 0.0;
+  for (int k = 0; k < n; ++k) {
+    const StereoObservation& o = observations[indices[k]];
+    const Eigen::Vector3d p = pm.rotation * o.point_in_ref + pm.translation;
+    const double w = o.weight;
+    if (!(p.z() > kMinDepthM)) {
+      // A constant penalty with no gradient: a step that pushes an inlier
+      // behind the camera is then never mistaken for a cost decrease.
+      cost += w * behind_cost;
+      continue;
+    }
+    const double x = p.x();
+    const double y = p.y();
+    const double z = p.z();
+    const double inv_z = 1.0 / z;
+    const double xn = x * inv_z;
+    const double yn = y * inv_z;
+    const double u_left = cam.fx * xn + cam.cx;
+    const double v = cam.fy * yn + cam.cy;
+    const double u_right = u_left - cam.fx_baseline * inv_z;
+    const double r0 = u_left - o.left_px.x();
+    const double r1 = v - o.left_px.y();
+    const double r2 = u_right - o.right_px.x();
+    const double r3 = v - o.right_px.y();
+    const double s2 = r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3;
+    double ww = w;
+    if (s2 <= huber2) {
+      cost += w * 0.5 * s2;
+    } else {
+      const double s = std::sqrt(s2);
+      ww = w * huber / s;
+      cost += w * huber * (s - 0.5 * huber);
+    }
+    // Pixel gradients: uL (f, 0, c_left), vL = vR (0, g, d), uR (f, 0,
+    // c_right).
+    const double f = cam.fx * inv_z;
+    const double g = cam.fy * inv_z;
+    const double c_left = -cam.fx * xn * inv_z;
+    const double c_right = -(u_right - cam.cx) * inv_z;
+    const double d = -cam.fy * yn * inv_z;
+    const double a00 = 2.0 * ww * f * f;
+    const double a02 = ww * f * (c_left + c_right);
+    const double a11 = 2.0 * ww * g * g;
+    const double a12 = 2.0 * ww * g * d;
+    const double a22 = ww * (c_left * c_left + c_right * c_right + 2.0 * d * d);
+    const double r_v = r1 + r3;
+    const double q0 = ww * f * (r0 + r2);
+    const double q1 = ww * g * r_v;
+    const double q2 = ww * (c_left * r0 + c_right * r2 + d * r_v);
+    // C = A P; the columns of P are (0, -z, y), (z, 0, -x), (-y, x, 0).
+    const double c00 = y * a02;
+    const double c10 = -z * a11 + y * a12;
+    const double c20 = -z * a12 + y * a22;
+    const double c01 = z * a00 - x * a02;
+    const double c11 = -x * a12;
+    const double c21 = z * a02 - x * a22;
+    const double c02 = -y * a00;
+    const double c12 = x * a11;
+    const double c22 = -y * a02 + x * a12;
+    tt00 += a00;
+    tt02 += a02;
+    tt11 += a11;
+    tt12 += a12;
+    tt22 += a22;
+    tr[0][0] += c00;
+    tr[0][1] += c01;
+    tr[0][2] += c02;
+    tr[1][0] += c10;
+    tr[1][1] += c11;
+    tr[1][2] += c12;
+    tr[2][0] += c20;
+    tr[2][1] += c21;
+    tr[2][2] += c22;
+    // P^T C, upper triangle.
+    rr00 += -z * c10 + y * c20;
+    rr01 += -z * c11 + y * c21;
+    rr02 += -z * c12 + y * c22;
+    rr11 += z * c01 - x * c21;
+    rr12 += z * c02 - x * c22;
+    rr22 += -y * c02 + x * c12;
+    gt[0] += q0;
+    gt[1] += q1;
+    gt[2] += q2;
+    gr[0] += y * q2 - z * q1;
+    gr[1] += z * q0 - x * q2;
+    gr[2] += x * q1 - y * q0;
+  }
+  Matrix6d& h = ne->hessian;
+  h.setZero();
+  h(0, 0) = tt00;
+  h(0, 2) = tt02;
+  h(1, 1) = tt11;
+  h(1, 2) = tt12;
+  h(2, 2) = tt22;
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) h(i, 3 + j) = tr[i][j];
+  }
+  h(3, 3) = rr00;
+  h(3, 4) = rr01;
+  h(3, 5) = rr02;
+  h(4, 4) = rr11;
+  h(4, 5) = rr12;
+  h(5, 5) = rr22;
+  h.triangularView<Eigen::StrictlyLower>() = h.transpose();
+  ne->gradient << gt[0], gt[1], gt[2], gr[0], gr[1], gr[2];
+  ne->cost = cost;
+  return std::isfinite(cost) && h.allFinite() && ne->gradient.allFinite();
+}
+
+// Eigenvalue ratio of H scaled to a unit diagonal; 0 when a direction has no
+// information at all.
+double ReciprocalCondition(const Matrix6d& hessian) {
+  const Vector6d diagonal = hessian.diagonal();
+  if (!(diagonal.minCoeff() > 0.0) || !hessian.allFinite()) return 0.0;
+  const Vector6d scale = diagonal.cwiseSqrt().cwiseInverse();
+  const Matrix6d scaled = scale.asDiagonal() * hessian * scale.asDiagonal();
+  const Eigen::SelfAdjointEigenSolver<Matrix6d> eig(scaled,
+                                                    Eigen::EigenvaluesOnly);
+  if (eig.info() != Eigen::Success) return 0.0;
+  const Vector6d& values = eig.eigenvalues();  // Ascending.
+  if (!(values(5) > 0.0)) return 0.0;
+  return std::max(0.0, values(0)) / values(5);
+}
+
+// Points of the current frame triangulated from their disparity, in the
+// current left camera. False when the disparity is too small to trust.
+bool TriangulateCurrent(const StereoObservation& o, const Camera& cam,
+                        Eigen::Vector3d* point_in_curr) {
+  const double disparity = o.left_px.x() - o.right_px.x();
+  if (!(disparity >= kMinSampleDisparityPx)) return false;
+  const double z = cam.fx_baseline / disparity;
+  const double v = 0.5 * (o.left_px.y() + o.right_px.y());
+  *point_in_curr << (o.left_px.x() - cam.cx) * z / cam.fx,
+      (v - cam.cy) * z / cam.fy, z;
+  return true;
+}
+
+// Rejects collinear, sliver and coincident triples.
+bool IsWellShapedTriangle(const Eigen::Vector3d& a, const Eigen::Vector3d& b,
+                          const Eigen::Vector3d& c) {
+  const double longest2 = std::max(
+      {(b - a).squaredNorm(), (c - a).squaredNorm(), (c - b).squaredNorm()});
+  if (!(longest2 > kMinSampleEdgeM * kMinSampleEdgeM)) return false;
+  const double twice_area = (b - a).cross(c - a).norm();
+  return twice_area > kMinSampleShape * longest2;
+}
+
+// Hypothesis from a minimal sample. The three points are triangulated in the
+// current frame from their disparity and aligned with their reference points
+// in closed form (Kabsch: SVD of the 3x3 cross-covariance), which needs no
+// starting guess, so large motions are found as easily as small ones. That
+// alignment treats both point sets as equally accurate, but the current
+// triangulation has depth noise growing with z^2, so a few Gauss-Newton steps
+// on the three points' reprojection error (the error the final estimate
+// minimises) follow. They cost about a microsecond and matter: on the 1000
+// point, 30 % outlier, 0.3 px test scene RANSAC needs 122 samples without
+// them and 17 with two (a third step changes little), and at 1 px noise the
+// bare alignment let RANSAC settle on a wrong motion.
+bool MinimalHypothesis(const std::vector<StereoObservation>& observations,
+                       const std::array<int, 3>& sample, const Camera& cam,
+                       Rigid3d* hypothesis) {
+  std::array<Eigen::Vector3d, 3> in_ref, in_curr;
+  for (int k = 0; k < 3; ++k) {
+    in_ref[k] = observations[sample[k]].point_in_ref;
+    if (!TriangulateCurrent(observations[sample[k]], cam, &in_curr[k])) {
+      return false;
+    }
+  }
+  if (!IsWellShapedTriangle(in_ref[0], in_ref[1], in_ref[2]) ||
+      !IsWellShapedTriangle(in_curr[0], in_curr[1], in_curr[2])) {
+    return false;
+  }
+  const Eigen::Vector3d centroid_ref = (in_ref[0] + in_ref[1] + in_ref[2]) / 3;
+  const Eigen::Vector3d centroid_curr =
+      (in_curr[0] + in_curr[1] + in_curr[2]) / 3;
+  Eigen::Matrix3d cross_covariance = Eigen::Matrix3d::Zero();
+  for (int k = 0; k < 3; ++k) {
+    cross_covariance.noalias() +=
+        (in_curr[k] - centroid_curr) * (in_ref[k] - centroid_ref).transpose();
+  }
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(
+      cross_covariance, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Eigen::Matrix3d u = svd.matrixU();
+  const Eigen::Matrix3d& v = svd.matrixV();
+  if ((u * v.transpose()).determinant() < 0.0) u.col(2) = -u.col(2);
+  const Eigen::Matrix3d rotation = u * v.transpose();
+  Rigid3d pose(Eigen::Quaterniond(rotation),
+               centroid_curr - rotation * centroid_ref);
+  if (!pose.IsFinite()) return false;
+
+  // Plain least squares (no Huber): all three are assumed inliers here.
+  constexpr double kNoRobustLoss = std::numeric_limits<double>::infinity();
+  NormalEquations ne;
+  if (!Linearize(observations, sample.data(), 3, cam, pose, kNoRobustLoss,
+                 &ne)) {
+    return false;
+  }
+  for (int step = 0; step < kHypothesisGaussNewtonSteps; ++step) {
+    const Vector6d delta = ne.hessian.ldlt().solve(-ne.gradient);
+    if (!delta.allFinite()) break;
+    const Rigid3d candidate = ExpLeft(delta, pose);
+    NormalEquations next;
+    if (!Linearize(observations, sample.data(), 3, cam, candidate,
+                   kNoRobustLoss, &next) ||
+        !(next.cost < ne.cost)) {
+      break;
+    }
+    pose = candidate;
+    ne = next;
+  }
+  *hypothesis = pose;
+  return true;
+}
+
+// RANSAC iterations needed so that, with probability `confidence`, at least
+// one all-inlier minimal sample has been drawn.
+int RequiredIterations(double inlier_ratio, double confidence,
+                       int max_iterations) {
+  if (inlier_ratio >= 1.0) return 0;
+  const double all_inliers = inlier_ratio * inlier_ratio * inlier_ratio;
+  if (!(all_inliers > 0.0)) return max_iterations;
+  const double p = std::clamp(confidence, 0.0, 1.0 - 1e-12);
+  const double n = std::log1p(-p) / std::log1p(-all_inliers);
+  if (!(n < static_cast<double>(max_iterations))) return max_iterations;
+  return std::max(0, static_cast<int>(std::ceil(n)));
+}
+
+struct RefinementResult {
+  bool ok = false;
+  std::string message;
+  Matrix6d information = Matrix6d::Zero();
+};
+
+// Levenberg-Marquardt on the weighted Huber cost over observations[indices],
+// starting at and updating *pose. Steps are left-multiplied SE(3) increments.
+// Marquardt's diagonal scaling makes the damping independent of the
+// metre/radian units.
+RefinementResult Refine(const std::vector<StereoObservation>& observations,
+                        const std::vector<int>& indices, const Camera& cam,
+                        const RefinementOptions& options, Rigid3d* pose,
+                        int* num_iterations) {
+  RefinementResult result;
+  const int n = static_cast<int>(indices.size());
+  NormalEquations current;
+  if (!Linearize(observations, indices.data(), n, cam, *pose, options.huber_px,
+                 &current)) {
+    result.message = "non-finite normal equations at the refinement start";
+    return result;
+  }
+  double lambda = kInitialLambda;
+  for (int iteration = 0; iteration < options.max_iterations; ++iteration) {
+    ++*num_iterations;
+    Matrix6d damped = current.hessian;
+    damped.diagonal() *= 1.0 + lambda;
+    const Vector6d delta = damped.ldlt().solve(-current.gradient);
+    const Rigid3d candidate = ExpLeft(delta, *pose);
+    NormalEquations next;
+    const bool finite = delta.allFinite() && candidate.IsFinite() &&
+                        Linearize(observations, indices.data(), n, cam,
+                                  candidate, options.huber_px, &next);
+    if (!finite || !(next.cost <= current.cost)) {
+      lambda *= 10.0;
+      if (lambda > kMaxLambda) break;  // No descent left at this precision.
+      continue;
+    }
+    const double decrease = current.cost - next.cost;
+    *pose = candidate;
+    current = next;
+    lambda = std::max(lambda * 0.1, 1e-12);
+    if (delta.squaredNorm() < kMinStepSquaredNorm ||
+        decrease <= kMinRelativeCostDecrease * current.cost) {
+      break;
+    }
+  }
+  const double rcond = ReciprocalCondition(current.hessian);
+  if (!(rcond >= kMinReciprocalCondition)) {
+    result.message =
+        absl::StrCat("degenerate geometry: normal equations over ", n,
+                     " inliers have reciprocal condition ", rcond,
+                     " (need >= ", kMinReciprocalCondition, ")");
+    return result;
+  }
+  result.ok = true;
+  result.information = current.hessian;
+  return result;
+}
+
+// Failure result: the prior (or identity) as pose, never NaN.
+MotionEstimate Failure(MotionEstimate estimate, const Rigid3d& prior,
+                       std::string message) {
+  estimate.success = false;
+  estimate.curr_from_ref = prior.IsFinite() ? prior : Rigid3d();
+  estimate.inlier_indices.clear();
+  estimate.rmse_px = 0.0;
+  estimate.information.setZero();
+  estimate.message = std::move(message);
+  return estimate;
+}
+
+std::string ValidateInputs(const StereoRig& rig, const RansacOptions& ransac,
+                           const RefinementOptions& refinement) {
+  const auto positive = [](double x) { return std::isfinite(x) && x > 0.0; };
+  if (!positive(rig.fx) || !positive(rig.fy) || !positive(rig.baseline_m) ||
+      !std::isfinite(rig.cx) || !std::isfinite(rig.cy)) {
+    return absl::StrCat("invalid rig: fx=", rig.fx, " fy=", rig.fy,
+                        " cx=", rig.cx, " cy=", rig.cy,
+                        " baseline_m=", rig.baseline_m);
+  }
+  if (!positive(ransac.inlier_threshold_px) || ransac.max_iterations < 0 ||
+      !std::isfinite(ransac.confidence)) {
+    return "invalid RansacOptions (see RansacOptions::Validate)";
+  }
+  if (!positive(refinement.huber_px) ||
+      !positive(refinement.final_inlier_threshold_px) ||
+      refinement.max_iterations < 0) {
+    return "invalid RefinementOptions (see RefinementOptions::Validate)";
+  }
+  return "";
+}
+
+}  // namespace
+
+void StereoReprojectionResidual(const StereoObservation& obs,
+                                const StereoRig& rig,
+                                const Rigid3d& curr_from_ref,
+                                Eigen::Vector4d* residual,
+                                Eigen::Matrix<double, 4, 6>* jacobian) {
+  const Eigen::Vector3d p = curr_from_ref * obs.point_in_ref;
+  if (!(p.z() > kMinDepthM)) {
+    residual->setConstant(kBehindCameraResidualPx);
+    if (jacobian != nullptr) jacobian->setZero();
+    return;
+  }
+  const double inv_z = 1.0 / p.z();
+  const double u_left = rig.fx * p.x() * inv_z + rig.cx;
+  const double v = rig.fy * p.y() * inv_z + rig.cy;
+  const double u_right = rig.fx * (p.x() - rig.baseline_m) * inv_z + rig.cx;
+  *residual << u_left - obs.left_px.x(), v - obs.left_px.y(),
+      u_right - obs.right_px.x(), v - obs.right_px.y();
+  if (jacobian == nullptr) return;
+  // Chain rule: d residual / d p (4x3) times d p / d delta = [I, -[p]x].
+  Eigen::Matrix<double, 4, 3> d_pixel_d_point;
+  d_pixel_d_point << rig.fx * inv_z, 0.0, -rig.fx * p.x() * inv_z * inv_z,  //
+      0.0, rig.fy * inv_z, -rig.fy * p.y() * inv_z * inv_z,                 //
+      rig.fx * inv_z, 0.0,
+      -rig.fx * (p.x() - rig.baseline_m) * inv_z * inv_z,  //
+      0.0, rig.fy * inv_z, -rig.fy * p.y() * inv_z * inv_z;
+  Eigen::Matrix3d minus_p_hat;
+  minus_p_hat << 0.0, p.z(), -p.y(), -p.z(), 0.0, p.x(), p.y(), -p.x(), 0.0;
+  jacobian->leftCols<3>() = d_pixel_d_point;
+  jacobian->rightCols<3>() = d_pixel_d_point * minus_p_hat;
+}
+
+MotionEstimate EstimateMotion(
+    const std::vector<StereoObservation>& observations, const StereoRig& rig,
+    const RansacOptions& ransac, const RefinementOptions& refinement,
+    const Rigid3d& curr_from_ref_prior, int min_inliers) {
+  MotionEstimate estimate;
+  if (std::string error = ValidateInputs(rig, ransac, refinement);
+      !error.empty()) {
+    return Failure(std::move(estimate), curr_from_ref_prior, std::move(error));
+  }
+  // A stereo observation pins down a 3D point, and two 3D points leave the
+  // rotation about the line through them free: three is the least that can
+  // determine a motion at all.
+  const int needed = std::max(min_inliers, 3);
+  const Camera cam{rig.fx, rig.fy, rig.cx, rig.cy, rig.fx * rig.baseline_m};
+
+  std::vector<int> valid;  // Indices of the observations that can be used.
+  // The subset with enough disparity to seed a minimal sample.
+  std::vector<int> sampleable;
+  valid.reserve(observations.size());
+  sampleable.reserve(observations.size());
+  for (int i = 0; i < static_cast<int>(observations.size()); ++i) {
+    const StereoObservation& o = observations[i];
+    if (!IsValidObservation(o)) continue;
+    valid.push_back(i);
+    if (o.left_px.x() - o.right_px.x() >= kMinSampleDisparityPx) {
+      sampleable.push_back(i);
+    }
+  }
+  const int num_valid = static_cast<int>(valid.size());
+  if (num_valid < needed) {
+    return Failure(std::move(estimate), curr_from_ref_prior,
+                   absl::StrCat("only ", num_valid, " valid observations of ",
+                                observations.size(), ", need ", needed));
+  }
+
+  // --- RANSAC. ---
+  const double ransac_threshold2 =
+      ransac.inlier_threshold_px * ransac.inlier_threshold_px;
+  Rigid3d best_pose;
+  int best_count = -1;
+  double best_sum = std::numeric_limits<double>::infinity();
+  int required = ransac.max_iterations;
+  // More inliers wins; equal counts go to the lower sum of squared inlier
+  // errors, then to the earlier hypothesis. The order is fixed (prior,
+  // identity, samples in RNG order), so the result is deterministic.
+  const auto evaluate = [&](const Rigid3d& hypothesis) {
+    if (!hypothesis.IsFinite()) return;
+    double sum = 0.0;
+    const int count =
+        CountInliers(observations, valid, cam, PoseMatrix(hypothesis),
+                     ransac_threshold2, std::max(best_count, 0), &sum);
+    if (count > best_count || (count == best_count && sum < best_sum)) {
+      best_count = count;
+      best_sum = sum;
+      best_pose = hypothesis;
+      // The ratio is over all valid observations although samples come from
+      // the sampleable subset: far points (the difference) are inliers about
+      // as often as near ones, and this errs towards more samples when not.
+      required = RequiredIterations(static_cast<double>(count) / num_valid,
+                                    ransac.confidence, ransac.max_iterations);
+    }
+  };
+  evaluate(curr_from_ref_prior);
+  evaluate(Rigid3d());
+
+  const uint64_t num_sampleable = sampleable.size();
+  if (num_sampleable >= 3) {
+    std::mt19937_64 rng(ransac.seed);
+    // Modulo, not std::uniform_int_distribution: mt19937_64's output is fixed
+    // by the standard but the distributions are not, and the bias of a 64-bit
+    // modulo is negligible (< 1e-15 for any realistic n).
+    std::array<int, 3> sample;
+    Rigid3d hypothesis;
+    while (estimate.num_ransac_iterations < required) {
+      ++estimate.num_ransac_iterations;
+      sample[0] = sampleable[rng() % num_sampleable];
+      do {
+        sample[1] = sampleable[rng() % num_sampleable];
+      } while (sample[1] == sample[0]);
+      do {
+        sample[2] = sampleable[rng() % num_sampleable];
+      } while (sample[2] == sample[0] || sample[2] == sample[1]);
+      if (MinimalHypothesis(observations, sample, cam, &hypothesis)) {
+        evaluate(hypothesis);
+      }
+    }
+  }
+  if (best_count < needed) {
+    return Failure(
+        std::move(estimate), curr_from_ref_prior,
+        absl::StrCat("RANSAC found ", std::max(best_count, 0), " inliers of ",
+                     num_valid, " valid observations (", num_sampleable,
+                     " usable for sampling) after ",
+                     estimate.num_ransac_iterations, " samples, need ",
+                     needed));
+  }
+
+  // --- Refinement: RANSAC inliers, then re-selected inliers. ---
+  Rigid3d pose = best_pose;
+  std::vector<int> inliers;
+  SelectInliers(observations, valid, cam, pose, ransac.inlier_threshold_px,
+                &inliers);
+  RefinementResult refined = Refine(observations, inliers, cam, refinement,
+                                    &pose, &estimate.num_refinement_iterations);
+  if (!refined.ok) {
+    return Failure(std::move(estimate), curr_from_ref_prior,
+                   std::move(refined.message));
+  }
+  std::vector<int> reselected;
+  SelectInliers(observations, valid, cam, pose,
+                refinement.final_inlier_threshold_px, &reselected);
+  if (static_cast<int>(reselected.size()) < needed) {
+    return Failure(std::move(estimate), curr_from_ref_prior,
+                   absl::StrCat("only ", reselected.size(),
+                                " inliers after refinement, need ", needed));
+  }
+  // The first round already converged on this set; a second one would only
+  // repeat it.
+  if (reselected != inliers) {
+    refined = Refine(observations, reselected, cam, refinement, &pose,
+                     &estimate.num_refinement_iterations);
+    if (!refined.ok) {
+      return Failure(std::move(estimate), curr_from_ref_prior,
+                     std::move(refined.message));
+    }
+    // Report the inliers of the pose actually returned.
+    SelectInliers(observations, valid, cam, pose,
+                  refinement.final_inlier_threshold_px, &inliers);
+  } else {
+    inliers = std::move(reselected);
+  }
+  if (static_cast<int>(inliers.size()) < needed) {
+    return Failure(
+        std::move(estimate), curr_from_ref_prior,
+        absl::StrCat("only ", inliers.size(),
+                     " inliers after the final refinement, need ", needed));
+  }
+
+  double sum_squared = 0.0;
+  Eigen::Vector4d residual;
+  for (const int i : inliers) {
+    StereoReprojectionResidual(observations[i], rig, pose, &residual, nullptr);
+    sum_squared += residual.squaredNorm();
+  }
+  const double rmse = std::sqrt(sum_squared / (4.0 * inliers.size()));
+  if (!pose.IsFinite() || !std::isfinite(rmse) ||
+      !refined.information.allFinite()) {
+    return Failure(std::move(estimate), curr_from_ref_prior,
+                   "non-finite result after refinement");
+  }
+  estimate.success = true;
+  estimate.curr_from_ref = pose;
+  estimate.inlier_indices = std::move(inliers);
+  estimate.rmse_px = rmse;
+  estimate.information = refined.information;
+  return estimate;
+}
+
+}  // namespace vo::internal
