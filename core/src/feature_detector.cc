@@ -77,38 +77,55 @@ std::vector<Corner> DetectCandidates(const cv::Mat& image, const FeatureOptions&
 }  // namespace
 
 std::vector<Corner> DetectCorners(const cv::Mat& image, const FeatureOptions& options) {
-  std::vector<Corner> corners = DetectCandidates(image, options);
-  std::sort(corners.begin(), corners.end(), [](const Corner& a, const Corner& b) {
-    if (a.response != b.response) return a.response > b.response;
-    if (a.pt.y != b.pt.y) return a.pt.y < b.pt.y;
-    return a.pt.x < b.pt.x;
-  });
-  return corners;
+  return DetectCandidates(image, options);
 }
 
-std::vector<cv::Point2f> SelectBucketedCorners(const std::vector<Corner>& sorted_corners,
+std::vector<cv::Point2f> SelectBucketedCorners(const std::vector<Corner>& corners,
                                                cv::Size image_size, const FeatureOptions& options,
                                                const std::vector<cv::Point2f>& existing) {
   const int bw = options.bucket_width_px, bh = options.bucket_height_px;
   const int cols = (image_size.width + bw - 1) / bw, rows = (image_size.height + bh - 1) / bh;
-  std::vector<int> count(static_cast<size_t>(cols) * rows, 0);
-  OccupancyGrid grid(image_size, options.min_distance_px);
+  const int num_buckets = cols * rows;
   auto bucket_of = [&](cv::Point2f p) {
     const int bx = std::clamp(static_cast<int>(p.x) / bw, 0, cols - 1);
     const int by = std::clamp(static_cast<int>(p.y) / bh, 0, rows - 1);
     return by * cols + bx;
   };
+  std::vector<int> count(num_buckets, 0);
+  OccupancyGrid grid(image_size, options.min_distance_px);
   for (const auto& p : existing) {
     ++count[bucket_of(p)];
     grid.Take(p);
   }
+  // Group by bucket first (a counting sort), then sort each small group: a
+  // global sort of every corner of a leafy frame costs milliseconds.
+  std::vector<int> start(num_buckets + 1, 0);
+  for (const auto& c : corners) ++start[bucket_of(c.pt) + 1];
+  for (int b = 0; b < num_buckets; ++b) start[b + 1] += start[b];
+  std::vector<int> fill(start.begin(), start.end() - 1);
+  std::vector<int> order(corners.size());
+  for (int i = 0; i < static_cast<int>(corners.size()); ++i) {
+    order[fill[bucket_of(corners[i].pt)]++] = i;
+  }
+  auto stronger = [&](int ia, int ib) {
+    const Corner& a = corners[ia];
+    const Corner& b = corners[ib];
+    if (a.response != b.response) return a.response > b.response;
+    if (a.pt.y != b.pt.y) return a.pt.y < b.pt.y;
+    return a.pt.x < b.pt.x;
+  };
   std::vector<cv::Point2f> out;
-  for (const auto& c : sorted_corners) {
-    const int b = bucket_of(c.pt);
-    if (count[b] >= options.max_features_per_bucket || !grid.Free(c.pt)) continue;
-    ++count[b];
-    grid.Take(c.pt);
-    out.push_back(c.pt);
+  for (int b = 0; b < num_buckets; ++b) {
+    if (count[b] >= options.max_features_per_bucket) continue;
+    const auto first = order.begin() + start[b], last = order.begin() + start[b + 1];
+    std::sort(first, last, stronger);
+    for (auto it = first; it != last && count[b] < options.max_features_per_bucket; ++it) {
+      const cv::Point2f p = corners[*it].pt;
+      if (!grid.Free(p)) continue;
+      ++count[b];
+      grid.Take(p);
+      out.push_back(p);
+    }
   }
   return out;
 }

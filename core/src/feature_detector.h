@@ -14,13 +14,13 @@ struct Corner {
   float response = 0.f;
 };
 
-// All corners of the configured detector inside the border, strongest first
-// (ties broken by position, so the order is deterministic).
+// All corners of the configured detector inside the border, in the
+// detector's (deterministic) order.
 std::vector<Corner> DetectCorners(const cv::Mat& image, const FeatureOptions& options);
 
 // Keeps the strongest few corners per bucket, skipping buckets (and
 // neighbourhoods) already occupied by `existing` points.
-std::vector<cv::Point2f> SelectBucketedCorners(const std::vector<Corner>& sorted_corners,
+std::vector<cv::Point2f> SelectBucketedCorners(const std::vector<Corner>& corners,
                                                cv::Size image_size, const FeatureOptions& options,
                                                const std::vector<cv::Point2f>& existing);
 
