@@ -2,6 +2,8 @@
 #define VO_CORE_SYNTHETIC_SEQUENCE_H_
 
 #include <cstdint>
+#include <memory>
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
 
@@ -41,11 +43,24 @@ struct SyntheticSequenceOptions {
   // A stretch of the road side with periodic texture (stereo-ambiguous).
   bool repetitive_texture = true;
 
+  // InvalidArgument naming the bad field; also when num_frames /
+  // frame_rate_hz exceeds 10^4 s (the world is laid out up front).
   absl::Status Validate() const;
 };
 
 // A textured 3D world (road, facades, boxes and poles, procedural texture)
-// rendered by ray casting. Deterministic for a seed.
+// rendered by ray casting. Deterministic for the options (the world along
+// the path depends on seed, trajectory, num_frames and frame_rate_hz; the
+// noise on seed and frame index).
+//
+// Frames: the world is the first left camera (x right, y down, z forward);
+// the road is the plane y = +1.65 m. The rig has fx = fy = options.fx and
+// its principal point at the image centre ((w - 1) / 2, (h - 1) / 2, pixel
+// centres at integer coordinates); the right camera sits baseline_m along +x.
+//
+// Immutable after Create(); copies share the scene. RenderFrame may be
+// called from several threads at once, and uses cv::parallel_for_ inside;
+// the images do not depend on the number of threads.
 class SyntheticWorld {
  public:
   static absl::StatusOr<SyntheticWorld> Create(const SyntheticSequenceOptions& options);
@@ -54,7 +69,9 @@ class SyntheticWorld {
   // Exact ground truth: world_from_cam of the left camera for every frame.
   const std::vector<Rigid3d>& world_from_cam() const { return poses_; }
   // Renders frame `index` (left and right, noise and blur applied with a
-  // per-frame seed so any frame can be rendered alone).
+  // per-frame seed so any frame can be rendered alone). timestamp_ns is
+  // index / frame_rate_hz. For an index outside [0, num_frames) the images
+  // are empty.
   StereoFrame RenderFrame(int index) const;
 
  private:
@@ -67,6 +84,10 @@ class SyntheticWorld {
 
 // Writes a KITTI-layout sequence (image_0, image_1, calib.txt, times.txt,
 // poses.txt) to `dir`, creating it. Frames are rendered one at a time.
+// calib.txt has the P0 and P1 rows (P1[3] = -fx * baseline_m); poses.txt is
+// world_from_cam of the left camera, one "%.9e" [R | t] row per frame.
+// InvalidArgument for bad options, Internal (naming the path) when a folder
+// or file cannot be written.
 absl::Status WriteSyntheticSequence(const std::string& dir,
                                     const SyntheticSequenceOptions& options);
 
