@@ -58,9 +58,13 @@ function(vo_add_tests component library)
 endfunction()
 
 add_subdirectory(core)
-add_subdirectory(client)
+# proto/ before client/: client/ builds its gRPC subcommands only when the
+# vo_proto target exists.
 if(VO_BUILD_SERVICE)
   add_subdirectory(proto)
+endif()
+add_subdirectory(client)
+if(VO_BUILD_SERVICE)
   add_subdirectory(server)
 endif()
 if(VO_BUILD_TESTS AND VO_BUILD_SERVICE)

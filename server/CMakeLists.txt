@@ -1,1 +1,47 @@
-# Owned by the server work; filled in as it lands.
+# vo_server_lib: the gRPC service (sessions, Track/Watch reactors, metrics)
+# and the vo_server binary. Depends on core and the proto library only.
+find_package(Protobuf REQUIRED)
+find_package(gRPC CONFIG REQUIRED)
+if(NOT TARGET glog::glog)
+  find_package(glog CONFIG REQUIRED)
+endif()
+find_package(PkgConfig REQUIRED)
+# Debian's libcpp-httplib-dev is a compiled library; its .pc carries the
+# OpenSSL/zlib/brotli defines the library was built with (ABI).
+pkg_check_modules(VO_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+
+add_library(vo_server_lib
+  src/metrics.cc
+  src/proto_conversion.cc
+  src/session.cc
+  src/session_registry.cc
+  src/status_conversion.cc
+  src/vo_server.cc
+  src/vo_service.cc
+  src/worker_pool.cc)
+target_include_directories(vo_server_lib
+  PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>
+  PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+target_link_libraries(vo_server_lib
+  PUBLIC vo_core vo_proto gRPC::grpc++ absl::status absl::statusor absl::time
+  PRIVATE gRPC::grpc++_reflection protobuf::libprotobuf glog::glog PkgConfig::VO_HTTPLIB
+          opencv_core opencv_imgcodecs absl::strings absl::str_format Threads::Threads)
+
+add_executable(vo_server src/main.cc)
+target_compile_definitions(vo_server PRIVATE VO_VERSION="${PROJECT_VERSION}")
+target_link_libraries(vo_server PRIVATE vo_server_lib glog::glog opencv_core
+  absl::flags absl::flags_parse absl::flags_usage absl::strings absl::time)
+
+if(VO_BUILD_TESTS)
+  # Unit tests see the private headers (session, registry, conversions).
+  add_library(vo_server_test_deps INTERFACE)
+  target_include_directories(vo_server_test_deps INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+  target_link_libraries(vo_server_test_deps INTERFACE vo_server_lib vo_core_test_support
+    glog::glog opencv_core opencv_imgcodecs absl::strings absl::str_format absl::time
+    protobuf::libprotobuf gRPC::grpc++ PkgConfig::VO_HTTPLIB)
+  file(GLOB VO_SERVER_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/*_test.cc)
+  vo_add_tests(server vo_server_test_deps ${VO_SERVER_TESTS})
+endif()
+
+include(GNUInstallDirs)
+install(TARGETS vo_server RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})

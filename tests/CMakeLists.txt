@@ -1,1 +1,68 @@
-# Owned by the tests work; filled in as it lands.
+# Cross-component tests: real vo_server and vo_client processes on
+# 127.0.0.1 with ephemeral ports (e2e/), and a Python client built from the
+# .proto (interop/). Registered as e2e/<file>.<Suite>.<Test>.
+if(NOT TARGET vo_server OR NOT TARGET vo_client_grpc)
+  message(WARNING "tests/: vo_server or vo_client_grpc is missing (the client's gRPC "
+                  "library needs proto/ to be added before client/); end-to-end tests skipped")
+  return()
+endif()
+
+if(NOT TARGET glog::glog)
+  find_package(glog CONFIG REQUIRED)
+endif()
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(VO_E2E_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+
+add_library(vo_e2e_test_deps INTERFACE)
+target_include_directories(vo_e2e_test_deps INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/e2e)
+target_link_libraries(vo_e2e_test_deps INTERFACE vo_client_grpc vo_client_lib
+  vo_core_test_support PkgConfig::VO_E2E_HTTPLIB absl::strings absl::time Threads::Threads)
+
+# Like vo_add_tests, plus: the binaries they drive, and RUN_SERIAL, because
+# these tests measure nothing but still saturate the machine's cores.
+file(GLOB VO_E2E_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/e2e/*_test.cc)
+foreach(src ${VO_E2E_TESTS})
+  get_filename_component(name ${src} NAME_WE)
+  set(target e2e_${name})
+  add_executable(${target} ${src})
+  target_link_libraries(${target} PRIVATE vo_e2e_test_deps GTest::gtest_main GTest::gmock)
+  set_target_properties(${target} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/tests)
+  target_compile_definitions(${target} PRIVATE
+    VO_SOURCE_DIR="${PROJECT_SOURCE_DIR}" VO_BINARY_DIR="${CMAKE_BINARY_DIR}"
+    VO_SERVER_BINARY="$<TARGET_FILE:vo_server>" VO_CLIENT_BINARY="$<TARGET_FILE:vo_client>")
+  add_dependencies(${target} vo_server vo_client)
+  gtest_discover_tests(${target} TEST_PREFIX "e2e/${name}." DISCOVERY_TIMEOUT 60
+    PROPERTIES LABELS "e2e" RUN_SERIAL TRUE TIMEOUT 600)
+endforeach()
+
+# Interop: a Python client (Debian's python3-grpcio, stubs generated from the
+# .proto by proto/) against a real vo_server.
+set(VO_PYTHON3 /usr/bin/python3 CACHE FILEPATH "Python with grpcio for the interop test")
+if(EXISTS ${VO_PYTHON3} AND VO_PROTO_PYTHON_DIR)
+  execute_process(COMMAND ${VO_PYTHON3} -c "import grpc, google.protobuf"
+    RESULT_VARIABLE VO_PYTHON_GRPC_MISSING OUTPUT_QUIET ERROR_QUIET)
+  if(VO_PYTHON_GRPC_MISSING EQUAL 0)
+    add_test(NAME e2e/interop_python
+      COMMAND ${VO_PYTHON3} ${CMAKE_CURRENT_SOURCE_DIR}/interop/python_client_test.py
+        --server_binary=$<TARGET_FILE:vo_server>
+        --client_binary=$<TARGET_FILE:vo_client>
+        --stubs=${VO_PROTO_PYTHON_DIR}
+        --sequence=${PROJECT_SOURCE_DIR}/tests/data/kitti00_sample
+        --work_dir=${CMAKE_BINARY_DIR}/test_tmp/interop_python)
+    set_tests_properties(e2e/interop_python PROPERTIES LABELS "e2e" RUN_SERIAL TRUE TIMEOUT 300)
+  else()
+    message(STATUS "tests/: ${VO_PYTHON3} lacks grpcio (apt-get install python3-grpcio "
+                   "python3-protobuf); interop test skipped")
+  endif()
+endif()
+
+include(${PROJECT_SOURCE_DIR}/proto/cmake/VoInstall.cmake)
+
+# The installed package: cmake --install, then a separate project builds
+# against it with find_package(vo_client) and talks to the installed server.
+add_test(NAME e2e/install_package
+  COMMAND ${CMAKE_COMMAND} -DBUILD_DIR=${CMAKE_BINARY_DIR}
+    -DWORK_DIR=${CMAKE_BINARY_DIR}/test_tmp/install_package
+    -DCONSUMER_SRC=${CMAKE_CURRENT_SOURCE_DIR}/install/consumer
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/install/CheckInstall.cmake)
+set_tests_properties(e2e/install_package PROPERTIES LABELS "e2e" RUN_SERIAL TRUE TIMEOUT 900)

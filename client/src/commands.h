@@ -7,16 +7,17 @@
 
 namespace vo::client {
 
-int RunRunCommand();     // in-process engine on a KITTI-layout sequence
-int RunEvalCommand();    // score an estimate against ground truth
-int RunPlotCommand();    // draw a trajectory PNG
-int RunSynthCommand();   // write a synthetic sequence
+int RunRunCommand();    // in-process engine on a KITTI-layout sequence
+int RunEvalCommand();   // score an estimate against ground truth
+int RunPlotCommand();   // draw a trajectory PNG
+int RunSynthCommand();  // write a synthetic sequence
 
 // gRPC commands (built when the service is built).
 int RunStreamCommand();
 int RunWatchCommand();
 int RunSessionsCommand();
 int RunHealthCommand();
+int RunBatchCommand();  // many sequences over several servers
 
 }  // namespace vo::client
 

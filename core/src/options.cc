@@ -170,6 +170,12 @@ absl::Status StereoOdometryOptions::Validate() const {
         "temporal.matcher 'descriptor' needs features.detector 'orb' or 'sift', got '",
         ToString(features.detector), "'"));
   }
+  // OpenCV's StereoBM refuses windows below 5 pixels (SGBM takes 3); without
+  // this every frame would fail inside OpenCV (found by
+  // tests/fuzz/fuzz_session_config).
+  if (depth == DepthSource::kStereoBm && dense.block_size < 5) {
+    return Bad("dense.block_size", "at least 5 with depth 'stereo_bm'", dense.block_size);
+  }
   return absl::OkStatus();
 }
 

@@ -31,6 +31,16 @@ constexpr double kMinFeatureDepthM = 0.5;
 // noise and small enough to stay on one surface at depth edges.
 constexpr int kStereoRefineRadiusPx = 5;
 
+// later_ns - earlier_ns in seconds, for later_ns >= earlier_ns (ValidateFrame
+// makes timestamps increase). Timestamps come from the wire, and the
+// difference of two int64 can overflow int64 (undefined behaviour, e.g.
+// -9.2e18 then 9.2e18; reproduced with tests/fuzz/fuzz_frame), so subtract as
+// uint64, where wrap-around is defined and gives the exact distance.
+double SecondsBetween(int64_t earlier_ns, int64_t later_ns) {
+  return 1e-9 * static_cast<double>(static_cast<uint64_t>(later_ns) -
+                                    static_cast<uint64_t>(earlier_ns));
+}
+
 double MsSince(std::chrono::steady_clock::time_point start) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
       .count();
@@ -460,7 +470,7 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
       result.world_from_cam = world_from_cam_;
       result.num_temporal_matches = 0;
     } else {
-      const double dt_s = 1e-9 * static_cast<double>(frame.timestamp_ns - last_timestamp_ns_);
+      const double dt_s = SecondsBetween(last_timestamp_ns_, frame.timestamp_ns);
       const Rigid3d world_from_prev = world_from_cam_;
       // Constant velocity, scaled when frames were dropped.
       Rigid3d predicted_prev_from_curr;
@@ -521,8 +531,7 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
         }
       }
 
-      const double ref_dt_s =
-          1e-9 * static_cast<double>(frame.timestamp_ns - reference_.timestamp_ns);
+      const double ref_dt_s = SecondsBetween(reference_.timestamp_ns, frame.timestamp_ns);
       if (motion.success && motion.curr_from_ref.IsFinite() &&
           motion.curr_from_ref.translation.norm() > kMaxSpeedMps * std::max(ref_dt_s, 0.01)) {
         motion.success = false;
@@ -599,8 +608,25 @@ absl::StatusOr<std::unique_ptr<StereoOdometry>> StereoOdometry::Create(
     const StereoRig& rig, const StereoOdometryOptions& options, const Rigid3d& world_from_cam0) {
   if (absl::Status s = rig.Validate(); !s.ok()) return s;
   if (absl::Status s = options.Validate(); !s.ok()) return s;
+  // OpenCV's StereoBM refuses a window larger than the image (every frame
+  // would fail inside OpenCV; found by tests/fuzz/fuzz_session_config).
+  if (options.depth == DepthSource::kStereoBm &&
+      (options.dense.block_size > rig.image_size.width ||
+       options.dense.block_size > rig.image_size.height)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "dense.block_size ", options.dense.block_size, " is larger than the ",
+        rig.image_size.width, "x", rig.image_size.height, " image"));
+  }
   if (!world_from_cam0.IsFinite()) {
     return absl::InvalidArgumentError("initial pose world_from_cam0 is not finite");
+  }
+  // Rigid3d normalises its quaternion, but normalising one whose squared norm
+  // overflows (a component of 1e200) gives zero, not a rotation (found by
+  // tests/fuzz/fuzz_session_config through the server's Rigid3FromProto).
+  if (std::abs(world_from_cam0.rotation.norm() - 1.0) > 1e-6) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "initial pose world_from_cam0 has a rotation of norm ", world_from_cam0.rotation.norm(),
+        ", expected a unit quaternion"));
   }
   return std::unique_ptr<StereoOdometry>(
       new StereoOdometry(std::make_unique<Impl>(rig, options, world_from_cam0)));

@@ -1,7 +1,12 @@
 #include "vo/core/stereo_rig.h"
 
+#include <algorithm>
 #include <array>
+#include <climits>
 #include <cmath>
+#include <cstdint>
+#include <cstdlib>
+#include <exception>
 #include <filesystem>
 #include <fstream>
 #include <iterator>
@@ -80,8 +85,14 @@ absl::StatusOr<std::array<double, 12>> ParseProjectionRow(
   return values;
 }
 
-// Reads a matrix node of a FileStorage as CV_64F. An absent node gives an
-// empty matrix, which the caller decides about.
+// The largest matrix of a stereo calibration: a 14-coefficient distortion
+// vector. OpenCV allocates rows x cols of a matrix node before it checks the
+// data against them, so a few bytes claiming "rows: 3, cols: 1000000000"
+// would ask for gigabytes; claims above this are refused unread.
+constexpr int64_t kMaxMatrixEntries = 16;
+
+// Reads a matrix node of a FileStorage as single-channel 2-D CV_64F. An
+// absent node gives an empty matrix, which the caller decides about.
 absl::StatusOr<cv::Mat> ReadMatNode(const cv::FileStorage& fs,
                                     const std::string& key,
                                     const std::string& path) {
@@ -89,11 +100,36 @@ absl::StatusOr<cv::Mat> ReadMatNode(const cv::FileStorage& fs,
   try {
     const cv::FileNode node = fs[key];
     if (node.empty() || node.isNone()) return cv::Mat();
+    if (node.isMap()) {
+      // rows/cols of an opencv-matrix, sizes of an opencv-nd-matrix. OpenCV
+      // reads a size that is not an integer as INT_MAX.
+      std::vector<cv::FileNode> dims = {node["rows"], node["cols"]};
+      for (const cv::FileNode dim : node["sizes"]) dims.push_back(dim);
+      int64_t entries = 1;
+      for (const cv::FileNode& dim : dims) {
+        if (dim.empty() || dim.isNone()) continue;
+        const int64_t n = dim.isInt() ? std::abs(static_cast<int64_t>(static_cast<int>(dim)))
+                                      : int64_t{INT_MAX};
+        entries = std::min(entries * n, kMaxMatrixEntries + 1);
+      }
+      if (entries > kMaxMatrixEntries) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "'", path, "': key '", key, "' claims more than ", kMaxMatrixEntries,
+            " entries; calibration matrices are at most 3x3 or 1x14"));
+      }
+    }
     node >> mat;
     if (!mat.empty()) mat.convertTo(mat, CV_64F);
-  } catch (const cv::Exception& e) {
+  } catch (const std::exception& e) {
     return absl::InvalidArgumentError(absl::StrCat(
         "'", path, "': key '", key, "' is not a matrix: ", e.what()));
+  }
+  // cv::Matx conversions below assert both (a CV_Assert, i.e. a throw).
+  if (!mat.empty() && (mat.dims != 2 || mat.channels() != 1)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("'", path, "': key '", key,
+                     "' must be a single-channel 2-D matrix, got ", mat.dims,
+                     " dimensions and ", mat.channels(), " channel(s)"));
   }
   return mat;
 }
@@ -310,12 +346,14 @@ absl::StatusOr<RawStereoCalibration> LoadStereoCalibrationYaml(
   }
   cv::FileStorage fs;
   try {
-    // The constructor-less open still throws on a syntax error.
+    // The constructor-less open still throws on a syntax error, and not only
+    // cv::Exception: some malformed files make the parser throw
+    // std::length_error (found by tests/fuzz/fuzz_stereo_yaml).
     if (!fs.open(path, cv::FileStorage::READ)) {
       return absl::InvalidArgumentError(
           absl::StrCat("'", path, "' is not an OpenCV YAML/XML file"));
     }
-  } catch (const cv::Exception& e) {
+  } catch (const std::exception& e) {
     return absl::InvalidArgumentError(
         absl::StrCat("'", path, "' does not parse: ", e.what()));
   }
@@ -379,7 +417,7 @@ absl::StatusOr<RawStereoCalibration> LoadStereoCalibrationYaml(
                        "' needs integer image_width and image_height, or "
                        "image_size: [w, h]"));
     }
-  } catch (const cv::Exception& e) {
+  } catch (const std::exception& e) {
     return absl::InvalidArgumentError(
         absl::StrCat("'", path, "': bad image size: ", e.what()));
   }

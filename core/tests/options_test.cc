@@ -35,6 +35,12 @@ TEST(StereoOdometryOptions, BadFieldIsNamed) {
       {"temporal.matcher", [](StereoOdometryOptions* o) {
          o->temporal.matcher = TemporalMatcher::kDescriptor;  // with FAST: no descriptors
        }},
+      // Valid for SGBM, refused by OpenCV's StereoBM at every frame (found by
+      // tests/fuzz/fuzz_session_config).
+      {"dense.block_size", [](StereoOdometryOptions* o) {
+         o->depth = DepthSource::kStereoBm;
+         o->dense.block_size = 3;
+       }},
   };
   for (const Case& c : cases) {
     StereoOdometryOptions options;

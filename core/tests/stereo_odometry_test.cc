@@ -1,7 +1,9 @@
 #include "vo/core/stereo_odometry.h"
 
 #include <cmath>
+#include <cstdint>
 #include <iostream>
+#include <limits>
 #include <memory>
 #include <vector>
 
@@ -200,6 +202,29 @@ TEST(StereoOdometry, BadFramesAreRejectedWithoutChangingState) {
   EXPECT_EQ(next->state, TrackingState::kTracking);
 }
 
+// Timestamps are wire data: the first near INT64_MIN and the next near
+// INT64_MAX used to overflow the int64 difference in Track() (undefined
+// behaviour, an abort under scripts/test.sh --sanitize=address; the input is
+// tests/fuzz/corpus/fuzz_frame/regress_timestamp_overflow.pb). The frames are
+// accepted (they do increase) and the poses stay finite.
+TEST(StereoOdometry, ExtremeTimestampsDoNotOverflow) {
+  auto world = SyntheticWorld::Create(MixedDrive(3));
+  ASSERT_TRUE(world.ok());
+  auto odo = StereoOdometry::Create(world->rig(), {});
+  ASSERT_TRUE(odo.ok());
+  const int64_t timestamps_ns[] = {std::numeric_limits<int64_t>::min() + 5, 0,
+                                   std::numeric_limits<int64_t>::max()};
+  for (int i = 0; i < 3; ++i) {
+    StereoFrame f = world->RenderFrame(i);
+    f.timestamp_ns = timestamps_ns[i];
+    auto r = (*odo)->Track(f);
+    ASSERT_TRUE(r.ok()) << i << ": " << r.status();
+    EXPECT_EQ(r->timestamp_ns, timestamps_ns[i]);
+    EXPECT_TRUE(r->world_from_cam.IsFinite()) << i;
+    EXPECT_TRUE(r->prev_from_curr.IsFinite()) << i;
+  }
+}
+
 TEST(StereoOdometry, CreateRejectsBadRigAndOptions) {
   StereoRig rig;
   rig.fx = rig.fy = 700;
@@ -213,6 +238,28 @@ TEST(StereoOdometry, CreateRejectsBadRigAndOptions) {
   bad.num_threads = 0;
   EXPECT_EQ(StereoOdometry::Create(rig, bad).status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_TRUE(StereoOdometry::Create(rig).ok());
+  // A dense-stereo window taller than the image: OpenCV would refuse every
+  // frame (found by tests/fuzz/fuzz_session_config).
+  StereoOdometryOptions dense;
+  dense.depth = DepthSource::kStereoBm;
+  dense.dense.block_size = 51;
+  rig.image_size = cv::Size(64, 48);
+  rig.cx = 32;
+  rig.cy = 24;
+  const auto too_small = StereoOdometry::Create(rig, dense);
+  EXPECT_EQ(too_small.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(too_small.status().message()),
+              HasSubstr("dense.block_size 51 is larger than the 64x48 image"));
+  dense.dense.block_size = 47;
+  EXPECT_TRUE(StereoOdometry::Create(rig, dense).ok());
+
+  // A quaternion whose squared norm overflows normalises to zero, which is
+  // finite but not a rotation (found by tests/fuzz/fuzz_session_config).
+  const Rigid3d zero_rotation(Eigen::Quaterniond(1e200, 0.0, 0.02, 0.0), Eigen::Vector3d::Zero());
+  ASSERT_TRUE(zero_rotation.IsFinite());
+  const auto not_unit = StereoOdometry::Create(rig, {}, zero_rotation);
+  EXPECT_EQ(not_unit.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(not_unit.status().message()), HasSubstr("expected a unit quaternion"));
 }
 
 TEST(StereoOdometry, ResultsDoNotDependOnThreadCount) {

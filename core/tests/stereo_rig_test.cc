@@ -314,6 +314,71 @@ TEST(LoadStereoCalibrationYaml, Errors) {
             absl::StatusCode::kInvalidArgument);
 }
 
+// Inputs found by tests/fuzz/fuzz_stereo_yaml that used to end the process
+// (an exception other than cv::Exception, an uncaught CV_Assert, or a
+// multi-gigabyte allocation).
+TEST(LoadStereoCalibrationYaml, HostileFilesAreInvalidArgument) {
+  const std::string dir = testing::MakeTempDir("yaml_hostile");
+  const std::string valid_rest =
+      "D1: !!opencv-matrix\n   rows: 1\n   cols: 4\n   dt: d\n"
+      "   data: [ 0., 0., 0., 0. ]\n"
+      "K2: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n"
+      "   data: [ 60., 0., 32., 0., 60., 24., 0., 0., 1. ]\n"
+      "R: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n"
+      "   data: [ 1., 0., 0., 0., 1., 0., 0., 0., 1. ]\n"
+      "T: !!opencv-matrix\n   rows: 3\n   cols: 1\n   dt: d\n"
+      "   data: [ -0.5, 0., 0. ]\n"
+      "image_width: 64\nimage_height: 48\n";
+  const struct {
+    const char* name;
+    std::string text;
+    const char* message;
+  } cases[] = {
+      // An empty key at the end of the file: OpenCV's parser throws
+      // std::length_error from inside FileStorage::open.
+      {"empty_key", "%YAML:1.0\n   s: 5\n   :", "does not parse"},
+      {"huge_rows",
+       "%YAML:1.0\nK1: !!opencv-matrix\n   rows: 100000000\n   cols: 1000\n"
+       "   dt: d\n   data: [ 1. ]\n" + valid_rest,
+       "claims more than 16 entries"},
+      // A 3-channel K1 passed every check and then failed the CV_Assert of
+      // the cv::Matx33d conversion, outside any try.
+      {"three_channel_k1",
+       "%YAML:1.0\nK1: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: \"3d\"\n"
+       "   data: [ 60., 0., 32., 0., 60., 24., 0., 0., 1., 60., 0., 32., 0., "
+       "60., 24., 0., 0., 1., 60., 0., 32., 0., 60., 24., 0., 0., 1. ]\n" +
+           valid_rest,
+       "single-channel 2-D matrix"},
+  };
+  for (const auto& c : cases) {
+    SCOPED_TRACE(c.name);
+    const std::string path = dir + "/" + c.name + ".yaml";
+    std::ofstream(path, std::ios::binary) << c.text;
+    const absl::StatusOr<RawStereoCalibration> calib =
+        LoadStereoCalibrationYaml(path);
+    ASSERT_FALSE(calib.ok());
+    EXPECT_EQ(calib.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_THAT(std::string(calib.status().message()), HasSubstr(c.message));
+  }
+}
+
+// Every input fuzzing has found a crash with is kept in the seed corpus as
+// regress_*; none may crash, and all are refused.
+TEST(LoadStereoCalibrationYaml, FuzzRegressionCorpus) {
+  const std::filesystem::path corpus =
+      std::filesystem::path(VO_SOURCE_DIR) / "tests/fuzz/corpus/fuzz_stereo_yaml";
+  int replayed = 0;
+  for (const auto& entry : std::filesystem::directory_iterator(corpus)) {
+    if (entry.path().filename().string().rfind("regress_", 0) != 0) continue;
+    SCOPED_TRACE(entry.path().string());
+    const absl::StatusOr<RawStereoCalibration> calib =
+        LoadStereoCalibrationYaml(entry.path().string());
+    EXPECT_EQ(calib.status().code(), absl::StatusCode::kInvalidArgument);
+    ++replayed;
+  }
+  EXPECT_GE(replayed, 3);
+}
+
 // Renders a small Gaussian blob centred at `center` (sub-pixel).
 cv::Mat BlobImage(const cv::Size& size, const cv::Point2d& center) {
   cv::Mat image(size, CV_8UC1, cv::Scalar(0));

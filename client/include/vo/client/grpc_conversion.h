@@ -1,0 +1,68 @@
+#ifndef VO_CLIENT_GRPC_CONVERSION_H_
+#define VO_CLIENT_GRPC_CONVERSION_H_
+
+// The client's twin of server/src/proto_conversion.h: the only place in
+// client/ where vo.v1 messages and core types are converted, and where a gRPC
+// status becomes an absl::Status.
+
+#include <string>
+
+#include <grpcpp/support/status.h>
+#include <opencv2/core.hpp>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "vo/core/options.h"
+#include "vo/core/rigid3.h"
+#include "vo/core/stereo_odometry.h"
+#include "vo/core/stereo_rig.h"
+#include "vo/v1/visual_odometry.pb.h"
+
+namespace vo::client {
+
+// Image encodings on the wire (vo.v1.ImageEncoding).
+enum class FrameEncoding {
+  kPng,   // lossless; KITTI files are sent as stored, without re-encoding
+  kRaw,   // GRAY8 pixels: no decode on the server, ~2.5x the bytes of PNG
+  kJpeg,  // lossy: poses differ slightly from an in-process run
+};
+// "png", "raw", "jpeg"; InvalidArgument naming the choices otherwise.
+absl::StatusOr<FrameEncoding> ParseFrameEncoding(absl::string_view name);
+absl::string_view ToString(FrameEncoding encoding);
+
+// Same code numbering (google.rpc.Code); the message is kept.
+absl::Status FromGrpcStatus(const grpc::Status& status);
+
+void RigToProto(const StereoRig& rig, vo::v1::RectifiedCalibration* proto);
+absl::StatusOr<StereoRig> RigFromProto(const vo::v1::RectifiedCalibration& proto);
+void RawCalibrationToProto(const RawStereoCalibration& calib, vo::v1::RawCalibration* proto);
+// Every field set, so the server runs exactly these options (num_threads is
+// the server's choice and is not sent).
+void OptionsToProto(const StereoOdometryOptions& options, vo::v1::OdometryOptions* proto);
+
+void Rigid3ToProto(const Rigid3d& pose, vo::v1::Rigid3* proto);
+// An unset rotation is identity; a zero or non-finite one is InvalidArgument.
+absl::StatusOr<Rigid3d> Rigid3FromProto(const vo::v1::Rigid3& proto);
+TrackingState TrackingStateFromProto(vo::v1::TrackingState state);
+
+// An 8-bit grey image as a wire image. PNG and JPEG are encoded here
+// (jpeg_quality 1..100); InvalidArgument for a non-CV_8UC1 image.
+absl::StatusOr<vo::v1::Image> EncodeImage(const cv::Mat& gray, FrameEncoding encoding,
+                                          int jpeg_quality);
+// Already encoded PNG/JPEG bytes (e.g. a KITTI file as stored).
+vo::v1::Image EncodedImage(std::string bytes, FrameEncoding encoding);
+
+// A core frame as a wire frame (images encoded, disparity copied); no
+// session id, index 0: the caller sets those.
+absl::StatusOr<vo::v1::Frame> FrameToProto(const StereoFrame& frame, FrameEncoding encoding,
+                                           int jpeg_quality);
+
+// The TrackResult carried by a PoseUpdate without an error.
+absl::StatusOr<TrackResult> TrackResultFromProto(const vo::v1::PoseUpdate& update);
+// The per-frame error of a PoseUpdate (OK when it has none).
+absl::Status FrameErrorFromProto(const vo::v1::PoseUpdate& update);
+
+}  // namespace vo::client
+
+#endif  // VO_CLIENT_GRPC_CONVERSION_H_

@@ -1,0 +1,100 @@
+#ifndef VO_CLIENT_VO_SERVICE_CLIENT_H_
+#define VO_CLIENT_VO_SERVICE_CLIENT_H_
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <grpcpp/channel.h>
+#include <grpcpp/security/credentials.h>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+#include "vo/core/options.h"
+#include "vo/core/rigid3.h"
+#include "vo/core/stereo_rig.h"
+#include "vo/core/trajectory_io.h"
+#include "vo/v1/visual_odometry.grpc.pb.h"
+
+namespace vo::client {
+
+struct ChannelOptions {
+  std::string target = "127.0.0.1:50051";  // HOST:PORT or any gRPC target URI
+  // Null: plaintext. TLS and tokens plug in here (a later issue).
+  std::shared_ptr<grpc::ChannelCredentials> credentials;
+  // GetTrajectory of a long session can exceed gRPC's 4 MiB default.
+  int max_receive_message_bytes = 64 << 20;
+};
+
+// A gRPC channel to vo_server with keepalive tuned so a dead link is
+// noticed within ~15 s (ping after 10 s of silence, 5 s to answer; the
+// server permits these pings).
+std::shared_ptr<grpc::Channel> MakeVoChannel(const ChannelOptions& options);
+
+// What CreateSession needs. Exactly one of `rig` and `raw` is set.
+struct SessionSpec {
+  std::optional<StereoRig> rig;                 // rectified input
+  std::optional<RawStereoCalibration> raw;      // raw input: the server rectifies
+  StereoOdometryOptions options;                // sent in full
+  std::optional<Rigid3d> world_from_cam0;
+  std::string label;
+};
+
+struct CreatedSession {
+  std::string id;
+  StereoRig rig;  // the rectified rig the server's engine runs on
+  vo::v1::ServerLimits limits;
+  vo::v1::OdometryOptions resolved_options;
+};
+
+// The unary calls of vo.v1.VisualOdometry and the standard health check,
+// with absl::Status results. Thread-safe (the stub is). Streaming lives in
+// stream_client.h.
+class VoServiceClient {
+ public:
+  explicit VoServiceClient(std::shared_ptr<grpc::Channel> channel);
+  static std::unique_ptr<VoServiceClient> Connect(const ChannelOptions& options);
+
+  absl::StatusOr<CreatedSession> CreateSession(const SessionSpec& spec,
+                                               absl::Duration timeout = absl::Seconds(30));
+  absl::StatusOr<vo::v1::SessionInfo> CloseSession(const std::string& session_id,
+                                                   absl::Duration timeout = absl::Seconds(10));
+  absl::StatusOr<std::vector<vo::v1::SessionInfo>> ListSessions(
+      absl::Duration timeout = absl::Seconds(10));
+  // Poses of a session; `text_format` also asks for KITTI/TUM text.
+  absl::StatusOr<vo::v1::GetTrajectoryResponse> GetTrajectory(
+      const std::string& session_id,
+      vo::v1::TrajectoryFormat text_format = vo::v1::TRAJECTORY_FORMAT_UNSPECIFIED,
+      absl::Duration timeout = absl::Seconds(30));
+  // grpc.health.v1 Check of `service` ("" = the whole server): the serving
+  // status name ("SERVING", "NOT_SERVING", ...), or the RPC error
+  // (UNAVAILABLE when nothing listens).
+  absl::StatusOr<std::string> CheckHealth(const std::string& service = "",
+                                          absl::Duration timeout = absl::Seconds(5));
+
+  // Follows a session (WatchSession), calling `on_pose` for every pose in
+  // frame order, until the session ends or `on_pose` returns false. Returns
+  // OK in both cases, else the stream's error (NOT_FOUND, UNAVAILABLE, ...).
+  // Blocks the calling thread.
+  absl::Status Watch(const std::string& session_id, std::optional<uint64_t> from_frame,
+                     const std::function<bool(const vo::v1::PoseUpdate&)>& on_pose);
+
+  vo::v1::VisualOdometry::Stub* stub() { return stub_.get(); }
+  const std::shared_ptr<grpc::Channel>& channel() const { return channel_; }
+
+ private:
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<vo::v1::VisualOdometry::Stub> stub_;
+};
+
+// The poses of a GetTrajectory answer as a core trajectory (timestamps in
+// seconds, as the in-process run writes them).
+absl::StatusOr<Trajectory> TrajectoryFromProto(const vo::v1::GetTrajectoryResponse& response);
+
+}  // namespace vo::client
+
+#endif  // VO_CLIENT_VO_SERVICE_CLIENT_H_

@@ -1,0 +1,89 @@
+#ifndef VO_CLIENT_SRC_FLAGS_H_
+#define VO_CLIENT_SRC_FLAGS_H_
+
+// Command-line flags of vo_client shared by several subcommands (run, eval,
+// plot, synth, and the gRPC stream command), and the helpers that turn them
+// into library inputs. Flags only a gRPC command uses are defined in that
+// command's own stream_*.cc / grpc_*.cc file; main.cc lists them under the
+// gRPC commands by that file name.
+//
+// Exit codes: a flag that is missing or has a bad value is a usage error (2);
+// an input file that is missing or invalid, or a run that fails, is a
+// failure (1).
+
+#include <cstdint>
+#include <string>
+
+#include "absl/flags/declare.h"
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "vo/client/engine_config.h"
+#include "vo/client/json.h"
+#include "vo/client/sequence_input.h"
+#include "vo/core/evaluation.h"
+#include "vo/core/options.h"
+#include "vo/core/stereo_rig.h"
+#include "vo/core/trajectory_io.h"
+
+// Input sequence and calibration.
+ABSL_DECLARE_FLAG(std::string, sequence);
+ABSL_DECLARE_FLAG(std::string, calib);
+ABSL_DECLARE_FLAG(std::string, camera);
+// Engine options.
+ABSL_DECLARE_FLAG(std::string, config);
+ABSL_DECLARE_FLAG(std::string, detector);
+ABSL_DECLARE_FLAG(std::string, depth);
+ABSL_DECLARE_FLAG(std::string, temporal);
+ABSL_DECLARE_FLAG(int32_t, num_threads);
+ABSL_DECLARE_FLAG(int32_t, max_features_per_bucket);
+ABSL_DECLARE_FLAG(bool, print_config);
+// Scoring and outputs.
+ABSL_DECLARE_FLAG(std::string, gt);
+ABSL_DECLARE_FLAG(std::string, estimate);
+ABSL_DECLARE_FLAG(std::string, lengths);
+ABSL_DECLARE_FLAG(std::string, output);
+ABSL_DECLARE_FLAG(std::string, format);
+ABSL_DECLARE_FLAG(std::string, stats);
+ABSL_DECLARE_FLAG(std::string, plot);
+ABSL_DECLARE_FLAG(bool, json);
+// Synthetic sequences.
+ABSL_DECLARE_FLAG(int32_t, frames);
+ABSL_DECLARE_FLAG(uint64_t, seed);
+ABSL_DECLARE_FLAG(std::string, trajectory);
+
+namespace vo::client {
+
+inline constexpr int kExitOk = 0;
+inline constexpr int kExitFailure = 1;
+inline constexpr int kExitUsage = 2;
+
+// "vo_client <command>: <message>" and a pointer to --help on stderr; returns
+// kExitUsage.
+int UsageError(absl::string_view command, absl::string_view message);
+// "vo_client <command>: error: <message>" on stderr; returns kExitFailure.
+int Failure(absl::string_view command, const absl::Status& status);
+
+// InvalidArgument "--<name> is required" when `value` is empty.
+absl::Status RequireFlag(absl::string_view name, const std::string& value);
+
+// Flag values; InvalidArgument naming the flag is a usage error.
+absl::StatusOr<CameraPair> CameraFromFlags();             // --camera
+absl::StatusOr<TrajectoryFormat> FormatFromFlags();       // --format
+absl::StatusOr<EvaluationOptions> EvaluationFromFlags();  // --lengths
+absl::StatusOr<EngineOptionOverrides> EngineOverridesFromFlags();
+
+// Engine options: defaults, then the --config file (a failure when it is
+// missing or invalid), then the overrides; validated.
+absl::StatusOr<StereoOdometryOptions> EngineOptionsFromFlags(
+    const EngineOptionOverrides& overrides);
+
+// --sequence, --calib and the given camera pair.
+SequenceInputOptions SequenceInputFromFlags(CameraPair camera);
+
+// Prints `json` as the last line of stdout.
+void PrintJsonLine(const JsonObject& json);
+
+}  // namespace vo::client
+
+#endif  // VO_CLIENT_SRC_FLAGS_H_

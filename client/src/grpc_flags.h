@@ -1,0 +1,37 @@
+#ifndef VO_CLIENT_SRC_GRPC_FLAGS_H_
+#define VO_CLIENT_SRC_GRPC_FLAGS_H_
+
+// Flags of the gRPC subcommands (stream, watch, sessions, health). The flags
+// they share with run (--sequence, --gt, --output, --json, ...) are in
+// flags.h.
+
+#include <cstdint>
+#include <string>
+
+#include "absl/flags/declare.h"
+#include "absl/time/time.h"
+#include "vo/client/vo_service_client.h"
+
+ABSL_DECLARE_FLAG(std::string, server);
+ABSL_DECLARE_FLAG(double, rpc_timeout_s);
+ABSL_DECLARE_FLAG(std::string, encoding);
+ABSL_DECLARE_FLAG(int32_t, jpeg_quality);
+ABSL_DECLARE_FLAG(double, rate_hz);
+ABSL_DECLARE_FLAG(int32_t, window);
+ABSL_DECLARE_FLAG(int32_t, max_reconnects);
+ABSL_DECLARE_FLAG(std::string, label);
+ABSL_DECLARE_FLAG(bool, keep_session);
+ABSL_DECLARE_FLAG(std::string, session);
+ABSL_DECLARE_FLAG(int64_t, from_frame);
+ABSL_DECLARE_FLAG(int64_t, max_poses);
+
+namespace vo::client {
+
+// --server as channel options.
+ChannelOptions ChannelOptionsFromFlags();
+// --rpc_timeout_s.
+absl::Duration RpcTimeoutFromFlags();
+
+}  // namespace vo::client
+
+#endif  // VO_CLIENT_SRC_GRPC_FLAGS_H_

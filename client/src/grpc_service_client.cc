@@ -1,0 +1,179 @@
+#include <utility>
+
+#include <grpcpp/grpcpp.h>
+
+#include "absl/strings/str_cat.h"
+#include "grpc/health/v1/health.grpc.pb.h"
+#include "vo/client/grpc_conversion.h"
+#include "vo/client/vo_service_client.h"
+
+namespace vo::client {
+namespace {
+
+namespace v1 = ::vo::v1;
+
+// Keepalive, matched with the server (server/src/vo_server.cc): a dead
+// Wi-Fi link is noticed within kKeepaliveTimeMs + kKeepaliveTimeoutMs.
+constexpr int kKeepaliveTimeMs = 10000;
+constexpr int kKeepaliveTimeoutMs = 5000;
+
+void SetDeadline(grpc::ClientContext* context, absl::Duration timeout) {
+  context->set_deadline(absl::ToChronoTime(absl::Now() + timeout));
+}
+
+}  // namespace
+
+std::shared_ptr<grpc::Channel> MakeVoChannel(const ChannelOptions& options) {
+  grpc::ChannelArguments args;
+  args.SetInt(GRPC_ARG_KEEPALIVE_TIME_MS, kKeepaliveTimeMs);
+  args.SetInt(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, kKeepaliveTimeoutMs);
+  args.SetInt(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
+  args.SetInt(GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0);
+  args.SetMaxReceiveMessageSize(options.max_receive_message_bytes);
+  // Reconnect quickly after a drop; the stream client adds its own backoff.
+  args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 100);
+  args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 2000);
+  return grpc::CreateCustomChannel(
+      options.target,
+      options.credentials != nullptr ? options.credentials : grpc::InsecureChannelCredentials(),
+      args);
+}
+
+VoServiceClient::VoServiceClient(std::shared_ptr<grpc::Channel> channel)
+    : channel_(std::move(channel)), stub_(v1::VisualOdometry::NewStub(channel_)) {}
+
+std::unique_ptr<VoServiceClient> VoServiceClient::Connect(const ChannelOptions& options) {
+  return std::make_unique<VoServiceClient>(MakeVoChannel(options));
+}
+
+absl::StatusOr<CreatedSession> VoServiceClient::CreateSession(const SessionSpec& spec,
+                                                              absl::Duration timeout) {
+  v1::CreateSessionRequest request;
+  if (spec.rig.has_value() == spec.raw.has_value()) {
+    return absl::InvalidArgumentError("SessionSpec needs exactly one of rig and raw");
+  }
+  if (spec.rig.has_value()) {
+    RigToProto(*spec.rig, request.mutable_calibration()->mutable_rectified());
+  } else {
+    RawCalibrationToProto(*spec.raw, request.mutable_calibration()->mutable_raw());
+  }
+  OptionsToProto(spec.options, request.mutable_options());
+  if (spec.world_from_cam0.has_value()) {
+    Rigid3ToProto(*spec.world_from_cam0, request.mutable_world_from_cam0());
+  }
+  request.set_label(spec.label);
+  grpc::ClientContext context;
+  SetDeadline(&context, timeout);
+  v1::CreateSessionResponse response;
+  if (absl::Status s = FromGrpcStatus(stub_->CreateSession(&context, request, &response));
+      !s.ok()) {
+    return s;
+  }
+  CreatedSession created;
+  created.id = response.session_id();
+  absl::StatusOr<StereoRig> rig = RigFromProto(response.rectified_calibration());
+  if (!rig.ok()) {
+    return absl::InternalError(
+        absl::StrCat("server returned a bad rectified calibration: ", rig.status().message()));
+  }
+  created.rig = *rig;
+  created.limits = response.limits();
+  created.resolved_options = response.resolved_options();
+  return created;
+}
+
+absl::StatusOr<v1::SessionInfo> VoServiceClient::CloseSession(const std::string& session_id,
+                                                              absl::Duration timeout) {
+  v1::CloseSessionRequest request;
+  request.set_session_id(session_id);
+  grpc::ClientContext context;
+  SetDeadline(&context, timeout);
+  v1::CloseSessionResponse response;
+  if (absl::Status s = FromGrpcStatus(stub_->CloseSession(&context, request, &response));
+      !s.ok()) {
+    return s;
+  }
+  return response.session();
+}
+
+absl::StatusOr<std::vector<v1::SessionInfo>> VoServiceClient::ListSessions(
+    absl::Duration timeout) {
+  grpc::ClientContext context;
+  SetDeadline(&context, timeout);
+  v1::ListSessionsResponse response;
+  if (absl::Status s = FromGrpcStatus(
+          stub_->ListSessions(&context, v1::ListSessionsRequest(), &response));
+      !s.ok()) {
+    return s;
+  }
+  return std::vector<v1::SessionInfo>(response.sessions().begin(), response.sessions().end());
+}
+
+absl::StatusOr<v1::GetTrajectoryResponse> VoServiceClient::GetTrajectory(
+    const std::string& session_id, v1::TrajectoryFormat text_format, absl::Duration timeout) {
+  v1::GetTrajectoryRequest request;
+  request.set_session_id(session_id);
+  request.set_text_format(text_format);
+  grpc::ClientContext context;
+  SetDeadline(&context, timeout);
+  v1::GetTrajectoryResponse response;
+  if (absl::Status s = FromGrpcStatus(stub_->GetTrajectory(&context, request, &response));
+      !s.ok()) {
+    return s;
+  }
+  return response;
+}
+
+absl::StatusOr<std::string> VoServiceClient::CheckHealth(const std::string& service,
+                                                         absl::Duration timeout) {
+  auto health = grpc::health::v1::Health::NewStub(channel_);
+  grpc::health::v1::HealthCheckRequest request;
+  request.set_service(service);
+  grpc::ClientContext context;
+  SetDeadline(&context, timeout);
+  grpc::health::v1::HealthCheckResponse response;
+  if (absl::Status s = FromGrpcStatus(health->Check(&context, request, &response)); !s.ok()) {
+    return s;
+  }
+  return grpc::health::v1::HealthCheckResponse::ServingStatus_Name(response.status());
+}
+
+absl::Status VoServiceClient::Watch(
+    const std::string& session_id, std::optional<uint64_t> from_frame,
+    const std::function<bool(const v1::PoseUpdate&)>& on_pose) {
+  v1::WatchSessionRequest request;
+  request.set_session_id(session_id);
+  if (from_frame.has_value()) request.set_from_frame(*from_frame);
+  grpc::ClientContext context;
+  std::unique_ptr<grpc::ClientReader<v1::PoseUpdate>> reader =
+      stub_->WatchSession(&context, request);
+  v1::PoseUpdate update;
+  bool stopped = false;
+  while (reader->Read(&update)) {
+    if (!on_pose(update)) {
+      stopped = true;
+      context.TryCancel();
+      break;
+    }
+  }
+  // Drain what is left after a cancel; Finish needs every message read.
+  while (stopped && reader->Read(&update)) {
+  }
+  const grpc::Status status = reader->Finish();
+  if (stopped) return absl::OkStatus();
+  return FromGrpcStatus(status);
+}
+
+absl::StatusOr<Trajectory> TrajectoryFromProto(const v1::GetTrajectoryResponse& response) {
+  Trajectory trajectory;
+  trajectory.reserve(response.poses_size());
+  for (const v1::PoseUpdate& update : response.poses()) {
+    absl::StatusOr<Rigid3d> pose = Rigid3FromProto(update.world_from_cam());
+    if (!pose.ok()) return pose.status();
+    trajectory.push_back(
+        StampedPose{static_cast<double>(update.timestamp_ns()) * 1e-9, *pose});
+  }
+  return trajectory;
+}
+
+}  // namespace vo::client

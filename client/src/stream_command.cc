@@ -1,0 +1,184 @@
+// vo_client stream: a sequence through vo_server over gRPC, with the same
+// inputs, outputs and score as `vo_client run`.
+
+#include <iostream>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <glog/logging.h>
+
+#include "absl/flags/flag.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "commands.h"
+#include "flags.h"
+#include "grpc_flags.h"
+#include "vo/client/progress.h"
+#include "vo/client/report.h"
+#include "vo/client/sequence_input.h"
+#include "vo/client/stream_client.h"
+#include "vo/client/vo_service_client.h"
+#include "vo/core/evaluation.h"
+
+namespace vo::client {
+
+int RunStreamCommand() {
+  constexpr absl::string_view kCommand = "stream";
+  absl::StatusOr<EngineOptionOverrides> overrides = EngineOverridesFromFlags();
+  if (!overrides.ok()) return UsageError(kCommand, overrides.status().message());
+  const std::string sequence = absl::GetFlag(FLAGS_sequence);
+  if (absl::Status s = RequireFlag("sequence", sequence); !s.ok()) {
+    return UsageError(kCommand, s.message());
+  }
+  if (absl::Status s = RequireFlag("server", absl::GetFlag(FLAGS_server)); !s.ok()) {
+    return UsageError(kCommand, s.message());
+  }
+  absl::StatusOr<CameraPair> camera = CameraFromFlags();
+  if (!camera.ok()) return UsageError(kCommand, camera.status().message());
+  absl::StatusOr<TrajectoryFormat> format = FormatFromFlags();
+  if (!format.ok()) return UsageError(kCommand, format.status().message());
+  absl::StatusOr<EvaluationOptions> evaluation = EvaluationFromFlags();
+  if (!evaluation.ok()) return UsageError(kCommand, evaluation.status().message());
+  absl::StatusOr<FrameEncoding> encoding = ParseFrameEncoding(absl::GetFlag(FLAGS_encoding));
+  if (!encoding.ok()) {
+    return UsageError(kCommand, absl::StrCat("--encoding: ", encoding.status().message()));
+  }
+  const int jpeg_quality = absl::GetFlag(FLAGS_jpeg_quality);
+  if (jpeg_quality < 1 || jpeg_quality > 100) {
+    return UsageError(kCommand, "--jpeg_quality must be in 1..100");
+  }
+  StreamOptions stream;
+  stream.rate_hz = absl::GetFlag(FLAGS_rate_hz);
+  stream.window = absl::GetFlag(FLAGS_window);
+  stream.max_reconnects = absl::GetFlag(FLAGS_max_reconnects);
+  if (!(stream.rate_hz >= 0.0)) return UsageError(kCommand, "--rate_hz must be >= 0");
+  if (stream.window < 1 || stream.window > 1024) {
+    return UsageError(kCommand, "--window must be in 1..1024");
+  }
+  if (stream.max_reconnects < 0) return UsageError(kCommand, "--max_reconnects must be >= 0");
+
+  absl::StatusOr<StereoOdometryOptions> engine = EngineOptionsFromFlags(*overrides);
+  if (!engine.ok()) return Failure(kCommand, engine.status());
+  absl::StatusOr<SequenceInput> input = SequenceInput::Open(SequenceInputFromFlags(*camera));
+  if (!input.ok()) return Failure(kCommand, input.status());
+  absl::StatusOr<std::optional<GroundTruth>> ground_truth = LoadGroundTruth(
+      absl::GetFlag(FLAGS_gt), input->ground_truth_path(), input->num_frames());
+  if (!ground_truth.ok()) return Failure(kCommand, ground_truth.status());
+
+  const std::string server = absl::GetFlag(FLAGS_server);
+  std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(ChannelOptionsFromFlags());
+  std::string label = absl::GetFlag(FLAGS_label);
+  if (label.empty()) label = absl::StrCat("vo_client stream ", sequence);
+  absl::StatusOr<CreatedSession> session = client->CreateSession(
+      SessionSpecForSequence(*input, *engine, label), RpcTimeoutFromFlags());
+  if (!session.ok()) {
+    return Failure(kCommand, absl::Status(session.status().code(),
+                                          absl::StrCat("CreateSession on ", server, ": ",
+                                                       session.status().message())));
+  }
+  LOG(INFO) << "stream: session " << session->id << " on " << server << ", "
+            << input->num_frames() << " frames as " << ToString(*encoding)
+            << (stream.rate_hz > 0 ? absl::StrFormat(" at %.1f Hz", stream.rate_hz)
+                                   : std::string(", as fast as possible"));
+
+  std::optional<ProgressBar> progress;
+  progress.emplace(input->num_frames(), StderrIsTerminal());
+  int answered = 0;
+  stream.on_pose = [&progress, &answered](const PoseRecord& pose) {
+    ++answered;
+    progress->Update(answered, pose.error.ok()
+                                   ? absl::StrFormat("%s, %.1f ms", ToString(pose.result.state),
+                                                     pose.latency_ms)
+                                   : std::string("frame error"));
+  };
+  std::unique_ptr<FrameSource> source = MakeSequenceFrameSource(&*input, *encoding, jpeg_quality);
+  absl::StatusOr<StreamResult> result = StreamFrames(*client, session->id, *source, stream);
+  progress->Finish();
+  const bool keep = absl::GetFlag(FLAGS_keep_session);
+  if (!keep) {
+    if (absl::StatusOr<vo::v1::SessionInfo> closed =
+            client->CloseSession(session->id, RpcTimeoutFromFlags());
+        !closed.ok()) {
+      LOG(WARNING) << "CloseSession: " << closed.status();
+    }
+  }
+  if (!result.ok()) return Failure(kCommand, result.status());
+
+  RunReport report;
+  std::vector<double> track_ms, decode_ms;
+  std::optional<absl::Status> first_error;
+  for (const PoseRecord& pose : result->poses) {
+    if (!pose.error.ok()) {
+      if (!first_error.has_value()) {
+        first_error = absl::Status(pose.error.code(),
+                                   absl::StrCat("frame ", pose.frame_index, " ('",
+                                                input->LeftImagePath(pose.source_index),
+                                                "'): ", pose.error.message()));
+      }
+      continue;
+    }
+    ++report.num_frames;
+    if (pose.result.state == TrackingState::kLost) ++report.num_lost_frames;
+    track_ms.push_back(pose.result.timings.total_ms);
+    decode_ms.push_back(pose.server_decode_ms);
+    report.trajectory.push_back(StampedPose{
+        static_cast<double>(pose.result.timestamp_ns) * 1e-9, pose.result.world_from_cam});
+  }
+  report.median_track_ms = Median(track_ms);
+  report.median_decode_ms = Median(decode_ms);
+  report.fps = result->fps;
+  report.wall_time_s = result->wall_time_s;
+  report.ground_truth = *ground_truth;
+  report.segment_lengths_m = evaluation->segment_lengths_m;
+  // Like run, a frame that could not be used fails the command: the
+  // trajectory would have a hole and its score would be meaningless.
+  if (first_error.has_value()) {
+    return Failure(kCommand, absl::Status(first_error->code(),
+                                          absl::StrCat(result->num_frame_errors,
+                                                       " frame(s) rejected by the server; "
+                                                       "first: ",
+                                                       first_error->message())));
+  }
+  if (report.ground_truth.has_value()) {
+    absl::StatusOr<EvaluationResult> score = EvaluateTrajectory(
+        report.ground_truth->world_from_cam, PosesOf(report.trajectory), *evaluation);
+    if (!score.ok()) return Failure(kCommand, score.status());
+    report.evaluation = *std::move(score);
+  }
+
+  absl::StatusOr<std::vector<std::string>> written =
+      WriteRunOutputs(report.trajectory, report.ground_truth, absl::GetFlag(FLAGS_output),
+                      *format, absl::GetFlag(FLAGS_plot));
+  if (!written.ok()) return Failure(kCommand, written.status());
+
+  const bool json = absl::GetFlag(FLAGS_json);
+  std::ostream& summary = json ? std::cerr : std::cout;
+  summary << FormatRunReport(report);
+  summary << absl::StrFormat("%-18s %.2f ms p50, %.2f ms p99 (send -> pose)\n", "latency",
+                             result->latency_p50_ms, result->latency_p99_ms);
+  summary << absl::StrFormat("%-18s %d bytes (%s)\n", "sent", result->bytes_sent,
+                             ToString(*encoding));
+  summary << absl::StrFormat("%-18s %d reconnects, %d replayed frames\n", "link",
+                             result->num_reconnects, result->num_replayed);
+  summary << absl::StrFormat("%-18s %s%s\n", "session", session->id,
+                             keep ? " (kept open)" : " (closed)");
+  for (const std::string& path : *written) {
+    summary << absl::StrFormat("%-18s %s\n", "wrote", path);
+  }
+  summary.flush();
+  if (json) {
+    JsonObject line = RunReportJson(report);
+    line.AddRounded("latency_p50_ms", result->latency_p50_ms, 3);
+    line.AddRounded("latency_p99_ms", result->latency_p99_ms, 3);
+    line.AddInt("bytes_sent", result->bytes_sent);
+    line.AddInt("reconnects", result->num_reconnects);
+    line.AddInt("replayed_frames", result->num_replayed);
+    line.AddString("session_id", session->id);
+    line.AddString("encoding", ToString(*encoding));
+    PrintJsonLine(line);
+  }
+  return kExitOk;
+}
+
+}  // namespace vo::client

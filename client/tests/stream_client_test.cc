@@ -1,0 +1,232 @@
+// StreamFrames against a scripted fake vo.v1 server (in-process channel):
+// windowing, resume after a broken stream, retry limits, protocol checks.
+
+#include "vo/client/stream_client.h"
+
+#include <atomic>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+
+#include "vo/client/vo_service_client.h"
+
+namespace vo::client {
+namespace {
+
+namespace v1 = ::vo::v1;
+using ::testing::HasSubstr;
+
+// Tiny frames: the fake server never looks at the pixels.
+class CountingSource final : public FrameSource {
+ public:
+  explicit CountingSource(int n) : n_(n) {}
+  int num_frames() const override { return n_; }
+  absl::StatusOr<v1::Frame> Load(int index) const override {
+    v1::Frame frame;
+    frame.set_timestamp_ns(1000 + index);
+    frame.mutable_left()->set_encoding(v1::IMAGE_ENCODING_GRAY8);
+    frame.mutable_left()->set_width(2);
+    frame.mutable_left()->set_height(2);
+    frame.mutable_left()->set_data("abcd");
+    *frame.mutable_right() = frame.left();
+    return frame;
+  }
+
+ private:
+  const int n_;
+};
+
+// A synchronous fake: answers each frame with a pose whose x equals the
+// frame index, and follows a script per stream attempt.
+class FakeService final : public v1::VisualOdometry::Service {
+ public:
+  struct Attempt {
+    int answer_then_fail = -1;  // answer this many frames, then end with `status`
+    grpc::Status status = grpc::Status::OK;
+    bool wrong_index = false;   // answer with an index off by one
+    int error_frame = -1;       // answer this frame index with a per-frame error
+  };
+
+  explicit FakeService(std::vector<Attempt> script) : script_(std::move(script)) {}
+
+  grpc::Status Track(grpc::ServerContext*,
+                     grpc::ServerReaderWriter<v1::PoseUpdate, v1::Frame>* stream) override {
+    Attempt attempt;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      const size_t k = static_cast<size_t>(calls_++);
+      if (k < script_.size()) attempt = script_[k];
+    }
+    int answered = 0;
+    v1::Frame frame;
+    while (stream->Read(&frame)) {
+      if (attempt.answer_then_fail >= 0 && answered == attempt.answer_then_fail) {
+        return attempt.status;
+      }
+      {
+        std::lock_guard<std::mutex> lock(mu_);
+        received_.push_back(frame.frame_index());
+      }
+      v1::PoseUpdate update;
+      update.set_frame_index(frame.frame_index() + (attempt.wrong_index ? 1 : 0));
+      update.set_timestamp_ns(frame.timestamp_ns());
+      if (static_cast<int>(frame.frame_index()) == attempt.error_frame) {
+        update.mutable_error()->set_code(3);
+        update.mutable_error()->set_message("left image is 1x1, calibration expects 2x2");
+      } else {
+        update.set_state(v1::TRACKING_STATE_TRACKING);
+        update.mutable_world_from_cam()->mutable_rotation()->set_w(1.0);
+        update.mutable_world_from_cam()->mutable_translation()->set_x(frame.frame_index());
+      }
+      if (!stream->Write(update)) break;
+      ++answered;
+    }
+    return attempt.answer_then_fail >= 0 ? attempt.status : grpc::Status::OK;
+  }
+
+  int calls() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return calls_;
+  }
+  std::vector<uint64_t> received() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return received_;
+  }
+
+ private:
+  std::mutex mu_;
+  std::vector<Attempt> script_;
+  int calls_ = 0;
+  std::vector<uint64_t> received_;
+};
+
+class StreamClientTest : public ::testing::Test {
+ protected:
+  void Serve(std::vector<FakeService::Attempt> script) {
+    service_ = std::make_unique<FakeService>(std::move(script));
+    grpc::ServerBuilder builder;
+    builder.RegisterService(service_.get());
+    server_ = builder.BuildAndStart();
+    client_ = std::make_unique<VoServiceClient>(server_->InProcessChannel(grpc::ChannelArguments()));
+  }
+  void TearDown() override {
+    if (server_) server_->Shutdown();
+  }
+
+  StreamOptions FastRetries() {
+    StreamOptions options;
+    options.initial_backoff = absl::Milliseconds(1);
+    options.max_backoff = absl::Milliseconds(4);
+    return options;
+  }
+
+  std::unique_ptr<FakeService> service_;
+  std::unique_ptr<grpc::Server> server_;
+  std::unique_ptr<VoServiceClient> client_;
+};
+
+TEST_F(StreamClientTest, AnswersEveryFrameInOrder) {
+  Serve({});
+  CountingSource source(25);
+  std::vector<uint64_t> seen;
+  StreamOptions options = FastRetries();
+  options.on_pose = [&seen](const PoseRecord& pose) { seen.push_back(pose.frame_index); };
+  absl::StatusOr<StreamResult> result = StreamFrames(*client_, "s", source, options);
+  ASSERT_TRUE(result.ok()) << result.status();
+  ASSERT_EQ(result->poses.size(), 25u);
+  for (int i = 0; i < 25; ++i) {
+    EXPECT_EQ(result->poses[i].frame_index, static_cast<uint64_t>(i));
+    EXPECT_EQ(result->poses[i].result.world_from_cam.translation.x(), i);
+    EXPECT_EQ(result->poses[i].result.timestamp_ns, 1000 + i);
+    EXPECT_EQ(seen[i], static_cast<uint64_t>(i));
+  }
+  EXPECT_EQ(result->num_reconnects, 0);
+  EXPECT_EQ(result->num_frame_errors, 0);
+  EXPECT_GT(result->bytes_sent, 25 * 8);
+  EXPECT_EQ(service_->calls(), 1);
+}
+
+TEST_F(StreamClientTest, BrokenStreamResumesFromTheFirstUnansweredFrame) {
+  Serve({{/*answer_then_fail=*/7, grpc::Status(grpc::StatusCode::UNAVAILABLE, "link down")}});
+  CountingSource source(20);
+  absl::StatusOr<StreamResult> result = StreamFrames(*client_, "s", source, FastRetries());
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_EQ(result->num_reconnects, 1);
+  ASSERT_EQ(result->poses.size(), 20u);
+  for (int i = 0; i < 20; ++i) EXPECT_EQ(result->poses[i].frame_index, static_cast<uint64_t>(i));
+  // The second stream started with frame 7: nothing answered was resent,
+  // nothing unanswered was skipped.
+  const std::vector<uint64_t> received = service_->received();
+  ASSERT_EQ(received.size(), 20u);
+  for (int i = 0; i < 20; ++i) EXPECT_EQ(received[i], static_cast<uint64_t>(i));
+  EXPECT_EQ(service_->calls(), 2);
+}
+
+TEST_F(StreamClientTest, PerFrameErrorsAreResultsNotFailures) {
+  FakeService::Attempt attempt;
+  attempt.error_frame = 3;
+  Serve({attempt});
+  CountingSource source(6);
+  absl::StatusOr<StreamResult> result = StreamFrames(*client_, "s", source, FastRetries());
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_EQ(result->num_frame_errors, 1);
+  EXPECT_EQ(result->poses[3].error.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(result->poses[3].error.message(), HasSubstr("calibration expects 2x2"));
+  EXPECT_TRUE(result->poses[4].error.ok());
+}
+
+TEST_F(StreamClientTest, NotFoundIsNotRetried) {
+  Serve({{0, grpc::Status(grpc::StatusCode::NOT_FOUND, "unknown session id 's'")}});
+  CountingSource source(5);
+  absl::StatusOr<StreamResult> result = StreamFrames(*client_, "s", source, FastRetries());
+  EXPECT_EQ(result.status().code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(result.status().message(), HasSubstr("unknown session id"));
+  EXPECT_EQ(service_->calls(), 1);
+}
+
+TEST_F(StreamClientTest, GivesUpAfterMaxReconnectsWithoutProgress) {
+  const FakeService::Attempt down{0, grpc::Status(grpc::StatusCode::UNAVAILABLE, "no route")};
+  Serve({down, down, down, down, down});
+  CountingSource source(5);
+  StreamOptions options = FastRetries();
+  options.max_reconnects = 2;
+  absl::StatusOr<StreamResult> result = StreamFrames(*client_, "s", source, options);
+  EXPECT_EQ(result.status().code(), absl::StatusCode::kUnavailable);
+  EXPECT_THAT(result.status().message(), HasSubstr("gave up after 2 failed reconnect attempts"));
+  EXPECT_EQ(service_->calls(), 3);
+}
+
+TEST_F(StreamClientTest, AnswerForTheWrongFrameIsAProtocolError) {
+  FakeService::Attempt attempt;
+  attempt.wrong_index = true;
+  Serve({attempt});
+  CountingSource source(5);
+  absl::StatusOr<StreamResult> result = StreamFrames(*client_, "s", source, FastRetries());
+  EXPECT_EQ(result.status().code(), absl::StatusCode::kInternal);
+  EXPECT_THAT(result.status().message(), HasSubstr("server answered frame 1 but frame 0"));
+}
+
+TEST(Percentile, NearestRank) {
+  EXPECT_EQ(Percentile({}, 50), 0.0);
+  EXPECT_EQ(Percentile({5, 1, 3}, 50), 3.0);
+  EXPECT_EQ(Percentile({1, 2, 3, 4}, 50), 2.0);
+  std::vector<double> hundred;
+  for (int i = 1; i <= 100; ++i) hundred.push_back(i);
+  EXPECT_EQ(Percentile(hundred, 99), 99.0);
+  EXPECT_EQ(Percentile(hundred, 100), 100.0);
+}
+
+TEST(ParseFrameEncoding, KnowsTheThreeEncodings) {
+  EXPECT_EQ(*ParseFrameEncoding("png"), FrameEncoding::kPng);
+  EXPECT_EQ(*ParseFrameEncoding("raw"), FrameEncoding::kRaw);
+  EXPECT_EQ(*ParseFrameEncoding("jpeg"), FrameEncoding::kJpeg);
+  EXPECT_THAT(ParseFrameEncoding("bmp").status().message(), HasSubstr("choose png, raw or jpeg"));
+}
+
+}  // namespace
+}  // namespace vo::client

@@ -1,0 +1,47 @@
+#!/usr/bin/env bash
+# Installs the Debian 12 packages stereo-vo needs to build, test and run, and
+# only those that are missing (checked with dpkg-query), so a second run does
+# nothing. Runs as root (or through sudo when that is available).
+set -euo pipefail
+
+log() { echo "[$(date '+%Y-%m-%d %H:%M:%S')] setup: $*"; }
+
+PACKAGES=(
+  build-essential cmake pkg-config
+  libopencv-dev libeigen3-dev libabsl-dev libgoogle-glog-dev
+  libgtest-dev libgmock-dev libbenchmark-dev
+  libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler grpc-proto
+  libcpp-httplib-dev python3-grpcio python3-protobuf
+)
+
+log "checking ${#PACKAGES[@]} packages"
+missing=()
+for package in "${PACKAGES[@]}"; do
+  status="$(dpkg-query -W -f='${Status}' "${package}" 2>/dev/null || true)"
+  if [[ "${status}" != "install ok installed" ]]; then
+    missing+=("${package}")
+  fi
+done
+
+if [[ ${#missing[@]} -eq 0 ]]; then
+  log "all packages present, nothing to install"
+  exit 0
+fi
+
+SUDO=()
+if [[ "$(id -u)" -ne 0 ]]; then
+  if command -v sudo >/dev/null 2>&1; then
+    SUDO=(sudo)
+  else
+    echo "setup: missing packages (${missing[*]}) and not root; rerun as root" >&2
+    exit 1
+  fi
+fi
+
+export DEBIAN_FRONTEND=noninteractive
+log "apt-get update (missing: ${missing[*]})"
+"${SUDO[@]}" apt-get update -q
+log "apt-get install ${#missing[@]} packages"
+"${SUDO[@]}" env DEBIAN_FRONTEND=noninteractive \
+  apt-get install -y -q --no-install-recommends "${missing[@]}"
+log "done"

@@ -1,0 +1,74 @@
+#!/usr/bin/env bash
+# build.sh, then runs every test with CTest. Extra arguments go to ctest, e.g.
+#   scripts/test.sh -R client/      scripts/test.sh -L core
+#
+# Sanitizer builds, each in its own folder (the Release build/ is not touched):
+#   scripts/test.sh --sanitize=address   ASan+UBSan in build-asan/: every test
+#                                        except those labelled slow
+#   scripts/test.sh --sanitize=thread    TSan in build-tsan/: the server and
+#                                        e2e tests, except slow ones, with
+#                                        tests/tsan.supp (see docs/ROBUSTNESS.md)
+# Extra arguments still go to ctest, e.g. scripts/test.sh --sanitize=address -L core
+set -euo pipefail
+
+log() { echo "[$(date '+%Y-%m-%d %H:%M:%S')] test: $*"; }
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "${ROOT}"
+
+SANITIZE=""
+CTEST_ARGS=()
+for arg in "$@"; do
+  case "${arg}" in
+    --sanitize=*) SANITIZE="${arg#--sanitize=}" ;;
+    *) CTEST_ARGS+=("${arg}") ;;
+  esac
+done
+
+if [[ -z "${SANITIZE}" ]]; then
+  log "build"
+  scripts/build.sh
+  log "ctest"
+  ctest --test-dir build --output-on-failure -j2 "${CTEST_ARGS[@]}"
+  log "done: all tests passed"
+  exit 0
+fi
+
+case "${SANITIZE}" in
+  address)
+    BUILD_DIR=build-asan
+    LABELS=(-LE slow)
+    # halt_on_error: the first finding fails the test. detect_leaks: LSan runs
+    # at exit of every test binary. UBSan findings abort too (the build uses
+    # -fno-sanitize-recover=undefined).
+    export ASAN_OPTIONS="${ASAN_OPTIONS:-halt_on_error=1:detect_leaks=1:check_initialization_order=1:strict_init_order=1:detect_stack_use_after_return=1}"
+    export UBSAN_OPTIONS="${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}"
+    ;;
+  thread)
+    BUILD_DIR=build-tsan
+    LABELS=(-L 'server|e2e' -LE slow)
+    # Debian's absl, gRPC, OpenCV and TBB are not instrumented; the
+    # suppressions are limited to reports inside those libraries.
+    export TSAN_OPTIONS="${TSAN_OPTIONS:-halt_on_error=1:second_deadlock_stack=1:suppressions=${ROOT}/tests/tsan.supp}"
+    # OpenCV's own thread pool synchronises in uninstrumented code: run its
+    # parallel_for_ loops on the calling thread.
+    export OPENCV_FOR_THREADS_NUM=1
+    ;;
+  *)
+    echo "test.sh: --sanitize must be 'address' or 'thread', got '${SANITIZE}'" >&2
+    exit 2
+    ;;
+esac
+
+log "setup"
+scripts/setup.sh
+log "configure (${BUILD_DIR}/, -DVO_SANITIZE=${SANITIZE})"
+# RelWithDebInfo: optimised enough for the tests' time limits, with line
+# numbers in sanitizer reports. No benchmarks: they are not run here.
+cmake -S . -B "${BUILD_DIR}" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DVO_SANITIZE="${SANITIZE}" \
+  -DVO_BUILD_BENCH=OFF
+log "compile with $(nproc) jobs"
+cmake --build "${BUILD_DIR}" -j"$(nproc)"
+log "ctest ${LABELS[*]}"
+ctest --test-dir "${BUILD_DIR}" --output-on-failure -j2 "${LABELS[@]}" "${CTEST_ARGS[@]}"
+log "done: all tests passed under ${SANITIZE} sanitizer"

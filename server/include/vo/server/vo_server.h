@@ -1,0 +1,99 @@
+#ifndef VO_SERVER_VO_SERVER_H_
+#define VO_SERVER_VO_SERVER_H_
+
+#include <cstdint>
+#include <memory>
+#include <string>
+
+#include <grpcpp/channel.h>
+#include <grpcpp/security/server_credentials.h>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/time/time.h"
+
+namespace vo::server {
+
+class Metrics;
+class SessionRegistry;
+
+// Everything vo_server's flags control. Defaults are the flag defaults.
+struct VoServerOptions {
+  // HOST:PORT to listen on; port 0 picks a free port (see VoServer::port()).
+  std::string listen = "127.0.0.1:50051";
+  // Null: plaintext. TLS and client authentication plug in here (a later
+  // issue); nothing else in the server depends on the transport.
+  std::shared_ptr<grpc::ServerCredentials> credentials;
+  // Threads that decode frames and run the engines; 0 = one per core.
+  int workers = 0;
+  // Threads inside one engine (StereoOdometryOptions::num_threads). Results
+  // do not depend on it; 1 scales best with many sessions.
+  int engine_threads = 2;
+  int max_sessions = 32;
+  int session_idle_timeout_s = 300;
+  // Frames of one Track stream read ahead of the answers written.
+  int max_frames_in_flight = 4;
+  // width * height of one image.
+  int64_t max_image_pixels = int64_t{1} << 22;
+  // Largest Frame message; 0 = DefaultMaxMessageBytes(max_image_pixels).
+  int64_t max_message_bytes = 0;
+  // HOST:PORT for Prometheus text on /metrics; empty = no metrics endpoint.
+  std::string metrics_listen;
+
+  // InvalidArgument naming the bad field.
+  absl::Status Validate() const;
+  int64_t ResolvedMaxMessageBytes() const;
+};
+
+// Two GRAY8 images and a float32 disparity map of `max_image_pixels`, plus
+// 64 KiB for the rest of the message: the largest frame a client can
+// legitimately send.
+int64_t DefaultMaxMessageBytes(int64_t max_image_pixels);
+
+// The running service: gRPC server (vo.v1.VisualOdometry, grpc.health.v1,
+// reflection), worker pool, session registry with idle eviction, optional
+// metrics endpoint.
+//
+// Thread-safe. Shutdown() is graceful: health NOT_SERVING, new sessions and
+// streams refused with UNAVAILABLE, open Track streams answer the frames
+// they have read and end, then the gRPC server stops (in-flight RPCs are
+// cancelled at the deadline) and the workers finish.
+class VoServer {
+ public:
+  // InvalidArgument for bad options, Unavailable when an address cannot be
+  // bound.
+  static absl::StatusOr<std::unique_ptr<VoServer>> Start(const VoServerOptions& options);
+  // Shutdown(absl::ZeroDuration()) if still running.
+  ~VoServer();
+
+  VoServer(const VoServer&) = delete;
+  VoServer& operator=(const VoServer&) = delete;
+
+  int port() const { return port_; }
+  int metrics_port() const;  // 0 without a metrics endpoint
+  const VoServerOptions& options() const { return options_; }
+
+  // A channel to this server that bypasses the network (unit tests).
+  std::shared_ptr<grpc::Channel> InProcessChannel();
+
+  // Idempotent; concurrent callers all return once shutdown is complete.
+  void Shutdown(absl::Duration grace);
+  // Blocks until Shutdown() has completed.
+  void Wait();
+
+  // For tests and the metrics endpoint.
+  Metrics& metrics();
+  SessionRegistry& registry();
+
+ private:
+  struct Impl;
+  explicit VoServer(const VoServerOptions& options);
+
+  const VoServerOptions options_;
+  std::unique_ptr<Impl> impl_;
+  int port_ = 0;
+};
+
+}  // namespace vo::server
+
+#endif  // VO_SERVER_VO_SERVER_H_

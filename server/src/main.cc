@@ -1,0 +1,142 @@
+// vo_server: the gRPC stereo visual odometry service. Parses flags, starts
+// VoServer, and shuts it down gracefully on SIGTERM/SIGINT (exit 0).
+
+#include <pthread.h>
+#include <signal.h>
+
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <iostream>
+#include <string>
+#include <thread>
+
+#include <glog/logging.h>
+#include <opencv2/core.hpp>
+
+#include "absl/flags/flag.h"
+#include "absl/flags/parse.h"
+#include "absl/flags/usage.h"
+#include "absl/strings/str_cat.h"
+#include "absl/time/time.h"
+#include "vo/server/vo_server.h"
+
+ABSL_FLAG(std::string, listen, "127.0.0.1:50051",
+          "HOST:PORT to serve on (0.0.0.0:50051 in a container; port 0 picks a free port)");
+ABSL_FLAG(std::string, port_file, "",
+          "If set, the bound gRPC port is written to this file once serving (for tests and "
+          "scripts; written atomically)");
+ABSL_FLAG(int, workers, 0, "Worker threads for decoding and tracking; 0 = one per core");
+ABSL_FLAG(int, engine_threads, 2,
+          "Threads inside one session's engine (results do not depend on it; 1 scales best "
+          "with many sessions)");
+ABSL_FLAG(int, max_sessions, 32, "Sessions held at once; more are RESOURCE_EXHAUSTED");
+ABSL_FLAG(int, session_idle_timeout_s, 300,
+          "Evict a session with no stream and no frame for this long (seconds)");
+ABSL_FLAG(int, max_frames_in_flight, 4,
+          "Frames of one Track stream read ahead of the answers written (backpressure)");
+ABSL_FLAG(int64_t, max_image_pixels, int64_t{1} << 22, "Largest width*height of one image");
+ABSL_FLAG(int64_t, max_message_bytes, 0,
+          "Largest Frame message in bytes; 0 = derived from --max_image_pixels (two GRAY8 "
+          "images + a float disparity map + 64 KiB)");
+ABSL_FLAG(std::string, metrics_listen, "",
+          "HOST:PORT for Prometheus metrics on /metrics (empty: off)");
+ABSL_FLAG(std::string, metrics_port_file, "",
+          "If set, the bound metrics port is written to this file");
+ABSL_FLAG(double, shutdown_grace_s, 10.0,
+          "On SIGTERM/SIGINT, time for open streams to answer their frames before they are "
+          "cancelled (seconds)");
+ABSL_FLAG(bool, version, false, "Print the version and exit");
+
+#ifndef VO_VERSION
+#define VO_VERSION "unknown"
+#endif
+
+namespace {
+
+// Writes `text` to `path` via a temporary file and rename(2), so a reader
+// polling for the file never sees it half written.
+bool WriteFileAtomically(const std::string& path, const std::string& text) {
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::trunc);
+    if (!(out << text)) return false;
+  }
+  return std::rename(tmp.c_str(), path.c_str()) == 0;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  // Block the shutdown signals before any thread exists (gRPC, OpenCV and
+  // glog start threads), so every thread inherits the mask and only the
+  // sigwait thread below receives them. This also works as PID 1 in a
+  // container, where there is no default SIGTERM action.
+  sigset_t shutdown_signals;
+  sigemptyset(&shutdown_signals);
+  sigaddset(&shutdown_signals, SIGTERM);
+  sigaddset(&shutdown_signals, SIGINT);
+  pthread_sigmask(SIG_BLOCK, &shutdown_signals, nullptr);
+
+  absl::SetProgramUsageMessage("vo_server: gRPC stereo visual odometry service (vo.v1)");
+  absl::ParseCommandLine(argc, argv);
+  if (absl::GetFlag(FLAGS_version)) {
+    std::cout << "vo_server " << VO_VERSION << "\n";
+    return 0;
+  }
+  FLAGS_logtostderr = true;
+  google::InitGoogleLogging(argv[0]);
+  // Sessions run in parallel on the worker pool; OpenCV's own threads on
+  // top would oversubscribe the cores.
+  cv::setNumThreads(1);
+
+  vo::server::VoServerOptions options;
+  options.listen = absl::GetFlag(FLAGS_listen);
+  options.workers = absl::GetFlag(FLAGS_workers);
+  options.engine_threads = absl::GetFlag(FLAGS_engine_threads);
+  options.max_sessions = absl::GetFlag(FLAGS_max_sessions);
+  options.session_idle_timeout_s = absl::GetFlag(FLAGS_session_idle_timeout_s);
+  options.max_frames_in_flight = absl::GetFlag(FLAGS_max_frames_in_flight);
+  options.max_image_pixels = absl::GetFlag(FLAGS_max_image_pixels);
+  options.max_message_bytes = absl::GetFlag(FLAGS_max_message_bytes);
+  options.metrics_listen = absl::GetFlag(FLAGS_metrics_listen);
+  const double grace_s = absl::GetFlag(FLAGS_shutdown_grace_s);
+  if (!(grace_s >= 0.0)) {
+    LOG(ERROR) << "--shutdown_grace_s is " << grace_s << ", expected >= 0";
+    return 2;
+  }
+
+  absl::StatusOr<std::unique_ptr<vo::server::VoServer>> server =
+      vo::server::VoServer::Start(options);
+  if (!server.ok()) {
+    LOG(ERROR) << "cannot start: " << server.status();
+    return server.status().code() == absl::StatusCode::kInvalidArgument ? 2 : 1;
+  }
+  const std::string port_file = absl::GetFlag(FLAGS_port_file);
+  if (!port_file.empty() &&
+      !WriteFileAtomically(port_file, absl::StrCat((*server)->port(), "\n"))) {
+    LOG(ERROR) << "cannot write --port_file " << port_file;
+    (*server)->Shutdown(absl::ZeroDuration());
+    return 1;
+  }
+  const std::string metrics_port_file = absl::GetFlag(FLAGS_metrics_port_file);
+  if (!metrics_port_file.empty() &&
+      !WriteFileAtomically(metrics_port_file, absl::StrCat((*server)->metrics_port(), "\n"))) {
+    LOG(ERROR) << "cannot write --metrics_port_file " << metrics_port_file;
+    (*server)->Shutdown(absl::ZeroDuration());
+    return 1;
+  }
+
+  vo::server::VoServer* raw = server->get();
+  std::thread signal_thread([raw, &shutdown_signals, grace_s] {
+    int signal = 0;
+    sigwait(&shutdown_signals, &signal);
+    LOG(INFO) << "received " << (signal == SIGTERM ? "SIGTERM" : "SIGINT")
+              << ": draining, then exiting";
+    raw->Shutdown(absl::Seconds(grace_s));
+  });
+  raw->Wait();
+  signal_thread.join();
+  server->reset();
+  return 0;
+}

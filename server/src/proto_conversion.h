@@ -1,0 +1,72 @@
+#ifndef VO_SERVER_SRC_PROTO_CONVERSION_H_
+#define VO_SERVER_SRC_PROTO_CONVERSION_H_
+
+// The only place where vo.v1 messages and core types are converted into each
+// other on the server (the client has its own twin). Everything arriving from
+// the wire is validated here: a bad value is InvalidArgument naming the field,
+// never a CHECK.
+
+#include <cstdint>
+#include <string>
+
+#include <opencv2/core.hpp>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
+#include "types.h"
+#include "vo/core/options.h"
+#include "vo/core/rigid3.h"
+#include "vo/core/stereo_odometry.h"
+#include "vo/core/stereo_rig.h"
+#include "vo/v1/visual_odometry.pb.h"
+
+namespace vo::server {
+
+// --- Calibration -----------------------------------------------------------
+absl::StatusOr<StereoRig> RigFromProto(const vo::v1::RectifiedCalibration& proto);
+void RigToProto(const StereoRig& rig, vo::v1::RectifiedCalibration* proto);
+absl::StatusOr<RawStereoCalibration> RawCalibrationFromProto(
+    const vo::v1::RawCalibration& proto);
+
+// --- Options ---------------------------------------------------------------
+// Overwrites the fields of `options` that `proto` sets; unset fields keep
+// their value. InvalidArgument for an enum value this server does not know.
+// The result still has to pass StereoOdometryOptions::Validate().
+absl::Status ApplyOptionsProto(const vo::v1::OdometryOptions& proto,
+                               StereoOdometryOptions* options);
+// Every field set (the "resolved options" of CreateSession).
+void OptionsToProto(const StereoOdometryOptions& options, vo::v1::OdometryOptions* proto);
+
+// --- Geometry --------------------------------------------------------------
+// InvalidArgument (naming `what`) for a non-finite value or a zero
+// quaternion; the quaternion is normalised. An unset rotation is identity.
+absl::StatusOr<Rigid3d> Rigid3FromProto(const vo::v1::Rigid3& proto, absl::string_view what);
+void Rigid3ToProto(const Rigid3d& pose, vo::v1::Rigid3* proto);
+vo::v1::TrackingState TrackingStateToProto(TrackingState state);
+
+// --- Frames ----------------------------------------------------------------
+// Width and height of PNG or JPEG bytes, read from the header only (so a
+// decompression bomb is refused before it is decoded). InvalidArgument when
+// the header does not parse.
+absl::StatusOr<cv::Size> PeekEncodedImageSize(const std::string& bytes,
+                                              vo::v1::ImageEncoding encoding);
+
+// Cheap checks that need no decoding, run on the gRPC thread when the frame
+// arrives: encodings set, sizes (declared or from the PNG/JPEG header) equal
+// `image_size`, GRAY8 and disparity byte counts.
+absl::Status PrecheckFrame(const vo::v1::Frame& frame, cv::Size image_size);
+
+// Decodes both images (and the disparity map) to a core frame of
+// `image_size`. Runs the checks of PrecheckFrame again, then decodes.
+absl::StatusOr<StereoFrame> DecodeFrame(const vo::v1::Frame& frame, cv::Size image_size);
+
+// --- Answers ---------------------------------------------------------------
+vo::v1::PoseUpdate PoseUpdateFromEntry(const TrajectoryEntry& entry, bool replayed);
+vo::v1::PoseUpdate ErrorPoseUpdate(uint64_t frame_index, int64_t timestamp_ns,
+                                   const absl::Status& error);
+void SessionInfoToProto(const SessionInfo& info, vo::v1::SessionInfo* proto);
+
+}  // namespace vo::server
+
+#endif  // VO_SERVER_SRC_PROTO_CONVERSION_H_

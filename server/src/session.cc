@@ -1,0 +1,344 @@
+#include "session.h"
+
+#include <algorithm>
+#include <chrono>
+#include <exception>
+#include <utility>
+
+#include <glog/logging.h>
+
+#include "absl/strings/str_cat.h"
+#include "proto_conversion.h"
+
+namespace vo::server {
+namespace {
+
+using SteadyClock = std::chrono::steady_clock;
+
+double MsBetween(SteadyClock::time_point a, SteadyClock::time_point b) {
+  return std::chrono::duration<double, std::milli>(b - a).count();
+}
+
+bool IndexLess(const TrajectoryEntry& e, uint64_t index) { return e.frame_index < index; }
+
+}  // namespace
+
+// ---------------------------------------------------------------------------
+// TrajectoryStore
+
+void TrajectoryStore::Append(TrajectoryEntry entry) {
+  std::lock_guard<std::mutex> lock(mu_);
+  DCHECK(entries_.empty() || entries_.back().frame_index < entry.frame_index);
+  entries_.push_back(std::move(entry));
+}
+
+std::optional<TrajectoryEntry> TrajectoryStore::Find(uint64_t frame_index) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = std::lower_bound(entries_.begin(), entries_.end(), frame_index, IndexLess);
+  if (it == entries_.end() || it->frame_index != frame_index) return std::nullopt;
+  return *it;
+}
+
+std::optional<TrajectoryEntry> TrajectoryStore::FirstAtOrAfter(uint64_t frame_index) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  auto it = std::lower_bound(entries_.begin(), entries_.end(), frame_index, IndexLess);
+  if (it == entries_.end()) return std::nullopt;
+  return *it;
+}
+
+std::vector<TrajectoryEntry> TrajectoryStore::Snapshot() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return entries_;
+}
+
+size_t TrajectoryStore::size() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return entries_.size();
+}
+
+// ---------------------------------------------------------------------------
+// Session
+
+struct Session::PendingFrame {
+  uint64_t index = 0;
+  int64_t timestamp_ns = 0;
+  SteadyClock::time_point received;
+  FrameDone done;
+  // Written before `ready` is set (under mu_), read after it is seen.
+  bool ready = false;
+  absl::Status status;   // precheck or decode error
+  vo::v1::Frame proto;   // the encoded frame, until decoded
+  StereoFrame frame;     // decoded and rectified
+  double decode_ms = 0.0;
+};
+
+Session::Session(std::string id, SessionConfig config, std::unique_ptr<StereoOdometry> engine,
+                 WorkerPool* pool, Metrics* metrics, Clock clock)
+    : id_(std::move(id)),
+      config_(std::move(config)),
+      pool_(pool),
+      metrics_(metrics),
+      clock_(std::move(clock)),
+      create_time_(clock_()),
+      engine_(std::move(engine)),
+      last_activity_(create_time_) {}
+
+Session::~Session() { VLOG(1) << "session " << id_.substr(0, 8) << " freed"; }
+
+void Session::Submit(vo::v1::Frame frame, absl::Status precheck, FrameDone done) {
+  auto pending = std::make_shared<PendingFrame>();
+  pending->index = frame.frame_index();
+  pending->timestamp_ns = frame.timestamp_ns();
+  pending->received = SteadyClock::now();
+  pending->done = std::move(done);
+  bool decode = false;
+  bool drain = false;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    last_activity_ = clock_();
+    if (!precheck.ok()) {
+      pending->status = std::move(precheck);
+      pending->ready = true;
+    } else if (last_processed_.has_value() && pending->index <= *last_processed_) {
+      pending->ready = true;  // a replay: nothing to decode
+    } else {
+      pending->proto = std::move(frame);
+      decode = true;
+    }
+    queue_.push_back(pending);
+    drain = ShouldScheduleDrainLocked();
+  }
+  std::shared_ptr<Session> self = shared_from_this();
+  if (decode) pool_->Post([self, pending] { self->Decode(pending); });
+  if (drain) pool_->Post([self] { self->DrainOne(); });
+}
+
+void Session::Decode(const std::shared_ptr<PendingFrame>& pending) {
+  const SteadyClock::time_point start = SteadyClock::now();
+  absl::StatusOr<StereoFrame> decoded = absl::InternalError("not decoded");
+  try {
+    decoded = DecodeFrame(pending->proto, config_.input_size);
+    if (decoded.ok() && config_.rectifier.has_value()) {
+      cv::Mat left, right;
+      absl::Status s = config_.rectifier->Rectify(decoded->left, decoded->right, &left, &right);
+      if (s.ok()) {
+        decoded->left = std::move(left);
+        decoded->right = std::move(right);
+      } else {
+        decoded = s;
+      }
+    }
+  } catch (const std::exception& e) {
+    // Decoding is wire data: never let it take the server down.
+    decoded = absl::InvalidArgumentError(absl::StrCat("frame could not be decoded: ", e.what()));
+  }
+  pending->proto = vo::v1::Frame();  // free the encoded bytes now
+  if (decoded.ok()) {
+    pending->frame = *std::move(decoded);
+  } else {
+    pending->status = decoded.status();
+  }
+  pending->decode_ms = MsBetween(start, SteadyClock::now());
+  bool drain = false;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    pending->ready = true;
+    drain = ShouldScheduleDrainLocked();
+  }
+  if (drain) pool_->Post([self = shared_from_this()] { self->DrainOne(); });
+}
+
+bool Session::ShouldScheduleDrainLocked() {
+  if (drain_scheduled_ || queue_.empty() || !queue_.front()->ready) return false;
+  drain_scheduled_ = true;
+  return true;
+}
+
+void Session::DrainOne() {
+  std::shared_ptr<PendingFrame> pending;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (queue_.empty() || !queue_.front()->ready) {
+      drain_scheduled_ = false;
+      return;
+    }
+    pending = std::move(queue_.front());
+    queue_.pop_front();
+  }
+  vo::v1::PoseUpdate update = Process(*pending);
+  FrameDone done = std::move(pending->done);
+  pending.reset();
+  // The next frame is not started before this answer is handed over, so
+  // answers leave in submission order.
+  done(std::move(update));
+  bool more = false;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    more = !queue_.empty() && queue_.front()->ready;
+    if (!more) drain_scheduled_ = false;
+  }
+  // Re-post rather than loop: sessions sharing the pool take turns.
+  if (more) pool_->Post([self = shared_from_this()] { self->DrainOne(); });
+}
+
+vo::v1::PoseUpdate Session::Process(PendingFrame& pending) {
+  const SteadyClock::time_point start = SteadyClock::now();
+  const double queue_ms = std::max(0.0, MsBetween(pending.received, start) - pending.decode_ms);
+  metrics_->ObserveStageMs(Stage::kQueue, queue_ms);
+
+  auto reject = [&](const absl::Status& status) {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      ++frames_rejected_;
+    }
+    metrics_->FrameRejected(status.code());
+    VLOG(1) << "session " << id_.substr(0, 8) << " frame " << pending.index
+            << " rejected: " << status;
+    return ErrorPoseUpdate(pending.index, pending.timestamp_ns, status);
+  };
+
+  if (!pending.status.ok()) return reject(pending.status);
+  metrics_->ObserveStageMs(Stage::kDecode, pending.decode_ms);
+
+  std::optional<uint64_t> last;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    last = last_processed_;
+  }
+  if (last.has_value() && pending.index <= *last) {
+    std::optional<TrajectoryEntry> entry = trajectory_.Find(pending.index);
+    if (!entry.has_value()) {
+      return reject(absl::FailedPreconditionError(absl::StrCat(
+          "frame ", pending.index, " was not processed by this session (it was skipped or "
+          "rejected) and cannot be replayed; new frames need an index above ", *last)));
+    }
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      ++frames_replayed_;
+    }
+    metrics_->FrameReplayed();
+    return PoseUpdateFromEntry(*entry, /*replayed=*/true);
+  }
+
+  absl::StatusOr<TrackResult> result = absl::InternalError("not tracked");
+  try {
+    result = engine_->Track(pending.frame);
+  } catch (const std::exception& e) {
+    // The engine should not throw; if it does, only this frame fails.
+    LOG(ERROR) << "session " << id_.substr(0, 8) << ": engine threw on frame "
+               << pending.index << ": " << e.what();
+    result = absl::InternalError(absl::StrCat("engine failed on this frame: ", e.what()));
+  }
+  pending.frame = StereoFrame();  // free the images
+  if (!result.ok()) return reject(result.status());
+
+  TrajectoryEntry entry;
+  entry.frame_index = pending.index;
+  entry.result = *std::move(result);
+  entry.timings.queue_ms = queue_ms;
+  entry.timings.decode_ms = pending.decode_ms;
+  entry.timings.total_ms = MsBetween(pending.received, SteadyClock::now());
+  const StageTimings& t = entry.result.timings;
+  metrics_->ObserveStageMs(Stage::kPyramid, t.pyramid_ms);
+  metrics_->ObserveStageMs(Stage::kDetect, t.detect_ms);
+  metrics_->ObserveStageMs(Stage::kStereo, t.stereo_ms);
+  metrics_->ObserveStageMs(Stage::kTemporal, t.temporal_ms);
+  metrics_->ObserveStageMs(Stage::kMotion, t.motion_ms);
+  metrics_->ObserveStageMs(Stage::kTrack, t.total_ms);
+  metrics_->ObserveStageMs(Stage::kServerTotal, entry.timings.total_ms);
+  metrics_->FrameProcessed(entry.result.state);
+
+  const TrackingState state = entry.result.state;
+  vo::v1::PoseUpdate update = PoseUpdateFromEntry(entry, /*replayed=*/false);
+  trajectory_.Append(std::move(entry));
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    last_processed_ = pending.index;
+    last_state_ = state;
+    ++frames_processed_;
+  }
+  NotifyWatchers();
+  return update;
+}
+
+void Session::AttachStream() {
+  std::lock_guard<std::mutex> lock(mu_);
+  ++num_streams_;
+  last_activity_ = clock_();
+}
+
+void Session::DetachStream() {
+  std::lock_guard<std::mutex> lock(mu_);
+  --num_streams_;
+  last_activity_ = clock_();
+}
+
+void Session::AddWatcher(SessionWatcher* watcher) {
+  std::lock_guard<std::mutex> lock(watchers_mu_);
+  watchers_.push_back(watcher);
+}
+
+void Session::RemoveWatcher(SessionWatcher* watcher) {
+  std::lock_guard<std::mutex> lock(watchers_mu_);
+  watchers_.erase(std::remove(watchers_.begin(), watchers_.end(), watcher), watchers_.end());
+}
+
+void Session::NotifyWatchers() {
+  std::vector<SessionWatcher*> pinned;
+  {
+    std::lock_guard<std::mutex> lock(watchers_mu_);
+    pinned = watchers_;
+    for (SessionWatcher* w : pinned) w->PinForNotify();
+  }
+  for (SessionWatcher* w : pinned) w->NotifyAndUnpin();
+}
+
+void Session::Close() {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (closed_) return;
+    closed_ = true;
+  }
+  NotifyWatchers();
+}
+
+bool Session::closed() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return closed_;
+}
+
+std::optional<uint64_t> Session::last_processed_index() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return last_processed_;
+}
+
+bool Session::IsIdle(absl::Time now, absl::Duration timeout) const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return num_streams_ == 0 && queue_.empty() && !drain_scheduled_ &&
+         now - last_activity_ >= timeout;
+}
+
+SessionInfo Session::Info() const {
+  SessionInfo info;
+  info.id = id_;
+  info.label = config_.label;
+  info.rig = config_.rig;
+  info.create_time = create_time_;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    info.frames_processed = frames_processed_;
+    info.frames_replayed = frames_replayed_;
+    info.frames_rejected = frames_rejected_;
+    info.last_frame_index = last_processed_;
+    info.state = last_state_;
+    info.last_activity_time = last_activity_;
+    info.num_track_streams = num_streams_;
+  }
+  {
+    std::lock_guard<std::mutex> lock(watchers_mu_);
+    info.num_watchers = static_cast<int>(watchers_.size());
+  }
+  return info;
+}
+
+}  // namespace vo::server

@@ -1,0 +1,59 @@
+#ifndef VO_SERVER_SRC_TYPES_H_
+#define VO_SERVER_SRC_TYPES_H_
+
+#include <cstdint>
+#include <functional>
+#include <optional>
+#include <string>
+
+#include "absl/time/time.h"
+#include "vo/core/stereo_odometry.h"
+#include "vo/core/stereo_rig.h"
+
+namespace vo::server {
+
+// Wall clock, injectable so tests can drive idle eviction without sleeping.
+using Clock = std::function<absl::Time()>;
+
+// Limits every stream of every session obeys (from the vo_server flags).
+struct StreamLimits {
+  int max_frames_in_flight = 4;          // per Track stream
+  int64_t max_image_pixels = 1 << 22;    // width * height of one image
+  int64_t max_message_bytes = 0;         // largest Frame accepted by gRPC
+  int session_idle_timeout_s = 300;
+};
+
+// Server-side time of one frame, milliseconds.
+struct ServerFrameTimings {
+  double queue_ms = 0.0;   // waiting behind earlier frames of the session
+  double decode_ms = 0.0;  // decode + rectification
+  double total_ms = 0.0;   // received -> answer ready
+};
+
+// One processed frame as stored in a session's trajectory (and replayed from
+// it): the engine result plus the server timings of the original answer.
+struct TrajectoryEntry {
+  uint64_t frame_index = 0;
+  TrackResult result;
+  ServerFrameTimings timings;
+};
+
+// A point-in-time copy of a session's counters (ListSessions, CloseSession).
+struct SessionInfo {
+  std::string id;
+  std::string label;
+  uint64_t frames_processed = 0;
+  uint64_t frames_replayed = 0;
+  uint64_t frames_rejected = 0;
+  std::optional<uint64_t> last_frame_index;
+  std::optional<TrackingState> state;  // of the last processed frame
+  absl::Time create_time;
+  absl::Time last_activity_time;
+  int num_track_streams = 0;
+  int num_watchers = 0;
+  StereoRig rig;
+};
+
+}  // namespace vo::server
+
+#endif  // VO_SERVER_SRC_TYPES_H_

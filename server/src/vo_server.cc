@@ -1,0 +1,255 @@
+#include "vo/server/vo_server.h"
+
+#include <algorithm>
+#include <chrono>
+#include <climits>
+#include <condition_variable>
+#include <mutex>
+#include <thread>
+#include <utility>
+
+#include <glog/logging.h>
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/grpcpp.h>
+#include <grpcpp/health_check_service_interface.h>
+
+#include "absl/strings/str_cat.h"
+#include "metrics.h"
+#include "session_registry.h"
+#include "vo_service.h"
+#include "worker_pool.h"
+
+namespace vo::server {
+namespace {
+
+// Keepalive, tuned with the client (client/src/grpc_channel.cc) so a dead
+// Wi-Fi link is noticed within ~15 s: ping after 10 s without traffic, give
+// up 5 s later. The server pings its clients on the same schedule (so it
+// drops streams of a robot that vanished) and accepts client pings as often
+// as every 5 s, with or without calls, never counting them as abuse.
+constexpr int kKeepaliveTimeMs = 10000;
+constexpr int kKeepaliveTimeoutMs = 5000;
+constexpr int kMinClientPingIntervalMs = 5000;
+
+void EnableHealthAndReflectionOnce() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    // Both are process-wide switches that apply to servers built afterwards.
+    grpc::EnableDefaultHealthCheckService(true);
+    grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  });
+}
+
+}  // namespace
+
+absl::Status VoServerOptions::Validate() const {
+  auto bad = [](absl::string_view field, auto value, absl::string_view expectation) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, " is ", value, ", expected ", expectation));
+  };
+  if (listen.empty()) return absl::InvalidArgumentError("listen is empty, expected HOST:PORT");
+  if (workers < 0 || workers > 1024) return bad("workers", workers, "0 (one per core) .. 1024");
+  if (engine_threads < 1 || engine_threads > 64) return bad("engine_threads", engine_threads, "1..64");
+  if (max_sessions < 1) return bad("max_sessions", max_sessions, ">= 1");
+  if (session_idle_timeout_s < 1) {
+    return bad("session_idle_timeout_s", session_idle_timeout_s, ">= 1");
+  }
+  if (max_frames_in_flight < 1 || max_frames_in_flight > 1024) {
+    return bad("max_frames_in_flight", max_frames_in_flight, "1..1024");
+  }
+  if (max_image_pixels < 1 || max_image_pixels > (int64_t{1} << 28)) {
+    return bad("max_image_pixels", max_image_pixels, "1..268435456");
+  }
+  if (max_message_bytes < 0 || max_message_bytes > INT_MAX) {
+    return bad("max_message_bytes", max_message_bytes, "0 (derived) .. 2147483647");
+  }
+  if (!metrics_listen.empty()) {
+    std::string host;
+    int port = 0;
+    if (absl::Status s = SplitHostPort(metrics_listen, &host, &port); !s.ok()) {
+      return absl::InvalidArgumentError(absl::StrCat("metrics_listen: ", s.message()));
+    }
+  }
+  return absl::OkStatus();
+}
+
+int64_t DefaultMaxMessageBytes(int64_t max_image_pixels) {
+  const int64_t bytes = max_image_pixels * (1 + 1 + 4) + (int64_t{64} << 10);
+  return std::min<int64_t>(bytes, INT_MAX);
+}
+
+int64_t VoServerOptions::ResolvedMaxMessageBytes() const {
+  return max_message_bytes > 0 ? max_message_bytes : DefaultMaxMessageBytes(max_image_pixels);
+}
+
+struct VoServer::Impl {
+  std::unique_ptr<Metrics> metrics;
+  std::unique_ptr<WorkerPool> pool;
+  std::unique_ptr<SessionRegistry> registry;
+  std::unique_ptr<VoService> service;
+  std::unique_ptr<grpc::Server> server;
+  std::unique_ptr<MetricsHttpServer> metrics_http;
+  std::thread reaper;
+
+  std::mutex mu;
+  std::condition_variable cv;
+  bool stop_reaper = false;
+  bool shutdown_started = false;
+  bool shutdown_done = false;
+
+  void ReaperLoop(absl::Duration idle_timeout) {
+    // Eviction is checked a few times per timeout, at most once a second.
+    const absl::Duration period =
+        std::clamp(idle_timeout / 4, absl::Milliseconds(100), absl::Seconds(1));
+    std::unique_lock<std::mutex> lock(mu);
+    while (!stop_reaper) {
+      cv.wait_for(lock, absl::ToChronoMilliseconds(period));
+      if (stop_reaper) break;
+      lock.unlock();
+      registry->EvictIdle(absl::Now());
+      lock.lock();
+    }
+  }
+};
+
+VoServer::VoServer(const VoServerOptions& options)
+    : options_(options), impl_(std::make_unique<Impl>()) {}
+
+absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions& options) {
+  if (absl::Status s = options.Validate(); !s.ok()) return s;
+  std::unique_ptr<VoServer> server(new VoServer(options));
+  Impl& impl = *server->impl_;
+
+  const int workers = options.workers > 0
+                          ? options.workers
+                          : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  const int64_t max_message_bytes = options.ResolvedMaxMessageBytes();
+
+  impl.metrics = std::make_unique<Metrics>();
+  impl.pool = std::make_unique<WorkerPool>(workers);
+  SessionRegistryOptions registry_options;
+  registry_options.max_sessions = options.max_sessions;
+  registry_options.idle_timeout = absl::Seconds(options.session_idle_timeout_s);
+  impl.registry = std::make_unique<SessionRegistry>(registry_options, impl.metrics.get(),
+                                                    [] { return absl::Now(); });
+  VoServiceOptions service_options;
+  service_options.limits.max_frames_in_flight = options.max_frames_in_flight;
+  service_options.limits.max_image_pixels = options.max_image_pixels;
+  service_options.limits.max_message_bytes = max_message_bytes;
+  service_options.limits.session_idle_timeout_s = options.session_idle_timeout_s;
+  service_options.engine_defaults.num_threads = options.engine_threads;
+  impl.service = std::make_unique<VoService>(service_options, impl.registry.get(),
+                                             impl.pool.get(), impl.metrics.get());
+
+  EnableHealthAndReflectionOnce();
+  grpc::ServerBuilder builder;
+  int port = 0;
+  builder.AddListeningPort(options.listen,
+                           options.credentials != nullptr ? options.credentials
+                                                          : grpc::InsecureServerCredentials(),
+                           &port);
+  builder.RegisterService(impl.service.get());
+  builder.SetMaxReceiveMessageSize(static_cast<int>(max_message_bytes));
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIME_MS, kKeepaliveTimeMs);
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, kKeepaliveTimeoutMs);
+  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
+  builder.AddChannelArgument(GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS,
+                             kMinClientPingIntervalMs);
+  builder.AddChannelArgument(GRPC_ARG_HTTP2_MAX_PING_STRIKES, 0);
+  builder.AddChannelArgument(GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0);
+  impl.server = builder.BuildAndStart();
+  if (impl.server == nullptr || port == 0) {
+    impl.pool->Shutdown();
+    return absl::UnavailableError(absl::StrCat("cannot listen on ", options.listen));
+  }
+  server->port_ = port;
+  grpc::HealthCheckServiceInterface* health = impl.server->GetHealthCheckService();
+  if (health != nullptr) {
+    health->SetServingStatus(true);
+    health->SetServingStatus(vo::v1::VisualOdometry::service_full_name(), true);
+  }
+
+  if (!options.metrics_listen.empty()) {
+    absl::StatusOr<std::unique_ptr<MetricsHttpServer>> http =
+        MetricsHttpServer::Start(options.metrics_listen, impl.metrics.get());
+    if (!http.ok()) {
+      impl.server->Shutdown(std::chrono::system_clock::now());
+      impl.pool->Shutdown();
+      return http.status();
+    }
+    impl.metrics_http = *std::move(http);
+  }
+
+  impl.reaper = std::thread([&impl, timeout = registry_options.idle_timeout] {
+    impl.ReaperLoop(timeout);
+  });
+  LOG(INFO) << "vo_server listening on " << options.listen << " (port " << port << "), "
+            << workers << " workers, " << options.engine_threads << " engine threads, "
+            << "max " << options.max_sessions << " sessions, " << options.max_frames_in_flight
+            << " frames in flight, messages up to " << max_message_bytes << " bytes"
+            << (impl.metrics_http != nullptr
+                    ? absl::StrCat(", metrics on port ", impl.metrics_http->port())
+                    : std::string());
+  return server;
+}
+
+VoServer::~VoServer() { Shutdown(absl::ZeroDuration()); }
+
+int VoServer::metrics_port() const {
+  return impl_->metrics_http != nullptr ? impl_->metrics_http->port() : 0;
+}
+
+std::shared_ptr<grpc::Channel> VoServer::InProcessChannel() {
+  return impl_->server->InProcessChannel(grpc::ChannelArguments());
+}
+
+Metrics& VoServer::metrics() { return *impl_->metrics; }
+SessionRegistry& VoServer::registry() { return *impl_->registry; }
+
+void VoServer::Shutdown(absl::Duration grace) {
+  Impl& impl = *impl_;
+  {
+    std::unique_lock<std::mutex> lock(impl.mu);
+    if (impl.shutdown_started) {
+      impl.cv.wait(lock, [&impl] { return impl.shutdown_done; });
+      return;
+    }
+    impl.shutdown_started = true;
+  }
+  const absl::Time deadline = absl::Now() + grace;
+  LOG(INFO) << "shutting down (grace " << absl::FormatDuration(grace) << ")";
+  if (grpc::HealthCheckServiceInterface* health = impl.server->GetHealthCheckService()) {
+    health->SetServingStatus(false);
+  }
+  impl.registry->StartDraining();
+  impl.service->StartDraining();
+  // Track streams answer what they have read and end by themselves; while
+  // they do, health reports NOT_SERVING and new work gets UNAVAILABLE.
+  if (!impl.service->WaitForStreamsToEnd(deadline)) {
+    LOG(WARNING) << "streams still open at the shutdown deadline: cancelling them";
+  }
+  // Unary calls still running get until the deadline, then are cancelled.
+  impl.server->Shutdown(absl::ToChronoTime(std::max(deadline, absl::Now())));
+  impl.server->Wait();
+  {
+    std::lock_guard<std::mutex> lock(impl.mu);
+    impl.stop_reaper = true;
+    impl.cv.notify_all();
+  }
+  if (impl.reaper.joinable()) impl.reaper.join();
+  impl.metrics_http.reset();
+  impl.pool->Shutdown();
+  LOG(INFO) << "shutdown complete";
+  {
+    std::lock_guard<std::mutex> lock(impl.mu);
+    impl.shutdown_done = true;
+    impl.cv.notify_all();
+  }
+}
+
+void VoServer::Wait() {
+  std::unique_lock<std::mutex> lock(impl_->mu);
+  impl_->cv.wait(lock, [this] { return impl_->shutdown_done; });
+}
+
+}  // namespace vo::server

@@ -1,0 +1,174 @@
+#include "proto_conversion.h"
+
+#include <string>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+
+namespace vo::server {
+namespace {
+
+namespace v1 = ::vo::v1;
+using ::testing::HasSubstr;
+
+std::string Encode(const cv::Mat& image, const char* ext) {
+  std::vector<uchar> bytes;
+  EXPECT_TRUE(cv::imencode(ext, image, bytes));
+  return std::string(bytes.begin(), bytes.end());
+}
+
+cv::Mat Gradient(cv::Size size) {
+  cv::Mat m(size, CV_8UC1);
+  for (int y = 0; y < size.height; ++y) {
+    for (int x = 0; x < size.width; ++x) m.at<uchar>(y, x) = static_cast<uchar>((x + 3 * y) & 255);
+  }
+  return m;
+}
+
+TEST(OptionsProto, ResolvedOptionsReadBackToTheSameOptions) {
+  StereoOdometryOptions options;
+  options.features.detector = DetectorType::kOrb;
+  options.features.fast_threshold = 11;
+  options.depth = DepthSource::kStereoBm;
+  options.temporal.matcher = TemporalMatcher::kDescriptor;
+  options.ransac.seed = 12345678901ull;
+  options.keyframe.min_rotation_deg = 0.25;
+  options.min_inliers = 20;
+  v1::OdometryOptions proto;
+  OptionsToProto(options, &proto);
+
+  StereoOdometryOptions back;  // defaults, every field overwritten
+  ASSERT_TRUE(ApplyOptionsProto(proto, &back).ok());
+  v1::OdometryOptions again;
+  OptionsToProto(back, &again);
+  EXPECT_EQ(proto.SerializeAsString(), again.SerializeAsString());
+  EXPECT_EQ(back.features.detector, DetectorType::kOrb);
+  EXPECT_EQ(back.ransac.seed, 12345678901ull);
+  EXPECT_EQ(back.depth, DepthSource::kStereoBm);
+}
+
+TEST(OptionsProto, UnsetFieldsKeepDefaultsAndUnknownEnumsAreRefused) {
+  v1::OdometryOptions proto;
+  proto.mutable_stereo()->set_max_disparity_px(96);
+  StereoOdometryOptions options;
+  ASSERT_TRUE(ApplyOptionsProto(proto, &options).ok());
+  EXPECT_EQ(options.stereo.max_disparity_px, 96);
+  EXPECT_EQ(options.stereo.patch_radius_px, StereoMatchOptions().patch_radius_px);
+  EXPECT_EQ(options.features.detector, FeatureOptions().detector);
+
+  proto.set_depth(static_cast<v1::DepthSource>(42));
+  const absl::Status s = ApplyOptionsProto(proto, &options);
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s.message(), HasSubstr("options.depth has unknown value 42"));
+}
+
+TEST(Rigid3Proto, NormalisesAndRejectsBadValues) {
+  v1::Rigid3 proto;
+  proto.mutable_rotation()->set_w(2.0);  // identity, scaled
+  proto.mutable_translation()->set_z(1.5);
+  absl::StatusOr<Rigid3d> pose = Rigid3FromProto(proto, "world_from_cam0");
+  ASSERT_TRUE(pose.ok());
+  EXPECT_DOUBLE_EQ(pose->rotation.w(), 1.0);
+  EXPECT_DOUBLE_EQ(pose->translation.z(), 1.5);
+  EXPECT_TRUE(Rigid3FromProto(v1::Rigid3(), "p").ok());  // unset = identity
+
+  v1::Rigid3 zero;
+  zero.mutable_rotation();
+  EXPECT_EQ(Rigid3FromProto(zero, "p").status().code(), absl::StatusCode::kInvalidArgument);
+  v1::Rigid3 nan;
+  nan.mutable_translation()->set_x(std::nan(""));
+  EXPECT_THAT(Rigid3FromProto(nan, "world_from_cam0").status().message(),
+              HasSubstr("world_from_cam0.translation is not finite"));
+}
+
+TEST(PeekEncodedImageSize, ReadsPngAndJpegHeaders) {
+  const cv::Mat image = Gradient(cv::Size(123, 45));
+  absl::StatusOr<cv::Size> png = PeekEncodedImageSize(Encode(image, ".png"), v1::IMAGE_ENCODING_PNG);
+  ASSERT_TRUE(png.ok()) << png.status();
+  EXPECT_EQ(*png, cv::Size(123, 45));
+  absl::StatusOr<cv::Size> jpeg =
+      PeekEncodedImageSize(Encode(image, ".jpg"), v1::IMAGE_ENCODING_JPEG);
+  ASSERT_TRUE(jpeg.ok()) << jpeg.status();
+  EXPECT_EQ(*jpeg, cv::Size(123, 45));
+  EXPECT_EQ(PeekEncodedImageSize("not a png at all, really", v1::IMAGE_ENCODING_PNG)
+                .status()
+                .code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(PeekEncodedImageSize(std::string("\xff\xd8\xff", 3), v1::IMAGE_ENCODING_JPEG)
+                .status()
+                .code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
+TEST(PrecheckFrame, RefusesAPngBombBeforeDecoding) {
+  // A PNG header claiming 60000 x 60000 pixels; the data behind it is junk.
+  std::string png = Encode(Gradient(cv::Size(8, 8)), ".png");
+  const unsigned char big[8] = {0, 0, 0xea, 0x60, 0, 0, 0xea, 0x60};
+  png.replace(16, 8, reinterpret_cast<const char*>(big), 8);
+  v1::Frame frame;
+  frame.mutable_left()->set_encoding(v1::IMAGE_ENCODING_PNG);
+  frame.mutable_left()->set_data(png);
+  *frame.mutable_right() = frame.left();
+  const absl::Status s = PrecheckFrame(frame, cv::Size(640, 480));
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(s.message(), "left image is 60000x60000, calibration expects 640x480");
+}
+
+TEST(DecodeFrame, DecodesEveryEncodingToTheSamePixels) {
+  const cv::Size size(64, 48);
+  const cv::Mat left = Gradient(size);
+  const cv::Mat right = 255 - left;
+  v1::Frame frame;
+  frame.set_timestamp_ns(77);
+  frame.mutable_left()->set_encoding(v1::IMAGE_ENCODING_GRAY8);
+  frame.mutable_left()->set_width(64);
+  frame.mutable_left()->set_height(48);
+  frame.mutable_left()->set_data(std::string(reinterpret_cast<const char*>(left.data), 64 * 48));
+  frame.mutable_right()->set_encoding(v1::IMAGE_ENCODING_PNG);
+  frame.mutable_right()->set_data(Encode(right, ".png"));
+  cv::Mat disparity(size, CV_32FC1, cv::Scalar(7.5f));
+  frame.mutable_disparity()->set_width(64);
+  frame.mutable_disparity()->set_height(48);
+  frame.mutable_disparity()->set_data(
+      std::string(reinterpret_cast<const char*>(disparity.data), 64 * 48 * 4));
+
+  absl::StatusOr<StereoFrame> decoded = DecodeFrame(frame, size);
+  ASSERT_TRUE(decoded.ok()) << decoded.status();
+  EXPECT_EQ(decoded->timestamp_ns, 77);
+  EXPECT_EQ(cv::norm(decoded->left, left, cv::NORM_INF), 0.0);
+  EXPECT_EQ(cv::norm(decoded->right, right, cv::NORM_INF), 0.0);
+  ASSERT_EQ(decoded->disparity.type(), CV_32FC1);
+  EXPECT_FLOAT_EQ(decoded->disparity.at<float>(10, 10), 7.5f);
+
+  frame.mutable_disparity()->mutable_data()->resize(100);
+  EXPECT_THAT(DecodeFrame(frame, size).status().message(),
+              HasSubstr("disparity map has 100 bytes, expected 12288"));
+  frame.clear_disparity();
+  frame.clear_right();
+  EXPECT_THAT(DecodeFrame(frame, size).status().message(), HasSubstr("lacks the right image"));
+}
+
+TEST(RawCalibrationFromProto, NamesTheBadField) {
+  v1::RawCalibration raw;
+  for (int i = 0; i < 9; ++i) raw.add_k1(i % 4 == 0 ? 1.0 : 0.0);
+  *raw.mutable_k2() = raw.k1();
+  *raw.mutable_r() = raw.k1();
+  raw.add_t(-0.5);
+  raw.add_t(0.0);
+  raw.set_width(640);
+  raw.set_height(480);
+  raw.add_d1(0.1);
+  raw.add_d1(0.0);
+  raw.add_d1(0.0);  // 3 values: not an OpenCV model
+  const absl::Status s = RawCalibrationFromProto(raw).status();
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(s.message(), HasSubstr("calibration.raw.d1 has 3 values"));
+  raw.clear_d1();
+  EXPECT_THAT(RawCalibrationFromProto(raw).status().message(),
+              HasSubstr("calibration.raw.t has 2 values, expected 3"));
+}
+
+}  // namespace
+}  // namespace vo::server

@@ -1,0 +1,83 @@
+// vo_client stream through a real vo_server gives the poses of the
+// in-process vo_client run, byte for byte, and the same score.
+
+#include <string>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "process_util.h"
+#include "test_support.h"
+
+namespace vo::e2e {
+namespace {
+
+// The shared 100-frame KITTI clip when ../shared is there, else the
+// repository's 30-frame excerpt.
+std::string Sequence(int* num_frames) {
+  if (std::optional<std::string> shared = vo::testing::SharedDataDir("kitti_seq00_0000-0099")) {
+    *num_frames = 100;
+    return *shared;
+  }
+  *num_frames = 30;
+  return vo::testing::RepoDataDir("kitti00_sample");
+}
+
+TEST(StreamVsRun, StreamGivesTheSamePosesAsRunForEveryLosslessEncoding) {
+  const std::string dir = vo::testing::MakeTempDir("e2e");
+  int n = 0;
+  const std::string sequence = Sequence(&n);
+  const std::string lengths = "--lengths=5,10,15,20";
+  ServerProcess server(dir, {"--workers=2", "--engine_threads=2"});
+  ASSERT_GT(server.port(), 0);
+
+  const CommandResult run = RunCommand(
+      {VO_CLIENT_BINARY, "run", "--sequence=" + sequence, "--output=" + dir + "/run.txt",
+       lengths, "--json"},
+      dir, "run");
+  ASSERT_EQ(run.exit_code, 0) << run.err;
+  const std::string run_json = LastLine(run.out);
+  EXPECT_EQ(JsonNumberField(run_json, "frames"), n);
+
+  for (const std::string encoding : {"png", "raw"}) {
+    SCOPED_TRACE(encoding);
+    const std::string output = dir + "/stream_" + encoding + ".txt";
+    const CommandResult stream = RunCommand(
+        {VO_CLIENT_BINARY, "stream", "--server=" + server.address(), "--sequence=" + sequence,
+         "--encoding=" + encoding, "--output=" + output, lengths, "--json"},
+        dir, "stream_" + encoding);
+    ASSERT_EQ(stream.exit_code, 0) << stream.err;
+    const std::string json = LastLine(stream.out);
+    // Real numbers, so two empty or equally wrong files cannot pass.
+    EXPECT_EQ(JsonNumberField(json, "frames"), n) << json;
+    EXPECT_EQ(JsonNumberField(json, "lost_frames"), JsonNumberField(run_json, "lost_frames"));
+    EXPECT_EQ(JsonNumberField(json, "reconnects"), 0);
+    EXPECT_GT(JsonNumberField(json, "fps").value_or(0), 0.0);
+    EXPECT_GT(JsonNumberField(json, "latency_p50_ms").value_or(0), 0.0);
+    EXPECT_GE(JsonNumberField(json, "latency_p99_ms").value_or(0),
+              JsonNumberField(json, "latency_p50_ms").value_or(1));
+    EXPECT_GT(JsonNumberField(json, "bytes_sent").value_or(0), 200000.0 * n);
+    for (const char* key : {"segments", "t_err_pct", "r_err_deg_per_m", "ate_rmse_m",
+                            "ate_aligned_rmse_m", "final_err_m"}) {
+      ASSERT_TRUE(JsonNumberField(run_json, key).has_value()) << key << " in " << run_json;
+      EXPECT_EQ(JsonNumberField(json, key), JsonNumberField(run_json, key)) << key;
+    }
+    const std::string run_poses = ReadWholeFile(dir + "/run.txt");
+    EXPECT_EQ(std::count(run_poses.begin(), run_poses.end(), '\n'), n);
+    EXPECT_EQ(ReadWholeFile(output), run_poses) << "stream and run poses differ";
+  }
+
+  // The stream closed its sessions; the server is healthy.
+  const CommandResult sessions = RunCommand(
+      {VO_CLIENT_BINARY, "sessions", "--server=" + server.address(), "--json"}, dir, "sessions");
+  ASSERT_EQ(sessions.exit_code, 0) << sessions.err;
+  EXPECT_EQ(JsonNumberField(LastLine(sessions.out), "sessions"), 0);
+  const CommandResult health =
+      RunCommand({VO_CLIENT_BINARY, "health", "--server=" + server.address()}, dir, "health");
+  EXPECT_EQ(health.exit_code, 0) << health.err;
+  EXPECT_EQ(health.out, "SERVING\n");
+}
+
+}  // namespace
+}  // namespace vo::e2e
