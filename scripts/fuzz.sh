@@ -51,6 +51,13 @@ CXX=clang++ cmake -S "${ROOT}/tests/fuzz" -B "${BUILD}" -DVO_SOURCE="${ROOT}" >/
 log "compile with ${JOBS} jobs"
 cmake --build "${BUILD}" -j"${JOBS}" --target "${TARGETS[@]}"
 
+# OpenCV decodes images of up to 2^30 pixels by default, so a 137-byte JPEG
+# header claiming 1073x64447 costs seconds of decoding and looks like a hang.
+# vo::DecodeGrayImage leaves size limits to its callers (the server checks the
+# PNG/JPEG header against the calibration before decoding); give the codecs
+# the server's default --max_image_pixels instead.
+export OPENCV_IO_MAX_IMAGE_PIXELS="${OPENCV_IO_MAX_IMAGE_PIXELS:-4194304}"
+
 mkdir -p "${BUILD}/logs"
 failed=()
 summary=()

@@ -1,6 +1,7 @@
 #include "session.h"
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <exception>
 #include <utility>
@@ -83,7 +84,16 @@ Session::Session(std::string id, SessionConfig config, std::unique_ptr<StereoOdo
       engine_(std::move(engine)),
       last_activity_(create_time_) {}
 
-Session::~Session() { VLOG(1) << "session " << id_.substr(0, 8) << " freed"; }
+namespace {
+std::atomic<uint64_t> g_sessions_destroyed{0};
+}  // namespace
+
+Session::~Session() {
+  g_sessions_destroyed.fetch_add(1, std::memory_order_relaxed);
+  VLOG(1) << "session " << id_.substr(0, 8) << " freed";
+}
+
+uint64_t Session::num_destroyed() { return g_sessions_destroyed.load(std::memory_order_relaxed); }
 
 void Session::Submit(vo::v1::Frame frame, absl::Status precheck, FrameDone done) {
   auto pending = std::make_shared<PendingFrame>();

@@ -125,6 +125,10 @@ class Session : public std::enable_shared_from_this<Session> {
 
   SessionInfo Info() const;
 
+  // Sessions destroyed so far in this process (the server trims the heap
+  // after sessions go away; see vo_server.cc).
+  static uint64_t num_destroyed();
+
  private:
   struct PendingFrame;
 

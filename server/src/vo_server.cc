@@ -1,5 +1,7 @@
 #include "vo/server/vo_server.h"
 
+#include <malloc.h>
+
 #include <algorithm>
 #include <chrono>
 #include <climits>
@@ -15,6 +17,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "metrics.h"
+#include "session.h"
 #include "session_registry.h"
 #include "vo_service.h"
 #include "worker_pool.h"
@@ -101,12 +104,19 @@ struct VoServer::Impl {
     // Eviction is checked a few times per timeout, at most once a second.
     const absl::Duration period =
         std::clamp(idle_timeout / 4, absl::Milliseconds(100), absl::Seconds(1));
+    uint64_t trimmed_at = Session::num_destroyed();
     std::unique_lock<std::mutex> lock(mu);
     while (!stop_reaper) {
       cv.wait_for(lock, absl::ToChronoMilliseconds(period));
       if (stop_reaper) break;
       lock.unlock();
       registry->EvictIdle(absl::Now());
+      // A freed engine leaves megabytes of free chunks in glibc's per-thread
+      // arenas; hand them back so RSS follows the number of sessions.
+      if (const uint64_t destroyed = Session::num_destroyed(); destroyed != trimmed_at) {
+        trimmed_at = destroyed;
+        malloc_trim(0);
+      }
       lock.lock();
     }
   }
