@@ -5,8 +5,9 @@
 #   1. makes the Debian 12 base image itself (no registry is reachable): a
 #      debootstrap minbase tarball cached in the cache folder, imported into
 #      podman storage that lives in the same folder (never the system's);
-#   2. builds the image (a tagged build-deps stage is kept as a cache, so a
-#      source-only change rebuilds in about a minute);
+#   2. builds the image (the build-deps stage, toolchain and -dev packages,
+#      is kept tagged as a cache: a source change recompiles, ~5 min on 2
+#      idle cores, but does not download ~1 GB of packages again);
 #   3. checks the image: non-root user, exposed port, HEALTHCHECK, size;
 #   4. runs it with the gRPC port published on 127.0.0.1 (an ephemeral host
 #      port), waits for `vo_client health`, runs the image's own HEALTHCHECK;
@@ -261,15 +262,16 @@ health="$(podman image inspect -f '{{json .Config.Healthcheck}}' "${IMAGE}")"
 [[ "$(podman image inspect -f '{{.Config.StopSignal}}' "${IMAGE}")" == *TERM* ]] || fail "STOPSIGNAL"
 size_mb="$(podman image inspect -f '{{.Size}}' "${IMAGE}" | awk '{printf "%.0f", $1/1e6}')"
 log "image ${IMAGE}: ${size_mb} MB, user ${user}"
-podman run --rm --health-interval=disable "${IMAGE}" /usr/local/bin/vo_server --version | sed 's/^/  | /'
-podman run --rm --health-interval=disable "${IMAGE}" /usr/local/bin/vo_client --version | sed 's/^/  | /'
+podman run --rm --no-healthcheck "${IMAGE}" /usr/local/bin/vo_server --version | sed 's/^/  | /'
+podman run --rm --no-healthcheck "${IMAGE}" /usr/local/bin/vo_client --version | sed 's/^/  | /'
 
 # --- 4. run --------------------------------------------------------------------
 stage "container start"
-# 127.0.0.1:: lets podman pick a free host port. No systemd here to run the
-# HEALTHCHECK on a timer: it is run once by hand below.
-podman run -d --name "${CONTAINER}" -p 127.0.0.1::50051 --health-interval=disable \
-  "${IMAGE}" >/dev/null
+# 127.0.0.1:: lets podman pick a free host port. There is no systemd here to
+# run the HEALTHCHECK on a timer (podman says so on stderr; filtered): it is
+# run once by hand below.
+quiet_podman() { podman "$@" 2> >(grep -v 'systemd connection' >&2); }
+quiet_podman run -d --name "${CONTAINER}" -p 127.0.0.1::50051 "${IMAGE}" >/dev/null
 address="$(podman port "${CONTAINER}" 50051/tcp | head -1)"
 [[ "${address}" == 127.0.0.1:* ]] || fail "unexpected published address '${address}'"
 log "server at ${address}"
@@ -313,12 +315,12 @@ log "${frames} frames: poses identical byte for byte; t_err_pct $(field "${TMP}/
 
 # --- 6. SIGTERM ----------------------------------------------------------------
 stage "SIGTERM"
-podman kill --signal TERM "${CONTAINER}" >/dev/null
+quiet_podman kill --signal TERM "${CONTAINER}" >/dev/null
 code="$(timeout 60 podman wait "${CONTAINER}")" || fail "container still running 60 s after SIGTERM"
 [[ "${code}" == "0" ]] || { podman logs --tail 20 "${CONTAINER}" 2>&1 | sed 's/^/  | /'; fail "exit code ${code} after SIGTERM"; }
 podman logs "${CONTAINER}" 2>&1 | grep -q "SIGTERM" || fail "server log does not mention SIGTERM"
 log "exit code 0 after SIGTERM"
-podman rm -f "${CONTAINER}" >/dev/null
+quiet_podman rm -f "${CONTAINER}" >/dev/null
 
 # --- 7. Kubernetes manifests under podman kube play -------------------------
 if [[ "${KUBE_PLAY}" == "1" ]]; then

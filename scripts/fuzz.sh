@@ -73,18 +73,34 @@ for target in "${TARGETS[@]}"; do
   fi
   mkdir -p "${work}" "${artifacts}"
   log "${target}: ${SECONDS_PER_TARGET} s from ${seeds#"${ROOT}/"}"
+  extra=()
+  if [[ "${target}" == fuzz_stereo_yaml ]]; then
+    # Debian's OpenCV 4.6 cv::FileStorage never returns on some malformed YAML
+    # (tests/fuzz/known_issues/): fork mode records such hangs as timeout-*
+    # artifacts without stopping or failing the run. Crashes, leaks and broken
+    # invariants still fail it.
+    extra=(-fork=1 -ignore_timeouts=1)
+  fi
+  timeouts_before="$(find "${artifacts}" -name 'timeout-*' | wc -l)"
   # The first folder receives new inputs; the seed folder is only read.
   # -timeout: one input taking 10 s is a hang. -rss_limit_mb also caps a
   # single allocation (malloc_limit_mb defaults to it).
   set +e
-  nice -n 10 "${BUILD}/bin/${target}" \
+  nice -n 10 "${BUILD}/bin/${target}" "${extra[@]}" \
     -max_total_time="${SECONDS_PER_TARGET}" -timeout=10 -rss_limit_mb=2048 \
     -print_final_stats=1 -artifact_prefix="${artifacts}" \
     "${work}" "${seeds}" >"${target_log}" 2>&1
   rc=$?
   set -e
   execs="$(grep -o 'stat::number_of_executed_units: *[0-9]*' "${target_log}" | grep -o '[0-9]*$' || true)"
+  if [[ -z "${execs}" ]]; then  # fork mode: the last "#N: cov: ..." line
+    execs="$(grep -Eo '^#[0-9]+: cov' "${target_log}" | tail -n 1 | grep -Eo '[0-9]+' || true)"
+  fi
   cov="$(grep -Eo 'cov: [0-9]+ ft: [0-9]+' "${target_log}" | tail -n 1 || true)"
+  timeouts=$(( $(find "${artifacts}" -name 'timeout-*' | wc -l) - timeouts_before ))
+  if [[ ${timeouts} -gt 0 ]]; then
+    log "${target}: WARNING: ${timeouts} hanging input(s) recorded in ${artifacts#"${ROOT}/"}"
+  fi
   if [[ ${rc} -ne 0 ]]; then
     log "${target}: FAILED (exit ${rc}); last lines of ${target_log#"${ROOT}/"}:"
     grep -v '^libpng\|^Corrupt JPEG\|^Premature end of JPEG' "${target_log}" | tail -n 40 >&2

@@ -30,7 +30,7 @@ target_link_libraries(vo_server_lib
 add_executable(vo_server src/main.cc)
 target_compile_definitions(vo_server PRIVATE VO_VERSION="${PROJECT_VERSION}")
 target_link_libraries(vo_server PRIVATE vo_server_lib glog::glog opencv_core
-  absl::flags absl::flags_parse absl::flags_usage absl::strings absl::time)
+  absl::flags absl::flags_parse absl::flags_usage absl::flags_config absl::strings absl::time)
 
 if(VO_BUILD_TESTS)
   # Unit tests see the private headers (session, registry, conversions).

@@ -892,8 +892,11 @@ class PathGrid {
  private:
   static constexpr double kCellM = 8.0;
   static int Cell(double v) { return static_cast<int>(std::floor(v / kCellM)); }
+  // Shifted as unsigned: left-shifting a negative int64 is undefined in C++17
+  // (UBSan under scripts/test.sh --sanitize=address); the bits are the same.
   static int64_t Key(int a, int b) {
-    return (static_cast<int64_t>(a) << 32) ^ static_cast<uint32_t>(b);
+    return static_cast<int64_t>((uint64_t{static_cast<uint32_t>(a)} << 32) |
+                                static_cast<uint32_t>(b));
   }
   const std::vector<PathPoint>& points_;
   std::unordered_map<int64_t, std::vector<int>> cells_;

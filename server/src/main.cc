@@ -17,6 +17,8 @@
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
 #include "absl/flags/usage.h"
+#include "absl/flags/usage_config.h"
+#include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/time/time.h"
 #include "vo/server/vo_server.h"
@@ -78,7 +80,16 @@ int main(int argc, char** argv) {
   sigaddset(&shutdown_signals, SIGINT);
   pthread_sigmask(SIG_BLOCK, &shutdown_signals, nullptr);
 
-  absl::SetProgramUsageMessage("vo_server: gRPC stereo visual odometry service (vo.v1)");
+  absl::SetProgramUsageMessage(
+      "the gRPC stereo visual odometry service (vo.v1).\n"
+      "Usage: vo_server [--listen=HOST:PORT] [--port_file=FILE] [flags]");
+  absl::FlagsUsageConfig usage;
+  // --help lists the flags of this file (absl's default matches file names
+  // against the program name).
+  usage.contains_help_flags = [](absl::string_view path) {
+    return absl::EndsWith(path, "server/src/main.cc");
+  };
+  absl::SetFlagsUsageConfig(usage);
   absl::ParseCommandLine(argc, argv);
   if (absl::GetFlag(FLAGS_version)) {
     std::cout << "vo_server " << VO_VERSION << "\n";

@@ -6,6 +6,7 @@
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <opencv2/core.hpp>
 
 #include "process_util.h"
 #include "test_support.h"
@@ -77,6 +78,55 @@ TEST(StreamVsRun, StreamGivesTheSamePosesAsRunForEveryLosslessEncoding) {
       RunCommand({VO_CLIENT_BINARY, "health", "--server=" + server.address()}, dir, "health");
   EXPECT_EQ(health.exit_code, 0) << health.err;
   EXPECT_EQ(health.out, "SERVING\n");
+}
+
+// A raw calibration for the (already rectified) KITTI excerpt: no
+// distortion, identity rotation, the rectified intrinsics. The server
+// rectifies (stereoRectify + remap) exactly as the in-process run does.
+void WriteRawCalibration(const std::string& path) {
+  cv::FileStorage fs(path, cv::FileStorage::WRITE);
+  const cv::Matx33d k(718.856, 0, 607.1928, 0, 718.856, 185.2157, 0, 0, 1);
+  fs << "K1" << cv::Mat(k) << "D1" << cv::Mat::zeros(1, 5, CV_64F);
+  fs << "K2" << cv::Mat(k) << "D2" << cv::Mat::zeros(1, 5, CV_64F);
+  fs << "R" << cv::Mat::eye(3, 3, CV_64F) << "T" << cv::Mat(cv::Vec3d(-0.537, 0.0, 0.0));
+  fs << "image_width" << 1241 << "image_height" << 376;
+}
+
+TEST(StreamVsRun, RawCalibrationIsRectifiedByTheServerLikeRunDoes) {
+  const std::string dir = vo::testing::MakeTempDir("e2e");
+  const std::string sequence = dir + "/seq";
+  MakeSubsequence(vo::testing::RepoDataDir("kitti00_sample"), 0, 12, sequence);
+  const std::string calib = dir + "/raw.yaml";
+  WriteRawCalibration(calib);
+  ServerProcess server(dir, {"--workers=2"});
+  ASSERT_GT(server.port(), 0);
+
+  const CommandResult run =
+      RunCommand({VO_CLIENT_BINARY, "run", "--sequence=" + sequence, "--calib=" + calib,
+                  "--output=" + dir + "/run.txt", "--json"},
+                 dir, "run");
+  ASSERT_EQ(run.exit_code, 0) << run.err;
+  const CommandResult stream = RunCommand(
+      {VO_CLIENT_BINARY, "stream", "--server=" + server.address(), "--sequence=" + sequence,
+       "--calib=" + calib, "--output=" + dir + "/stream.txt", "--json"},
+      dir, "stream");
+  ASSERT_EQ(stream.exit_code, 0) << stream.err;
+  EXPECT_EQ(JsonNumberField(LastLine(stream.out), "frames"), 12);
+  const std::string run_poses = ReadWholeFile(dir + "/run.txt");
+  EXPECT_EQ(std::count(run_poses.begin(), run_poses.end(), '\n'), 12);
+  EXPECT_EQ(ReadWholeFile(dir + "/stream.txt"), run_poses);
+
+  // JPEG is lossy: the poses differ a little, but every frame is tracked.
+  const CommandResult jpeg = RunCommand(
+      {VO_CLIENT_BINARY, "stream", "--server=" + server.address(), "--sequence=" + sequence,
+       "--encoding=jpeg", "--json"},
+      dir, "jpeg");
+  ASSERT_EQ(jpeg.exit_code, 0) << jpeg.err;
+  const std::string json = LastLine(jpeg.out);
+  EXPECT_EQ(JsonNumberField(json, "frames"), 12);
+  EXPECT_EQ(JsonNumberField(json, "lost_frames"), 0);
+  EXPECT_LT(JsonNumberField(json, "bytes_sent").value_or(1e12),
+            JsonNumberField(LastLine(stream.out), "bytes_sent").value_or(0));
 }
 
 }  // namespace
