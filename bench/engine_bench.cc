@@ -42,6 +42,11 @@ ABSL_FLAG(int, klt_window, -1, "override temporal.klt_window_px");
 ABSL_FLAG(int, klt_levels, -1, "override temporal.klt_pyramid_levels");
 ABSL_FLAG(double, max_depth_baselines, -1, "override max_depth_baselines");
 ABSL_FLAG(double, circular_px, -1, "override temporal.max_circular_error_px");
+ABSL_FLAG(double, exposure_jitter, 0.0,
+          "robustness: scale both images of each frame by a random gain in [1-x, 1+x] "
+          "(auto-exposure), fixed seed");
+ABSL_FLAG(double, right_gain, 1.0, "robustness: scale every right image by this gain");
+ABSL_FLAG(double, noise_sigma, 0.0, "robustness: add Gaussian noise of this sigma (grey levels)");
 
 namespace {
 
@@ -55,6 +60,28 @@ double Median(std::vector<double> v) {
 int Fail(const absl::Status& s) {
   std::fprintf(stderr, "error: %s\n", s.ToString().c_str());
   return 1;
+}
+
+// Photometric perturbations for robustness runs. Deterministic: the same
+// flags give the same images, so accuracy figures stay reproducible.
+void PerturbFrames(double exposure_jitter, double right_gain, double noise_sigma,
+                   std::vector<vo::StereoFrame>* frames) {
+  if (exposure_jitter == 0.0 && right_gain == 1.0 && noise_sigma == 0.0) return;
+  cv::RNG rng(20261214);
+  for (vo::StereoFrame& f : *frames) {
+    const double gain = 1.0 + rng.uniform(-exposure_jitter, exposure_jitter);
+    for (int side = 0; side < 2; ++side) {
+      cv::Mat& image = side == 0 ? f.left : f.right;
+      cv::Mat out;
+      image.convertTo(out, CV_32F, gain * (side == 1 ? right_gain : 1.0));
+      if (noise_sigma > 0.0) {
+        cv::Mat noise(out.size(), CV_32F);
+        rng.fill(noise, cv::RNG::NORMAL, 0.0, noise_sigma);
+        out += noise;
+      }
+      out.convertTo(image, CV_8U);  // saturates like a real sensor
+    }
+  }
 }
 
 }  // namespace
@@ -103,6 +130,8 @@ int main(int argc, char** argv) {
     frame_ids.push_back(i);
   }
   n = static_cast<int>(frames.size());
+  PerturbFrames(absl::GetFlag(FLAGS_exposure_jitter), absl::GetFlag(FLAGS_right_gain),
+                absl::GetFlag(FLAGS_noise_sigma), &frames);
 
   std::vector<double> total, pyr, det_ms, stereo, temporal_ms, motion;
   std::vector<vo::Rigid3d> poses;

@@ -31,6 +31,41 @@ constexpr double kMinFeatureDepthM = 0.5;
 // noise and small enough to stay on one surface at depth edges.
 constexpr int kStereoRefineRadiusPx = 5;
 
+// Auto-exposure changes the brightness of whole frames, and Lucas-Kanade has
+// no gain term: a 30 % jump biases every track. The pyramids KLT sees are
+// therefore scaled so that their median grey level follows the reference's,
+// within these bounds (beyond them the frame is too different to trust a
+// global gain). Below kMinGainChange nothing is scaled, so steady exposure
+// costs nothing and gives the same tracks as before.
+constexpr double kMaxGainCorrection = 1.6;
+constexpr double kMinGainChange = 0.03;
+
+// Median grey level of an 8-bit image from a subsampled histogram (every 4th
+// pixel of every 4th row: plenty for a global statistic, ~0.05 ms).
+double MedianGrey(const cv::Mat& image) {
+  int hist[256] = {0};
+  int count = 0;
+  for (int y = 0; y < image.rows; y += 4) {
+    const uint8_t* row = image.ptr<uint8_t>(y);
+    for (int x = 0; x < image.cols; x += 4, ++count) ++hist[row[x]];
+  }
+  int acc = 0;
+  for (int v = 0; v < 256; ++v) {
+    acc += hist[v];
+    if (2 * acc >= count) return std::max(1, v);
+  }
+  return 255.0;
+}
+
+// The gain that brings `current_median` to `reference_median`, or 1 when the
+// change is too small to matter or too large to be exposure alone.
+double ExposureGain(double reference_median, double current_median) {
+  if (!(reference_median > 0.0) || !(current_median > 0.0)) return 1.0;
+  const double g = reference_median / current_median;
+  if (std::abs(g - 1.0) < kMinGainChange) return 1.0;
+  return std::clamp(g, 1.0 / kMaxGainCorrection, kMaxGainCorrection);
+}
+
 // later_ns - earlier_ns in seconds, for later_ns >= earlier_ns (ValidateFrame
 // makes timestamps increase). Timestamps come from the wire, and the
 // difference of two int64 can overflow int64 (undefined behaviour, e.g.
@@ -67,6 +102,7 @@ struct Reference {
   Rigid3d world_from_cam;
   cv::Mat left, right;
   std::vector<cv::Mat> left_pyramid, right_pyramid;
+  double left_klt_median = 0.0, right_klt_median = 0.0;  // of the pyramids' base images
   std::vector<Feature> features;
   internal::DescriptorFrame descriptors;  // descriptor matcher only
 };
@@ -75,6 +111,7 @@ struct Reference {
 struct CurrentFrame {
   const StereoFrame* frame = nullptr;
   std::vector<cv::Mat> left_pyramid, right_pyramid;
+  double left_klt_median = 0.0, right_klt_median = 0.0;
   cv::Mat disparity;  // CV_32F, empty when depth is sparse
   std::vector<internal::Corner> corners;  // left-image corners, strongest first
 };
@@ -105,6 +142,10 @@ class StereoOdometry::Impl {
     return options_.temporal.matcher == TemporalMatcher::kDescriptor;
   }
   void Prepare(const StereoFrame& frame, CurrentFrame* cur, TrackResult* result);
+  // Builds the KLT pyramid of `image`, gain-corrected towards the reference's
+  // median (0: no reference yet); returns the median of its base image.
+  double BuildKltPyramid(const cv::Mat& image, double reference_median,
+                         std::vector<cv::Mat>* pyramid) const;
   // Triangulates a left/right pair; false when depth is out of the usable range.
   bool Triangulate(cv::Point2f left, cv::Point2f right, Eigen::Vector3d* point) const;
   // Builds the next reference from the current frame: `kept` features
@@ -198,20 +239,21 @@ void StereoOdometry::Impl::Prepare(const StereoFrame& frame, CurrentFrame* cur,
                                    TrackResult* result) {
   cur->frame = &frame;
   const auto start = std::chrono::steady_clock::now();
-  const cv::Size win(options_.temporal.klt_window_px, options_.temporal.klt_window_px);
-  const int levels = options_.temporal.klt_pyramid_levels;
   std::vector<std::function<void()>> tasks;
   if (!UsesDescriptors()) {
     // Corners are found while the other core builds the right pyramid; they
     // are only used if this frame becomes a reference, which most do.
     tasks.push_back([&] {
-      cv::buildOpticalFlowPyramid(frame.left, cur->left_pyramid, win, levels);
+      cur->left_klt_median = BuildKltPyramid(frame.left, reference_.left_klt_median,
+                                             &cur->left_pyramid);
       const auto detect_start = std::chrono::steady_clock::now();
       cur->corners = internal::DetectCorners(frame.left, options_.features);
       result->timings.detect_ms += MsSince(detect_start);
     });
-    tasks.push_back(
-        [&] { cv::buildOpticalFlowPyramid(frame.right, cur->right_pyramid, win, levels); });
+    tasks.push_back([&] {
+      cur->right_klt_median = BuildKltPyramid(frame.right, reference_.right_klt_median,
+                                              &cur->right_pyramid);
+    });
   }
   if (!frame.disparity.empty()) {
     cur->disparity = frame.disparity;
@@ -227,6 +269,21 @@ void StereoOdometry::Impl::Prepare(const StereoFrame& frame, CurrentFrame* cur,
   result->timings.pyramid_ms = std::max(0.0, MsSince(start) - result->timings.detect_ms);
 }
 
+double StereoOdometry::Impl::BuildKltPyramid(const cv::Mat& image, double reference_median,
+                                             std::vector<cv::Mat>* pyramid) const {
+  const cv::Size win(options_.temporal.klt_window_px, options_.temporal.klt_window_px);
+  const double median = MedianGrey(image);
+  const double gain = has_reference_ ? ExposureGain(reference_median, median) : 1.0;
+  if (gain == 1.0) {
+    cv::buildOpticalFlowPyramid(image, *pyramid, win, options_.temporal.klt_pyramid_levels);
+    return median;
+  }
+  cv::Mat scaled;
+  image.convertTo(scaled, CV_8U, gain);
+  cv::buildOpticalFlowPyramid(scaled, *pyramid, win, options_.temporal.klt_pyramid_levels);
+  return median * gain;
+}
+
 Reference StereoOdometry::Impl::MakeReference(const CurrentFrame& cur, std::vector<Feature> kept,
                                               const Rigid3d& world_from_cam,
                                               TrackResult* result) {
@@ -238,6 +295,8 @@ Reference StereoOdometry::Impl::MakeReference(const CurrentFrame& cur, std::vect
   ref.right = frame.right;
   ref.left_pyramid = cur.left_pyramid;
   ref.right_pyramid = cur.right_pyramid;
+  ref.left_klt_median = cur.left_klt_median;
+  ref.right_klt_median = cur.right_klt_median;
 
   if (UsesDescriptors()) {
     auto start = std::chrono::steady_clock::now();
