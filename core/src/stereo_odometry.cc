@@ -11,11 +11,8 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "descriptor_tracker.h"
-#include "feature_detector.h"
-#include "motion_estimator.h"
 #include "stereo_matcher.h"
-#include "thread_pool.h"
+#include "stereo_odometry_impl.h"
 
 namespace vo {
 namespace {
@@ -89,107 +86,7 @@ Rigid3d ScaleMotion(const Rigid3d& m, double s) {
                  m.translation * s);
 }
 
-struct Feature {
-  cv::Point2f left;
-  cv::Point2f right;
-  Eigen::Vector3d point_in_cam;  // triangulated in the frame that observed it
-  int age = 0;                   // frames this feature has been tracked
-};
-
-// A frame features are tracked from.
-struct Reference {
-  int64_t timestamp_ns = 0;
-  Rigid3d world_from_cam;
-  cv::Mat left, right;
-  std::vector<cv::Mat> left_pyramid, right_pyramid;
-  double left_klt_median = 0.0, right_klt_median = 0.0;  // of the pyramids' base images
-  std::vector<Feature> features;
-  internal::DescriptorFrame descriptors;  // descriptor matcher only
-};
-
-// The current frame's images, pyramids and optional dense disparity.
-struct CurrentFrame {
-  const StereoFrame* frame = nullptr;
-  std::vector<cv::Mat> left_pyramid, right_pyramid;
-  double left_klt_median = 0.0, right_klt_median = 0.0;
-  cv::Mat disparity;  // CV_32F, empty when depth is sparse
-  std::vector<internal::Corner> corners;  // left-image corners, strongest first
-};
-
 }  // namespace
-
-class StereoOdometry::Impl {
- public:
-  Impl(const StereoRig& rig, const StereoOdometryOptions& options, const Rigid3d& world_from_cam0)
-      : rig_(rig),
-        options_(options),
-        pool_(options.num_threads),
-        world_from_cam_(world_from_cam0) {}
-
-  absl::StatusOr<TrackResult> Track(const StereoFrame& frame);
-
-  const Rigid3d& world_from_cam() const { return world_from_cam_; }
-  const StereoRig& rig() const { return rig_; }
-  const StereoOdometryOptions& options() const { return options_; }
-  int64_t num_frames() const { return num_frames_; }
-
- private:
-  absl::Status ValidateFrame(const StereoFrame& frame) const;
-  bool UsesDenseDepth(const StereoFrame& frame) const {
-    return !frame.disparity.empty() || options_.depth != DepthSource::kSparse;
-  }
-  bool UsesDescriptors() const {
-    return options_.temporal.matcher == TemporalMatcher::kDescriptor;
-  }
-  void Prepare(const StereoFrame& frame, CurrentFrame* cur, TrackResult* result);
-  // Builds the KLT pyramid of `image`, gain-corrected towards the reference's
-  // median (0: no reference yet); returns the median of its base image.
-  double BuildKltPyramid(const cv::Mat& image, double reference_median,
-                         std::vector<cv::Mat>* pyramid) const;
-  // Triangulates a left/right pair; false when depth is out of the usable range.
-  bool Triangulate(cv::Point2f left, cv::Point2f right, Eigen::Vector3d* point) const;
-  // Builds the next reference from the current frame: `kept` features
-  // (tracked, with current positions) plus new corners in the empty buckets.
-  Reference MakeReference(const CurrentFrame& cur, std::vector<Feature> kept,
-                          const Rigid3d& world_from_cam, TrackResult* result);
-  // Subpixel right positions by a brightness-invariant row refinement from
-  // right_guess (NaN where it fails). Plain Lucas-Kanade here would be biased
-  // on edges by the exposure difference of the two cameras; on KITTI that
-  // showed up as a ~0.5 % scale error.
-  std::vector<cv::Point2f> RefineStereo(const CurrentFrame& cur,
-                                        const std::vector<cv::Point2f>& left,
-                                        const std::vector<cv::Point2f>& right_guess);
-  // EstimateMotion, or a failed estimate that says why there was nothing to estimate from.
-  internal::MotionEstimate EstimateOrExplain(const std::vector<internal::StereoObservation>& obs,
-                                             const Rigid3d& curr_from_ref_guess) const {
-    if (static_cast<int>(obs.size()) < options_.min_inliers) {
-      internal::MotionEstimate failed;
-      failed.curr_from_ref = curr_from_ref_guess;
-      failed.message = absl::StrCat("only ", obs.size(), " temporal matches (need ",
-                                    options_.min_inliers, ")");
-      return failed;
-    }
-    return internal::EstimateMotion(obs, rig_, options_.ransac, options_.refinement,
-                                    curr_from_ref_guess, options_.min_inliers);
-  }
-  // Associates reference features with the current frame (KLT or dense).
-  void AssociateKlt(const CurrentFrame& cur, const Rigid3d& curr_from_ref_guess,
-                    std::vector<internal::StereoObservation>* obs,
-                    std::vector<Feature>* tracked, TrackResult* result);
-
-  const StereoRig rig_;
-  const StereoOdometryOptions options_;
-  ThreadPool pool_;
-
-  Rigid3d world_from_cam_;
-  bool has_reference_ = false;
-  Reference reference_;
-  bool has_velocity_ = false;
-  Rigid3d velocity_prev_from_curr_;
-  double velocity_dt_s_ = 0.1;
-  int64_t last_timestamp_ns_ = 0;
-  int64_t num_frames_ = 0;
-};
 
 absl::Status StereoOdometry::Impl::ValidateFrame(const StereoFrame& frame) const {
   auto check_image = [&](const cv::Mat& image, const char* name) -> absl::Status {
@@ -271,28 +168,33 @@ void StereoOdometry::Impl::Prepare(const StereoFrame& frame, CurrentFrame* cur,
 
 double StereoOdometry::Impl::BuildKltPyramid(const cv::Mat& image, double reference_median,
                                              std::vector<cv::Mat>* pyramid) const {
-  const cv::Size win(options_.temporal.klt_window_px, options_.temporal.klt_window_px);
   const double median = MedianGrey(image);
   const double gain = has_reference_ ? ExposureGain(reference_median, median) : 1.0;
+  // Never convertTo into a header of `image`: OpenCV would reuse its buffer
+  // and scale the caller's frame in place.
+  cv::Mat base;
   if (gain == 1.0) {
-    cv::buildOpticalFlowPyramid(image, *pyramid, win, options_.temporal.klt_pyramid_levels);
-    return median;
+    base = image;
+  } else {
+    image.convertTo(base, CV_8U, gain);
   }
-  cv::Mat scaled;
-  image.convertTo(scaled, CV_8U, gain);
-  cv::buildOpticalFlowPyramid(scaled, *pyramid, win, options_.temporal.klt_pyramid_levels);
+  BuildPyramid(base, pyramid);
   return median * gain;
 }
 
-Reference StereoOdometry::Impl::MakeReference(const CurrentFrame& cur, std::vector<Feature> kept,
+void StereoOdometry::Impl::BuildPyramid(const cv::Mat& base,
+                                        std::vector<cv::Mat>* pyramid) const {
+  const cv::Size win(options_.temporal.klt_window_px, options_.temporal.klt_window_px);
+  cv::buildOpticalFlowPyramid(base, *pyramid, win, options_.temporal.klt_pyramid_levels);
+}
+
+internal::Reference StereoOdometry::Impl::MakeReference(const CurrentFrame& cur, std::vector<Feature> kept,
                                               const Rigid3d& world_from_cam,
                                               TrackResult* result) {
   const StereoFrame& frame = *cur.frame;
   Reference ref;
   ref.timestamp_ns = frame.timestamp_ns;
   ref.world_from_cam = world_from_cam;
-  ref.left = frame.left;
-  ref.right = frame.right;
   ref.left_pyramid = cur.left_pyramid;
   ref.right_pyramid = cur.right_pyramid;
   ref.left_klt_median = cur.left_klt_median;
@@ -695,6 +597,10 @@ absl::StatusOr<TrackResult> StereoOdometry::Track(const StereoFrame& frame) {
   return impl_->Track(frame);
 }
 const Rigid3d& StereoOdometry::world_from_cam() const { return impl_->world_from_cam(); }
+std::string StereoOdometry::SaveState() const { return impl_->SaveState(); }
+absl::Status StereoOdometry::RestoreState(absl::string_view state) {
+  return impl_->RestoreState(state);
+}
 const StereoRig& StereoOdometry::rig() const { return impl_->rig(); }
 const StereoOdometryOptions& StereoOdometry::options() const { return impl_->options(); }
 int64_t StereoOdometry::num_frames() const { return impl_->num_frames(); }

@@ -9,6 +9,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
 #include "vo/core/options.h"
 #include "vo/core/rigid3.h"
 #include "vo/core/stereo_rig.h"
@@ -88,6 +89,19 @@ class StereoOdometry {
   // timestamp that does not strictly increase.
   // Losing track is not an error: OK with state == kLost.
   absl::StatusOr<TrackResult> Track(const StereoFrame& frame);
+
+  // The state Track() carries from one frame to the next (reference frame,
+  // its features, the velocity, the pose, the frame count) as bytes, so a
+  // session can be checkpointed and continued in another process: an engine
+  // created with the same rig and options, given RestoreState(SaveState()),
+  // produces exactly the poses the original would have. Images are stored
+  // uncompressed (about 2 bytes per pixel of one camera). The bytes use this
+  // machine's byte order and are not an interchange format.
+  std::string SaveState() const;
+  // InvalidArgument, with the engine unchanged, when `state` is truncated,
+  // corrupt, or was saved by an engine with another image size, matcher,
+  // depth source or pyramid configuration.
+  absl::Status RestoreState(absl::string_view state);
 
   const Rigid3d& world_from_cam() const;
   const StereoRig& rig() const;

@@ -1,0 +1,231 @@
+// StereoOdometry::SaveState / RestoreState: the engine's frame-to-frame state
+// as bytes, for checkpoints (vo_server --checkpoint_dir). Only what Track()
+// reads is stored; the KLT pyramids are rebuilt from their base images, which
+// gives the same pyramids bit for bit, so a restored engine continues exactly
+// as the original would have.
+#include <cmath>
+#include <cstdint>
+
+#include <opencv2/video/tracking.hpp>
+
+#include "absl/strings/str_cat.h"
+#include "byte_io.h"
+#include "stereo_odometry_impl.h"
+
+namespace vo {
+namespace {
+
+using internal::ByteReader;
+using internal::ByteWriter;
+
+constexpr uint32_t kMagic = 0x54534f56;  // "VOST"
+constexpr uint32_t kVersion = 1;
+
+// What must match between the saving and the restoring engine: the state is
+// meaningless under another image size or pipeline.
+struct Fingerprint {
+  int32_t width = 0, height = 0;
+  int32_t matcher = 0, depth = 0, detector = 0;
+  int32_t klt_window = 0, klt_levels = 0;
+
+  static Fingerprint Of(const StereoRig& rig, const StereoOdometryOptions& o) {
+    Fingerprint f;
+    f.width = rig.image_size.width;
+    f.height = rig.image_size.height;
+    f.matcher = static_cast<int32_t>(o.temporal.matcher);
+    f.depth = static_cast<int32_t>(o.depth);
+    f.detector = static_cast<int32_t>(o.features.detector);
+    f.klt_window = o.temporal.klt_window_px;
+    f.klt_levels = o.temporal.klt_pyramid_levels;
+    return f;
+  }
+  bool operator==(const Fingerprint& b) const {
+    return width == b.width && height == b.height && matcher == b.matcher && depth == b.depth &&
+           detector == b.detector && klt_window == b.klt_window && klt_levels == b.klt_levels;
+  }
+};
+
+void PutRigid(ByteWriter* w, const Rigid3d& r) {
+  w->Put(r.rotation.w());
+  w->Put(r.rotation.x());
+  w->Put(r.rotation.y());
+  w->Put(r.rotation.z());
+  for (int i = 0; i < 3; ++i) w->Put(r.translation[i]);
+}
+
+// Sets the members directly: the constructor would normalise the quaternion
+// again and change its last bits.
+bool GetRigid(ByteReader* r, Rigid3d* out) {
+  double q[4], t[3];
+  for (double& v : q) r->Get(&v);
+  for (double& v : t) r->Get(&v);
+  if (!r->ok()) return false;
+  out->rotation = Eigen::Quaterniond(q[0], q[1], q[2], q[3]);
+  out->translation = Eigen::Vector3d(t[0], t[1], t[2]);
+  return out->IsFinite() && std::abs(out->rotation.norm() - 1.0) < 1e-6;
+}
+
+void PutPoints(ByteWriter* w, const std::vector<cv::Point2f>& points) {
+  w->Put<uint64_t>(points.size());
+  for (const cv::Point2f& p : points) {
+    w->Put(p.x);
+    w->Put(p.y);
+  }
+}
+
+bool GetPoints(ByteReader* r, std::vector<cv::Point2f>* points) {
+  uint64_t n = 0;
+  if (!r->GetCount(2 * sizeof(float), &n)) return false;
+  points->resize(n);
+  for (cv::Point2f& p : *points) {
+    r->Get(&p.x);
+    r->Get(&p.y);
+    if (!std::isfinite(p.x) || !std::isfinite(p.y)) return false;
+  }
+  return r->ok();
+}
+
+cv::Mat BaseImage(const std::vector<cv::Mat>& pyramid) {
+  return pyramid.empty() ? cv::Mat() : pyramid[0];
+}
+
+}  // namespace
+
+std::string StereoOdometry::Impl::SaveState() const {
+  ByteWriter w;
+  w.Put(kMagic);
+  w.Put(kVersion);
+  w.Put(Fingerprint::Of(rig_, options_));
+  w.Put<uint8_t>(has_reference_);
+  w.Put<uint8_t>(has_velocity_);
+  PutRigid(&w, world_from_cam_);
+  PutRigid(&w, velocity_prev_from_curr_);
+  w.Put(velocity_dt_s_);
+  w.Put(last_timestamp_ns_);
+  w.Put(num_frames_);
+  if (has_reference_) {
+    const Reference& ref = reference_;
+    w.Put(ref.timestamp_ns);
+    PutRigid(&w, ref.world_from_cam);
+    w.Put(ref.left_klt_median);
+    w.Put(ref.right_klt_median);
+    w.PutMat(BaseImage(ref.left_pyramid));
+    w.PutMat(BaseImage(ref.right_pyramid));
+    w.Put<uint64_t>(ref.features.size());
+    for (const Feature& f : ref.features) {
+      w.Put(f.left.x);
+      w.Put(f.left.y);
+      w.Put(f.right.x);
+      w.Put(f.right.y);
+      for (int i = 0; i < 3; ++i) w.Put(f.point_in_cam[i]);
+      w.Put<int32_t>(f.age);
+    }
+    PutPoints(&w, ref.descriptors.left_points);
+    PutPoints(&w, ref.descriptors.right_points);
+    w.PutMat(ref.descriptors.left_descriptors);
+    w.PutMat(ref.descriptors.right_descriptors);
+    w.Put<uint64_t>(ref.descriptors.num_left_keypoints);
+  }
+  return w.Take();
+}
+
+absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
+  auto corrupt = [](absl::string_view what) {
+    return absl::InvalidArgumentError(absl::StrCat("engine state is corrupt: ", what));
+  };
+  ByteReader r(state);
+  uint32_t magic = 0, version = 0;
+  if (!r.Get(&magic) || magic != kMagic) {
+    return absl::InvalidArgumentError("not an engine state (bad magic number)");
+  }
+  if (!r.Get(&version) || version != kVersion) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("engine state has version ", version, ", this engine reads ", kVersion));
+  }
+  Fingerprint saved;
+  if (!r.Get(&saved)) return corrupt("truncated header");
+  if (!(saved == Fingerprint::Of(rig_, options_))) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "engine state was saved for ", saved.width, "x", saved.height,
+        " images or other matcher/depth/detector/pyramid options than this engine's"));
+  }
+  uint8_t has_reference = 0, has_velocity = 0;
+  Rigid3d world_from_cam, velocity;
+  double velocity_dt_s = 0;
+  int64_t last_timestamp_ns = 0, num_frames = 0;
+  r.Get(&has_reference);
+  r.Get(&has_velocity);
+  if (!GetRigid(&r, &world_from_cam) || !GetRigid(&r, &velocity)) return corrupt("pose");
+  r.Get(&velocity_dt_s);
+  r.Get(&last_timestamp_ns);
+  r.Get(&num_frames);
+  if (!r.ok() || has_reference > 1 || has_velocity > 1 || !std::isfinite(velocity_dt_s) ||
+      num_frames < 0) {
+    return corrupt("counters");
+  }
+
+  Reference ref;
+  if (has_reference) {
+    r.Get(&ref.timestamp_ns);
+    if (!GetRigid(&r, &ref.world_from_cam)) return corrupt("reference pose");
+    r.Get(&ref.left_klt_median);
+    r.Get(&ref.right_klt_median);
+    cv::Mat left, right;
+    if (!r.GetMat(&left) || !r.GetMat(&right)) return corrupt("reference images");
+    for (const cv::Mat* m : {&left, &right}) {
+      if (!m->empty() && (m->type() != CV_8UC1 || m->size() != rig_.image_size)) {
+        return corrupt("reference image size or type");
+      }
+    }
+    if (!left.empty()) BuildPyramid(left, &ref.left_pyramid);
+    if (!right.empty()) BuildPyramid(right, &ref.right_pyramid);
+    uint64_t n = 0;
+    if (!r.GetCount(4 * sizeof(float) + 3 * sizeof(double) + sizeof(int32_t), &n)) {
+      return corrupt("feature count");
+    }
+    ref.features.resize(n);
+    for (Feature& f : ref.features) {
+      int32_t age = 0;
+      r.Get(&f.left.x);
+      r.Get(&f.left.y);
+      r.Get(&f.right.x);
+      r.Get(&f.right.y);
+      for (int i = 0; i < 3; ++i) r.Get(&f.point_in_cam[i]);
+      r.Get(&age);
+      f.age = age;
+      // point_in_cam is NaN for descriptor features without depth: allowed.
+      if (!r.ok() || !std::isfinite(f.left.x) || !std::isfinite(f.left.y) ||
+          !std::isfinite(f.right.x) || !std::isfinite(f.right.y) || age < 0) {
+        return corrupt("feature");
+      }
+    }
+    internal::DescriptorFrame& d = ref.descriptors;
+    uint64_t num_left_keypoints = 0;
+    if (!GetPoints(&r, &d.left_points) || !GetPoints(&r, &d.right_points) ||
+        !r.GetMat(&d.left_descriptors) || !r.GetMat(&d.right_descriptors) ||
+        !r.Get(&num_left_keypoints)) {
+      return corrupt("descriptors");
+    }
+    d.num_left_keypoints = num_left_keypoints;
+    if (d.left_points.size() != d.right_points.size() ||
+        (!d.left_descriptors.empty() &&
+         static_cast<size_t>(d.left_descriptors.rows) != d.left_points.size()) ||
+        (!d.right_descriptors.empty() &&
+         static_cast<size_t>(d.right_descriptors.rows) != d.right_points.size())) {
+      return corrupt("descriptor counts");
+    }
+  }
+  if (!r.AtEnd()) return corrupt("trailing or missing bytes");
+
+  has_reference_ = has_reference;
+  reference_ = std::move(ref);
+  has_velocity_ = has_velocity;
+  velocity_prev_from_curr_ = velocity;
+  velocity_dt_s_ = velocity_dt_s;
+  world_from_cam_ = world_from_cam;
+  last_timestamp_ns_ = last_timestamp_ns;
+  num_frames_ = num_frames;
+  return absl::OkStatus();
+}
+
+}  // namespace vo

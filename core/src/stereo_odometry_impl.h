@@ -1,0 +1,134 @@
+// The engine's private state, shared by stereo_odometry.cc (tracking) and
+// odometry_state.cc (SaveState / RestoreState).
+#ifndef VO_CORE_SRC_STEREO_ODOMETRY_IMPL_H_
+#define VO_CORE_SRC_STEREO_ODOMETRY_IMPL_H_
+
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+#include <opencv2/core.hpp>
+
+#include "absl/strings/str_cat.h"
+#include "descriptor_tracker.h"
+#include "feature_detector.h"
+#include "motion_estimator.h"
+#include "thread_pool.h"
+#include "vo/core/stereo_odometry.h"
+
+namespace vo {
+namespace internal {
+
+struct Feature {
+  cv::Point2f left;
+  cv::Point2f right;
+  Eigen::Vector3d point_in_cam;  // triangulated in the frame that observed it
+  int age = 0;                   // frames this feature has been tracked
+};
+
+// A frame features are tracked from.
+struct Reference {
+  int64_t timestamp_ns = 0;
+  Rigid3d world_from_cam;
+  std::vector<cv::Mat> left_pyramid, right_pyramid;
+  double left_klt_median = 0.0, right_klt_median = 0.0;  // of the pyramids' base images
+  std::vector<Feature> features;
+  internal::DescriptorFrame descriptors;  // descriptor matcher only
+};
+
+// The current frame's images, pyramids and optional dense disparity.
+struct CurrentFrame {
+  const StereoFrame* frame = nullptr;
+  std::vector<cv::Mat> left_pyramid, right_pyramid;
+  double left_klt_median = 0.0, right_klt_median = 0.0;
+  cv::Mat disparity;  // CV_32F, empty when depth is sparse
+  std::vector<internal::Corner> corners;  // left-image corners, strongest first
+};
+
+}  // namespace internal
+
+class StereoOdometry::Impl {
+ public:
+  using Feature = internal::Feature;
+  using Reference = internal::Reference;
+  using CurrentFrame = internal::CurrentFrame;
+
+  Impl(const StereoRig& rig, const StereoOdometryOptions& options, const Rigid3d& world_from_cam0)
+      : rig_(rig),
+        options_(options),
+        pool_(options.num_threads),
+        world_from_cam_(world_from_cam0) {}
+
+  absl::StatusOr<TrackResult> Track(const StereoFrame& frame);
+
+  const Rigid3d& world_from_cam() const { return world_from_cam_; }
+  const StereoRig& rig() const { return rig_; }
+  const StereoOdometryOptions& options() const { return options_; }
+  int64_t num_frames() const { return num_frames_; }
+
+  // odometry_state.cc
+  std::string SaveState() const;
+  absl::Status RestoreState(absl::string_view state);
+
+ private:
+  absl::Status ValidateFrame(const StereoFrame& frame) const;
+  bool UsesDenseDepth(const StereoFrame& frame) const {
+    return !frame.disparity.empty() || options_.depth != DepthSource::kSparse;
+  }
+  bool UsesDescriptors() const {
+    return options_.temporal.matcher == TemporalMatcher::kDescriptor;
+  }
+  void Prepare(const StereoFrame& frame, CurrentFrame* cur, TrackResult* result);
+  // Builds the KLT pyramid of `image`, gain-corrected towards the reference's
+  // median (0: no reference yet); returns the median of its base image.
+  double BuildKltPyramid(const cv::Mat& image, double reference_median,
+                         std::vector<cv::Mat>* pyramid) const;
+  void BuildPyramid(const cv::Mat& base, std::vector<cv::Mat>* pyramid) const;
+  // Triangulates a left/right pair; false when depth is out of the usable range.
+  bool Triangulate(cv::Point2f left, cv::Point2f right, Eigen::Vector3d* point) const;
+  // Builds the next reference from the current frame: `kept` features
+  // (tracked, with current positions) plus new corners in the empty buckets.
+  Reference MakeReference(const CurrentFrame& cur, std::vector<Feature> kept,
+                          const Rigid3d& world_from_cam, TrackResult* result);
+  // Subpixel right positions by a brightness-invariant row refinement from
+  // right_guess (NaN where it fails). Plain Lucas-Kanade here would be biased
+  // on edges by the exposure difference of the two cameras; on KITTI that
+  // showed up as a ~0.5 % scale error.
+  std::vector<cv::Point2f> RefineStereo(const CurrentFrame& cur,
+                                        const std::vector<cv::Point2f>& left,
+                                        const std::vector<cv::Point2f>& right_guess);
+  // EstimateMotion, or a failed estimate that says why there was nothing to estimate from.
+  internal::MotionEstimate EstimateOrExplain(const std::vector<internal::StereoObservation>& obs,
+                                             const Rigid3d& curr_from_ref_guess) const {
+    if (static_cast<int>(obs.size()) < options_.min_inliers) {
+      internal::MotionEstimate failed;
+      failed.curr_from_ref = curr_from_ref_guess;
+      failed.message = absl::StrCat("only ", obs.size(), " temporal matches (need ",
+                                    options_.min_inliers, ")");
+      return failed;
+    }
+    return internal::EstimateMotion(obs, rig_, options_.ransac, options_.refinement,
+                                    curr_from_ref_guess, options_.min_inliers);
+  }
+  // Associates reference features with the current frame (KLT or dense).
+  void AssociateKlt(const CurrentFrame& cur, const Rigid3d& curr_from_ref_guess,
+                    std::vector<internal::StereoObservation>* obs,
+                    std::vector<Feature>* tracked, TrackResult* result);
+
+  const StereoRig rig_;
+  const StereoOdometryOptions options_;
+  internal::ThreadPool pool_;
+
+  Rigid3d world_from_cam_;
+  bool has_reference_ = false;
+  Reference reference_;
+  bool has_velocity_ = false;
+  Rigid3d velocity_prev_from_curr_;
+  double velocity_dt_s_ = 0.1;
+  int64_t last_timestamp_ns_ = 0;
+  int64_t num_frames_ = 0;
+};
+
+}  // namespace vo
+
+#endif  // VO_CORE_SRC_STEREO_ODOMETRY_IMPL_H_
