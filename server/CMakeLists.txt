@@ -10,12 +10,17 @@ find_package(PkgConfig REQUIRED)
 # OpenSSL/zlib/brotli defines the library was built with (ABI).
 pkg_check_modules(VO_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 
+find_package(OpenSSL REQUIRED)  # libcrypto: token digests, TLS file checks (gRPC uses it too)
+
 add_library(vo_server_lib
+  src/auth.cc
+  src/checkpoint_store.cc
   src/metrics.cc
   src/proto_conversion.cc
   src/session.cc
   src/session_registry.cc
   src/status_conversion.cc
+  src/tls.cc
   src/vo_server.cc
   src/vo_service.cc
   src/worker_pool.cc)
@@ -25,7 +30,8 @@ target_include_directories(vo_server_lib
 target_link_libraries(vo_server_lib
   PUBLIC vo_core vo_proto gRPC::grpc++ absl::status absl::statusor absl::time
   PRIVATE gRPC::grpc++_reflection protobuf::libprotobuf glog::glog PkgConfig::VO_HTTPLIB
-          opencv_core opencv_imgcodecs absl::strings absl::str_format Threads::Threads)
+          opencv_core opencv_imgcodecs absl::strings absl::str_format Threads::Threads
+          OpenSSL::Crypto)
 
 add_executable(vo_server src/main.cc)
 target_compile_definitions(vo_server PRIVATE VO_VERSION="${PROJECT_VERSION}")

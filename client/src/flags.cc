@@ -82,8 +82,13 @@ int UsageError(absl::string_view command, absl::string_view message) {
 }
 
 int Failure(absl::string_view command, const absl::Status& status) {
-  std::cerr << "vo_client " << command << ": error: " << status.message()
-            << "\n";
+  // The code name first ("UNAUTHENTICATED: ..."): for an RPC it is what
+  // tells a missing token from a dead server.
+  std::cerr << "vo_client " << command << ": error: "
+            << (status.code() == absl::StatusCode::kUnknown
+                    ? std::string()
+                    : absl::StrCat(absl::StatusCodeToString(status.code()), ": "))
+            << status.message() << "\n";
   return kExitFailure;
 }
 

@@ -272,9 +272,12 @@ int RunBatchCommand() {
     }
   }
 
+  // One set of TLS and token flags for every server of the batch.
+  absl::StatusOr<ChannelOptions> channel_flags = ChannelOptionsFromFlags();
+  if (!channel_flags.ok()) return UsageError(kCommand, channel_flags.status().message());
   std::vector<std::unique_ptr<VoServiceClient>> clients;
   for (const std::string& server : servers) {
-    ChannelOptions channel;
+    ChannelOptions channel = *channel_flags;
     channel.target = server;
     clients.push_back(VoServiceClient::Connect(channel));
   }

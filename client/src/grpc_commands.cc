@@ -47,7 +47,9 @@ int RunWatchCommand() {
   if (max_poses < 0) return UsageError(kCommand, "--max_poses must be >= 0");
   const bool json = absl::GetFlag(FLAGS_json);
 
-  std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(ChannelOptionsFromFlags());
+  absl::StatusOr<ChannelOptions> channel = ChannelOptionsFromFlags();
+  if (!channel.ok()) return UsageError(kCommand, channel.status().message());
+  std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(*channel);
   Trajectory trajectory;
   int64_t num_poses = 0;
   int64_t num_replayed = 0;
@@ -113,7 +115,9 @@ int RunWatchCommand() {
 
 int RunSessionsCommand() {
   constexpr absl::string_view kCommand = "sessions";
-  std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(ChannelOptionsFromFlags());
+  absl::StatusOr<ChannelOptions> channel = ChannelOptionsFromFlags();
+  if (!channel.ok()) return UsageError(kCommand, channel.status().message());
+  std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(*channel);
   absl::StatusOr<std::vector<vo::v1::SessionInfo>> sessions =
       client->ListSessions(RpcTimeoutFromFlags());
   if (!sessions.ok()) return Failure(kCommand, sessions.status());
@@ -161,7 +165,9 @@ int RunSessionsCommand() {
 
 int RunHealthCommand() {
   constexpr absl::string_view kCommand = "health";
-  std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(ChannelOptionsFromFlags());
+  absl::StatusOr<ChannelOptions> channel = ChannelOptionsFromFlags();
+  if (!channel.ok()) return UsageError(kCommand, channel.status().message());
+  std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(*channel);
   absl::StatusOr<std::string> status = client->CheckHealth("", RpcTimeoutFromFlags());
   if (!status.ok()) {
     return Failure(kCommand, absl::Status(status.status().code(),

@@ -1,8 +1,25 @@
 #include "grpc_flags.h"
 
+#include <fstream>
+#include <sstream>
+
+#include <grpcpp/security/credentials.h>
+
 #include "absl/flags/flag.h"
+#include "absl/status/status.h"
+#include "absl/strings/match.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/strip.h"
 
 ABSL_FLAG(std::string, server, "127.0.0.1:50051", "vo_server address, HOST:PORT");
+ABSL_FLAG(std::string, tls_ca, "",
+          "PEM roots that sign vo_server's certificate: connect with TLS (empty: plaintext)");
+ABSL_FLAG(std::string, tls_cert, "",
+          "PEM client certificate for mutual TLS (with --tls_key and --tls_ca)");
+ABSL_FLAG(std::string, tls_key, "", "PEM private key of --tls_cert");
+ABSL_FLAG(std::string, auth_token_file, "",
+          "file holding the bearer token sent as 'authorization: Bearer <token>' on every "
+          "call (empty: none)");
 ABSL_FLAG(double, rpc_timeout_s, 10.0,
           "deadline of one unary call (CreateSession, ListSessions, health), seconds");
 ABSL_FLAG(std::string, encoding, "png",
@@ -28,9 +45,82 @@ ABSL_FLAG(int64_t, max_poses, 0, "watch: stop after this many poses (0 = until t
 
 namespace vo::client {
 
-ChannelOptions ChannelOptionsFromFlags() {
+namespace {
+
+absl::StatusOr<std::string> ReadFlagFile(absl::string_view flag, const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) {
+    return absl::InvalidArgumentError(absl::StrCat("--", flag, ": cannot read '", path, "'"));
+  }
+  std::stringstream text;
+  text << in.rdbuf();
+  return text.str();
+}
+
+// A PEM file with the wanted block. gRPC's own errors for a wrong file come
+// only at the first handshake, as a generic UNAVAILABLE.
+absl::StatusOr<std::string> ReadPemFlag(absl::string_view flag, const std::string& path,
+                                        absl::string_view block) {
+  absl::StatusOr<std::string> text = ReadFlagFile(flag, path);
+  if (!text.ok()) return text;
+  if (!absl::StrContains(*text, "-----BEGIN ") || !absl::StrContains(*text, block)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--", flag, ": '", path, "' holds no PEM ", block));
+  }
+  return text;
+}
+
+}  // namespace
+
+absl::StatusOr<ChannelOptions> ChannelOptionsFromFlags() {
   ChannelOptions options;
   options.target = absl::GetFlag(FLAGS_server);
+
+  const std::string ca = absl::GetFlag(FLAGS_tls_ca);
+  const std::string cert = absl::GetFlag(FLAGS_tls_cert);
+  const std::string key = absl::GetFlag(FLAGS_tls_key);
+  if (cert.empty() != key.empty()) {
+    return absl::InvalidArgumentError("--tls_cert and --tls_key go together");
+  }
+  if (!cert.empty() && ca.empty()) {
+    return absl::InvalidArgumentError(
+        "--tls_cert needs --tls_ca (the roots that sign the server's certificate)");
+  }
+  if (!ca.empty()) {
+    grpc::SslCredentialsOptions ssl;
+    absl::StatusOr<std::string> roots = ReadPemFlag("tls_ca", ca, "CERTIFICATE");
+    if (!roots.ok()) return roots.status();
+    ssl.pem_root_certs = *roots;
+    if (!cert.empty()) {
+      absl::StatusOr<std::string> chain = ReadPemFlag("tls_cert", cert, "CERTIFICATE");
+      if (!chain.ok()) return chain.status();
+      absl::StatusOr<std::string> private_key = ReadPemFlag("tls_key", key, "PRIVATE KEY");
+      if (!private_key.ok()) return private_key.status();
+      ssl.pem_cert_chain = *chain;
+      ssl.pem_private_key = *private_key;
+    }
+    options.credentials = grpc::SslCredentials(ssl);
+  }
+
+  const std::string token_file = absl::GetFlag(FLAGS_auth_token_file);
+  if (!token_file.empty()) {
+    absl::StatusOr<std::string> token = ReadFlagFile("auth_token_file", token_file);
+    if (!token.ok()) return token.status();
+    // Editors add a final newline; the token itself never has whitespace.
+    const absl::string_view trimmed = absl::StripAsciiWhitespace(*token);
+    if (trimmed.empty()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--auth_token_file: '", token_file, "' is empty"));
+    }
+    for (char c : trimmed) {
+      if (c < 0x21 || c > 0x7e) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "--auth_token_file: '", token_file,
+            "' must hold one token of printable ASCII without spaces"));
+      }
+    }
+    options.bearer_token = std::string(trimmed);
+  }
   return options;
 }
 

@@ -9,10 +9,15 @@
 #include <string>
 
 #include "absl/flags/declare.h"
+#include "absl/status/statusor.h"
 #include "absl/time/time.h"
 #include "vo/client/vo_service_client.h"
 
 ABSL_DECLARE_FLAG(std::string, server);
+ABSL_DECLARE_FLAG(std::string, tls_ca);
+ABSL_DECLARE_FLAG(std::string, tls_cert);
+ABSL_DECLARE_FLAG(std::string, tls_key);
+ABSL_DECLARE_FLAG(std::string, auth_token_file);
 ABSL_DECLARE_FLAG(double, rpc_timeout_s);
 ABSL_DECLARE_FLAG(std::string, encoding);
 ABSL_DECLARE_FLAG(int32_t, jpeg_quality);
@@ -27,8 +32,10 @@ ABSL_DECLARE_FLAG(int64_t, max_poses);
 
 namespace vo::client {
 
-// --server as channel options.
-ChannelOptions ChannelOptionsFromFlags();
+// --server, --tls_ca/--tls_cert/--tls_key and --auth_token_file as channel
+// options. InvalidArgument naming the flag for an unreadable or malformed
+// file (the commands exit 2 on it, before any call).
+absl::StatusOr<ChannelOptions> ChannelOptionsFromFlags();
 // --rpc_timeout_s.
 absl::Duration RpcTimeoutFromFlags();
 

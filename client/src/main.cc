@@ -232,7 +232,11 @@ std::string ValueName(const absl::CommandLineFlag& flag) {
           {"plot", "FILE.png"},
           {"frames", "N"},
           {"seed", "S"},
-          {"trajectory", "NAME"}};
+          {"trajectory", "NAME"},
+          {"tls_ca", "CA.pem"},
+          {"tls_cert", "CERT.pem"},
+          {"tls_key", "KEY.pem"},
+          {"auth_token_file", "FILE"}};
   if (flag.IsOfType<bool>()) return "";
   for (const auto& [name, value] : *names) {
     if (flag.Name() == name) return "=" + value;

@@ -67,7 +67,9 @@ int RunStreamCommand() {
   if (!ground_truth.ok()) return Failure(kCommand, ground_truth.status());
 
   const std::string server = absl::GetFlag(FLAGS_server);
-  std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(ChannelOptionsFromFlags());
+  absl::StatusOr<ChannelOptions> channel = ChannelOptionsFromFlags();
+  if (!channel.ok()) return UsageError(kCommand, channel.status().message());
+  std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(*channel);
   std::string label = absl::GetFlag(FLAGS_label);
   if (label.empty()) label = absl::StrCat("vo_client stream ", sequence);
   absl::StatusOr<CreatedSession> session = client->CreateSession(
@@ -85,8 +87,15 @@ int RunStreamCommand() {
   std::optional<ProgressBar> progress;
   progress.emplace(input->num_frames(), StderrIsTerminal());
   int answered = 0;
-  stream.on_pose = [&progress, &answered](const PoseRecord& pose) {
+  // Kept as they arrive: if the stream fails for good (the server died and
+  // never came back) the frames answered so far are still written.
+  Trajectory answered_poses;
+  stream.on_pose = [&progress, &answered, &answered_poses](const PoseRecord& pose) {
     ++answered;
+    if (pose.error.ok()) {
+      answered_poses.push_back(StampedPose{static_cast<double>(pose.result.timestamp_ns) * 1e-9,
+                                           pose.result.world_from_cam});
+    }
     progress->Update(answered, pose.error.ok()
                                    ? absl::StrFormat("%s, %.1f ms", ToString(pose.result.state),
                                                      pose.latency_ms)
@@ -103,7 +112,20 @@ int RunStreamCommand() {
       LOG(WARNING) << "CloseSession: " << closed.status();
     }
   }
-  if (!result.ok()) return Failure(kCommand, result.status());
+  if (!result.ok()) {
+    std::string kept;
+    if (!absl::GetFlag(FLAGS_output).empty() && !answered_poses.empty()) {
+      absl::StatusOr<std::vector<std::string>> written = WriteRunOutputs(
+          answered_poses, std::nullopt, absl::GetFlag(FLAGS_output), *format, "");
+      kept = written.ok() ? absl::StrCat("; the ", answered_poses.size(), " of ",
+                                         input->num_frames(), " frames answered before are in ",
+                                         absl::GetFlag(FLAGS_output))
+                          : absl::StrCat("; writing the answered frames failed: ",
+                                         written.status().message());
+    }
+    return Failure(kCommand, absl::Status(result.status().code(),
+                                          absl::StrCat(result.status().message(), kept)));
+  }
 
   RunReport report;
   std::vector<double> track_ms, decode_ms;

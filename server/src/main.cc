@@ -48,6 +48,28 @@ ABSL_FLAG(std::string, metrics_port_file, "",
 ABSL_FLAG(double, shutdown_grace_s, 10.0,
           "On SIGTERM/SIGINT, time for open streams to answer their frames before they are "
           "cancelled (seconds)");
+ABSL_FLAG(std::string, tls_cert, "",
+          "PEM certificate chain: serve TLS (with --tls_key) instead of plaintext");
+ABSL_FLAG(std::string, tls_key, "", "PEM private key of --tls_cert (unencrypted)");
+ABSL_FLAG(std::string, tls_client_ca, "",
+          "PEM roots: mutual TLS, clients must present a certificate they sign (needs "
+          "--tls_cert)");
+ABSL_FLAG(std::string, auth_tokens_file, "",
+          "File of 'principal token' lines ('#' comments): every vo.v1 call needs "
+          "'authorization: Bearer <token>' and sessions belong to their creator; "
+          "grpc.health.v1 stays open (empty: no auth)");
+ABSL_FLAG(int, max_sessions_per_principal, 8,
+          "With --auth_tokens_file: sessions one principal may hold at once; more are "
+          "RESOURCE_EXHAUSTED");
+ABSL_FLAG(int, max_stream_duration_s, 0,
+          "A Track stream open this long ends with DEADLINE_EXCEEDED; the session stays and "
+          "a new stream resumes it (0: no limit)");
+ABSL_FLAG(std::string, checkpoint_dir, "",
+          "Write every session to this folder frame by frame and continue the sessions found "
+          "there on start, so a killed server loses no session (empty: no checkpoints)");
+ABSL_FLAG(double, checkpoint_fsync_interval_s, 1.0,
+          "fsync checkpoint files at most this often per session (a killed process loses "
+          "nothing; a power cut at most this interval)");
 ABSL_FLAG(bool, version, false, "Print the version and exit");
 
 #ifndef VO_VERSION
@@ -111,6 +133,14 @@ int main(int argc, char** argv) {
   options.max_image_pixels = absl::GetFlag(FLAGS_max_image_pixels);
   options.max_message_bytes = absl::GetFlag(FLAGS_max_message_bytes);
   options.metrics_listen = absl::GetFlag(FLAGS_metrics_listen);
+  options.tls_cert_file = absl::GetFlag(FLAGS_tls_cert);
+  options.tls_key_file = absl::GetFlag(FLAGS_tls_key);
+  options.tls_client_ca_file = absl::GetFlag(FLAGS_tls_client_ca);
+  options.auth_tokens_file = absl::GetFlag(FLAGS_auth_tokens_file);
+  options.max_sessions_per_principal = absl::GetFlag(FLAGS_max_sessions_per_principal);
+  options.max_stream_duration_s = absl::GetFlag(FLAGS_max_stream_duration_s);
+  options.checkpoint_dir = absl::GetFlag(FLAGS_checkpoint_dir);
+  options.checkpoint_fsync_interval_s = absl::GetFlag(FLAGS_checkpoint_fsync_interval_s);
   const double grace_s = absl::GetFlag(FLAGS_shutdown_grace_s);
   if (!(grace_s >= 0.0)) {
     LOG(ERROR) << "--shutdown_grace_s is " << grace_s << ", expected >= 0";

@@ -259,6 +259,14 @@ vo::v1::PoseUpdate Session::Process(PendingFrame& pending) {
   metrics_->FrameProcessed(entry.result.state);
 
   const TrackingState state = entry.result.state;
+  if (checkpoints_ != nullptr) {
+    // Before the answer: a client never holds a pose a restarted server
+    // would not know. A failed write costs the checkpoint, not the frame.
+    if (absl::Status s = checkpoints_->SaveFrame(id_, entry, engine_->SaveState()); !s.ok()) {
+      LOG_EVERY_N(WARNING, 100) << "session " << id_.substr(0, 8)
+                                << ": checkpoint not written: " << s;
+    }
+  }
   vo::v1::PoseUpdate update = PoseUpdateFromEntry(entry, /*replayed=*/false);
   trajectory_.Append(std::move(entry));
   {
@@ -309,7 +317,27 @@ void Session::Close() {
     if (closed_) return;
     closed_ = true;
   }
+  // A closed session is never continued. (A frame still queued may write
+  // its checkpoint after this; SaveFrame then finds no session and fails.)
+  if (checkpoints_ != nullptr) checkpoints_->RemoveSession(id_);
   NotifyWatchers();
+}
+
+void Session::EnableCheckpoints(CheckpointStore* store) { checkpoints_ = store; }
+
+absl::Status Session::RestoreCheckpoint(const std::vector<TrajectoryEntry>& trajectory,
+                                        const std::string& engine_state) {
+  if (!engine_state.empty()) {
+    if (absl::Status s = engine_->RestoreState(engine_state); !s.ok()) return s;
+  }
+  for (const TrajectoryEntry& entry : trajectory) trajectory_.Append(entry);
+  std::lock_guard<std::mutex> lock(mu_);
+  if (!trajectory.empty()) {
+    last_processed_ = trajectory.back().frame_index;
+    last_state_ = trajectory.back().result.state;
+    frames_processed_ = trajectory.size();
+  }
+  return absl::OkStatus();
 }
 
 bool Session::closed() const {

@@ -14,6 +14,7 @@
 
 #include "absl/status/status.h"
 #include "absl/time/time.h"
+#include "checkpoint_store.h"
 #include "metrics.h"
 #include "types.h"
 #include "vo/core/options.h"
@@ -61,6 +62,9 @@ class SessionWatcher {
 
 // What CreateSession resolved for a session.
 struct SessionConfig {
+  // Who created the session (kAnonymousPrincipal with auth off); only that
+  // principal may track, watch, read or close it.
+  std::string principal;
   std::string label;
   StereoRig rig;  // the rectified rig the engine runs on
   // Set for a raw calibration: every frame is rectified before tracking.
@@ -100,6 +104,17 @@ class Session : public std::enable_shared_from_this<Session> {
   const std::string& id() const { return id_; }
   const SessionConfig& config() const { return config_; }
   const TrajectoryStore& trajectory() const { return trajectory_; }
+
+  // From now on every processed frame and the engine state after it go to
+  // `store` (which must hold this session: CheckpointStore::AddSession or
+  // LoadAll) before the frame is answered; Close() removes the session
+  // from it. Call before the first Submit.
+  void EnableCheckpoints(CheckpointStore* store);
+  // A session continued from its checkpoint (server restart): the engine
+  // state after the last stored frame and the stored trajectory. Call
+  // before the first Submit. InvalidArgument when the state does not fit.
+  absl::Status RestoreCheckpoint(const std::vector<TrajectoryEntry>& trajectory,
+                                 const std::string& engine_state);
 
   // Queues a frame. A non-OK `precheck` (found when the frame arrived) is
   // the frame's answer; it is still answered in order.
@@ -150,6 +165,7 @@ class Session : public std::enable_shared_from_this<Session> {
 
   // Only touched by the (single) running DrainOne.
   std::unique_ptr<StereoOdometry> engine_;
+  CheckpointStore* checkpoints_ = nullptr;
 
   TrajectoryStore trajectory_;
 

@@ -54,8 +54,12 @@ absl::StatusOr<std::string> GenerateSessionId() {
 SessionRegistry::SessionRegistry(SessionRegistryOptions options, Metrics* metrics, Clock clock)
     : options_(std::move(options)), metrics_(metrics), clock_(std::move(clock)) {}
 
-absl::Status SessionRegistry::CheckCapacity() const {
+absl::Status SessionRegistry::CheckCapacity(absl::string_view principal) const {
   std::lock_guard<std::mutex> lock(mu_);
+  return CheckCapacityLocked(principal);
+}
+
+absl::Status SessionRegistry::CheckCapacityLocked(absl::string_view principal) const {
   if (draining_) {
     return absl::UnavailableError("server is shutting down; no new sessions");
   }
@@ -63,6 +67,20 @@ absl::Status SessionRegistry::CheckCapacity() const {
     return absl::ResourceExhaustedError(absl::StrCat(
         "server holds ", sessions_.size(), " sessions, the limit (--max_sessions) is ",
         options_.max_sessions, "; close a session or retry later"));
+  }
+  if (options_.max_sessions_per_principal > 0) {
+    // A few dozen sessions at most: counting beats keeping a second index
+    // in step with every insert, remove and eviction.
+    int owned = 0;
+    for (const auto& [id, entry] : sessions_) {
+      if (entry.session->config().principal == principal) ++owned;
+    }
+    if (owned >= options_.max_sessions_per_principal) {
+      return absl::ResourceExhaustedError(absl::StrCat(
+          "principal '", principal, "' holds ", owned,
+          " sessions, the limit (--max_sessions_per_principal) is ",
+          options_.max_sessions_per_principal, "; close one of them first"));
+    }
   }
   return absl::OkStatus();
 }
@@ -81,12 +99,7 @@ absl::StatusOr<std::string> SessionRegistry::NewSessionId() const {
 absl::Status SessionRegistry::Insert(std::shared_ptr<Session> session) {
   {
     std::lock_guard<std::mutex> lock(mu_);
-    if (draining_) return absl::UnavailableError("server is shutting down; no new sessions");
-    if (static_cast<int>(sessions_.size()) >= options_.max_sessions) {
-      return absl::ResourceExhaustedError(absl::StrCat(
-          "server holds ", sessions_.size(), " sessions, the limit (--max_sessions) is ",
-          options_.max_sessions, "; close a session or retry later"));
-    }
+    if (absl::Status s = CheckCapacityLocked(session->config().principal); !s.ok()) return s;
     if (sessions_.count(session->id()) != 0) {
       return absl::InternalError("session id collision");
     }
@@ -134,6 +147,15 @@ std::vector<std::shared_ptr<Session>> SessionRegistry::List() const {
             [](const Entry* a, const Entry* b) { return a->sequence < b->sequence; });
   out.reserve(entries.size());
   for (const Entry* e : entries) out.push_back(e->session);
+  return out;
+}
+
+std::vector<std::shared_ptr<Session>> SessionRegistry::ListOwnedBy(
+    absl::string_view principal) const {
+  std::vector<std::shared_ptr<Session>> out;
+  for (std::shared_ptr<Session>& s : List()) {
+    if (s->config().principal == principal) out.push_back(std::move(s));
+  }
   return out;
 }
 

@@ -25,6 +25,9 @@ struct SessionRegistryOptions {
   // evicted (closed and dropped), so a robot that vanished does not hold an
   // engine forever. Long enough to ride out a Wi-Fi drop and resume.
   absl::Duration idle_timeout = absl::Seconds(300);
+  // Sessions one principal (SessionConfig::principal) may hold at once, so
+  // one client cannot take every slot; 0 = no per-principal limit.
+  int max_sessions_per_principal = 0;
 };
 
 // 128 bits from the kernel's CSPRNG (getrandom(2), falling back to
@@ -41,8 +44,9 @@ class SessionRegistry {
   const SessionRegistryOptions& options() const { return options_; }
 
   // Quick check before building an engine: UNAVAILABLE when draining,
-  // RESOURCE_EXHAUSTED when full. Insert() checks again.
-  absl::Status CheckCapacity() const;
+  // RESOURCE_EXHAUSTED when full or when `principal` holds its limit.
+  // Insert() checks again.
+  absl::Status CheckCapacity(absl::string_view principal = {}) const;
   // A fresh id that no live session uses.
   absl::StatusOr<std::string> NewSessionId() const;
   absl::Status Insert(std::shared_ptr<Session> session);
@@ -53,6 +57,8 @@ class SessionRegistry {
   absl::StatusOr<std::shared_ptr<Session>> Remove(absl::string_view id);
   // Every session, oldest first.
   std::vector<std::shared_ptr<Session>> List() const;
+  // The sessions of one principal, oldest first.
+  std::vector<std::shared_ptr<Session>> ListOwnedBy(absl::string_view principal) const;
 
   // Closes and drops every idle session; returns how many.
   int EvictIdle(absl::Time now);
@@ -66,6 +72,8 @@ class SessionRegistry {
     std::shared_ptr<Session> session;
     uint64_t sequence = 0;  // insertion order, for List()
   };
+
+  absl::Status CheckCapacityLocked(absl::string_view principal) const;
 
   const SessionRegistryOptions options_;
   Metrics* const metrics_;

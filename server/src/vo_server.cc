@@ -16,9 +16,11 @@
 #include <grpcpp/health_check_service_interface.h>
 
 #include "absl/strings/str_cat.h"
+#include "auth.h"
 #include "metrics.h"
 #include "session.h"
 #include "session_registry.h"
+#include "tls.h"
 #include "vo_service.h"
 #include "worker_pool.h"
 
@@ -66,6 +68,22 @@ absl::Status VoServerOptions::Validate() const {
   if (max_message_bytes < 0 || max_message_bytes > INT_MAX) {
     return bad("max_message_bytes", max_message_bytes, "0 (derived) .. 2147483647");
   }
+  if (max_sessions_per_principal < 1) {
+    return bad("max_sessions_per_principal", max_sessions_per_principal, ">= 1");
+  }
+  if (!(checkpoint_fsync_interval_s >= 0.0) || checkpoint_fsync_interval_s > 3600.0) {
+    return bad("checkpoint_fsync_interval_s", checkpoint_fsync_interval_s, "0..3600");
+  }
+  if (max_stream_duration_s < 0) {
+    return bad("max_stream_duration_s", max_stream_duration_s, ">= 0 (0 = no limit)");
+  }
+  if (tls_cert_file.empty() != tls_key_file.empty()) {
+    return absl::InvalidArgumentError("tls_cert and tls_key go together (set both or neither)");
+  }
+  if (!tls_client_ca_file.empty() && tls_cert_file.empty()) {
+    return absl::InvalidArgumentError(
+        "tls_client_ca needs tls_cert and tls_key (mutual TLS is on top of TLS)");
+  }
   if (!metrics_listen.empty()) {
     std::string host;
     int port = 0;
@@ -87,6 +105,7 @@ int64_t VoServerOptions::ResolvedMaxMessageBytes() const {
 
 struct VoServer::Impl {
   std::unique_ptr<Metrics> metrics;
+  std::unique_ptr<CheckpointStore> checkpoints;
   std::unique_ptr<WorkerPool> pool;
   std::unique_ptr<SessionRegistry> registry;
   std::unique_ptr<VoService> service;
@@ -127,6 +146,24 @@ VoServer::VoServer(const VoServerOptions& options)
 
 absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions& options) {
   if (absl::Status s = options.Validate(); !s.ok()) return s;
+  // Files first: a bad one is a startup error before any thread starts.
+  std::shared_ptr<grpc::ServerCredentials> credentials = options.credentials;
+  if (credentials == nullptr && !options.tls_cert_file.empty()) {
+    absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> tls = MakeServerTlsCredentials(
+        TlsFiles{options.tls_cert_file, options.tls_key_file, options.tls_client_ca_file});
+    if (!tls.ok()) return tls.status();
+    credentials = *std::move(tls);
+  }
+  std::shared_ptr<const TokenTable> tokens;
+  if (!options.auth_tokens_file.empty()) {
+    absl::StatusOr<TokenTable> table = TokenTable::LoadFile(options.auth_tokens_file);
+    if (!table.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--auth_tokens_file: ", table.status().message()));
+    }
+    tokens = std::make_shared<const TokenTable>(*std::move(table));
+  }
+
   std::unique_ptr<VoServer> server(new VoServer(options));
   Impl& impl = *server->impl_;
 
@@ -140,6 +177,10 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
   SessionRegistryOptions registry_options;
   registry_options.max_sessions = options.max_sessions;
   registry_options.idle_timeout = absl::Seconds(options.session_idle_timeout_s);
+  // Without auth every session is the anonymous principal's: only the
+  // global limit applies, as before auth existed.
+  registry_options.max_sessions_per_principal =
+      tokens != nullptr ? options.max_sessions_per_principal : 0;
   impl.registry = std::make_unique<SessionRegistry>(registry_options, impl.metrics.get(),
                                                     [] { return absl::Now(); });
   VoServiceOptions service_options;
@@ -148,16 +189,32 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
   service_options.limits.max_message_bytes = max_message_bytes;
   service_options.limits.session_idle_timeout_s = options.session_idle_timeout_s;
   service_options.engine_defaults.num_threads = options.engine_threads;
+  service_options.tokens = tokens;
+  service_options.max_stream_duration = absl::Seconds(options.max_stream_duration_s);
+  if (!options.checkpoint_dir.empty()) {
+    absl::StatusOr<std::unique_ptr<CheckpointStore>> store = CheckpointStore::Open(
+        options.checkpoint_dir, absl::Seconds(options.checkpoint_fsync_interval_s));
+    if (!store.ok()) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("--checkpoint_dir: ", store.status().message()));
+    }
+    impl.checkpoints = *std::move(store);
+    service_options.checkpoints = impl.checkpoints.get();
+  }
   impl.service = std::make_unique<VoService>(service_options, impl.registry.get(),
                                              impl.pool.get(), impl.metrics.get());
+  if (impl.checkpoints != nullptr) {
+    const int restored = impl.service->RestoreCheckpoints();
+    LOG(INFO) << "checkpoints in " << options.checkpoint_dir << ": " << restored
+              << " session(s) continued";
+  }
 
   EnableHealthAndReflectionOnce();
   grpc::ServerBuilder builder;
   int port = 0;
-  builder.AddListeningPort(options.listen,
-                           options.credentials != nullptr ? options.credentials
-                                                          : grpc::InsecureServerCredentials(),
-                           &port);
+  builder.AddListeningPort(
+      options.listen, credentials != nullptr ? credentials : grpc::InsecureServerCredentials(),
+      &port);
   builder.RegisterService(impl.service.get());
   builder.SetMaxReceiveMessageSize(static_cast<int>(max_message_bytes));
   builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIME_MS, kKeepaliveTimeMs);
@@ -196,7 +253,13 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
   LOG(INFO) << "vo_server listening on " << options.listen << " (port " << port << "), "
             << workers << " workers, " << options.engine_threads << " engine threads, "
             << "max " << options.max_sessions << " sessions, " << options.max_frames_in_flight
-            << " frames in flight, messages up to " << max_message_bytes << " bytes"
+            << " frames in flight, messages up to " << max_message_bytes << " bytes, "
+            << (credentials == nullptr                  ? "plaintext"
+                : options.tls_client_ca_file.empty() ? "TLS"
+                                                      : "mutual TLS")
+            << (tokens != nullptr
+                    ? absl::StrCat(", bearer-token auth (", tokens->size(), " tokens)")
+                    : std::string(", no auth"))
             << (impl.metrics_http != nullptr
                     ? absl::StrCat(", metrics on port ", impl.metrics_http->port())
                     : std::string());

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <deque>
+#include <iterator>
 #include <memory>
 #include <optional>
 #include <string>
@@ -9,6 +10,7 @@
 #include <vector>
 
 #include <glog/logging.h>
+#include <grpcpp/alarm.h>
 
 #include "absl/strings/str_cat.h"
 #include "proto_conversion.h"
@@ -42,19 +44,42 @@ std::string ShortId(const std::string& id) { return id.substr(0, 8); }
 //   holds a pin. A pin is taken by any code that works on the reactor
 //   without the lock (Act, the drain), so the reactor cannot be finished
 //   and deleted under it. `delete this` happens only in OnDone.
+// - With a maximum stream duration, an alarm holds a pin from the start
+//   until it fires (setting DEADLINE_EXCEEDED) or is cancelled because the
+//   stream ends for another reason; either way its callback drops the pin.
 class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpdate>,
                            public DrainableStream {
  public:
-  explicit TrackReactor(VoService* service)
+  TrackReactor(VoService* service, absl::StatusOr<std::string> principal)
       : service_(service),
-        window_(std::max(1, service->options().limits.max_frames_in_flight)) {
+        window_(std::max(1, service->options().limits.max_frames_in_flight)),
+        principal_(principal.ok() ? *principal : std::string()) {
     service_->metrics()->StreamStarted(StreamKind::kTrack);
     const bool accepted = service_->RegisterStream(this);
+    const absl::Duration max_duration = service_->options().max_stream_duration;
+    const bool arm_alarm = accepted && principal.ok() && max_duration > absl::ZeroDuration();
     Actions actions;
     {
       std::lock_guard<std::mutex> lock(mu_);
-      if (!accepted) final_status_ = absl::UnavailableError("server is shutting down");
+      if (!accepted) {
+        final_status_ = absl::UnavailableError("server is shutting down");
+      } else if (!principal.ok()) {
+        LOG(INFO) << "Track stream refused: " << principal.status();
+        final_status_ = principal.status();
+      }
+      if (arm_alarm) {
+        alarm_armed_ = true;
+        ++pins_;  // dropped by the alarm callback
+      }
       actions = NextActionsLocked();
+    }
+    if (arm_alarm) {
+      alarm_.Set(absl::ToChronoTime(absl::Now() + max_duration),
+                 [this, max_duration](bool fired) { OnAlarm(fired, max_duration); });
+      // Only now may MaybeFinish cancel it (a drain can reach us before Set
+      // returns, and a Cancel before Set would be lost); Act checks again.
+      std::lock_guard<std::mutex> lock(mu_);
+      alarm_set_ = true;
     }
     Act(actions);
   }
@@ -185,10 +210,38 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
            (answers_.empty() || cancelled_ || write_failed_);
   }
 
-  void MaybeFinish() {
+  // From gRPC's executor: `fired` when the stream reached its maximum
+  // duration, false when MaybeFinish cancelled the alarm.
+  void OnAlarm(bool fired, absl::Duration max_duration) {
     {
       std::lock_guard<std::mutex> lock(mu_);
-      if (!CanFinishLocked()) return;
+      if (fired && !final_status_.has_value()) {
+        final_status_ = absl::DeadlineExceededError(absl::StrCat(
+            "the Track stream reached the server's maximum duration of ",
+            absl::FormatDuration(max_duration),
+            " (--max_stream_duration_s); the session is kept: resume it on a new stream"));
+      }
+      alarm_armed_ = false;  // nothing left to cancel
+      --pins_;
+    }
+    MaybeFinish();
+  }
+
+  void MaybeFinish() {
+    bool cancel_alarm = false;
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      // The stream is ending for another reason: the alarm's pin must go.
+      if (final_status_.has_value() && alarm_armed_ && alarm_set_ && !alarm_cancelled_) {
+        alarm_cancelled_ = true;
+        cancel_alarm = true;
+      }
+      if (!cancel_alarm && !CanFinishLocked()) return;
+    }
+    // Its callback (on another thread) drops the pin and calls us again.
+    if (cancel_alarm) {
+      alarm_.Cancel();
+      return;
     }
     // After this nobody can pin us from outside; then decide for good.
     service_->UnregisterStream(this);
@@ -232,6 +285,9 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
       absl::StatusOr<std::shared_ptr<Session>> found =
           service_->registry()->Get(frame.session_id());
       if (!found.ok()) return FailStream(found.status());
+      if (absl::Status s = VoService::CheckOwner(**found, principal_); !s.ok()) {
+        return FailStream(s);
+      }
       session = *std::move(found);
       session->AttachStream();
       std::lock_guard<std::mutex> lock(mu_);
@@ -283,7 +339,9 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
 
   VoService* const service_;
   const int window_;
+  const std::string principal_;         // of the caller (valid when authenticated)
   std::optional<uint64_t> last_index_;  // of this stream; see HandleFrame
+  grpc::Alarm alarm_;                   // --max_stream_duration_s, when set
 
   std::mutex mu_;
   v1::Frame request_;       // gRPC's between StartRead and OnReadDone
@@ -301,6 +359,9 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
   bool cancelled_ = false;
   bool write_failed_ = false;
   bool finish_called_ = false;
+  bool alarm_armed_ = false;      // holds a pin until its callback runs
+  bool alarm_set_ = false;        // Set() has returned
+  bool alarm_cancelled_ = false;  // Cancel() requested once
 };
 
 // ---------------------------------------------------------------------------
@@ -312,17 +373,22 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::PoseUpdate>,
                            public DrainableStream,
                            public SessionWatcher {
  public:
-  WatchReactor(VoService* service, const v1::WatchSessionRequest& request)
+  WatchReactor(VoService* service, const absl::StatusOr<std::string>& principal,
+               const v1::WatchSessionRequest& request)
       : service_(service) {
     service_->metrics()->StreamStarted(StreamKind::kWatch);
     absl::Status error;
     std::shared_ptr<Session> session;
     if (!service_->RegisterStream(this)) {
       error = absl::UnavailableError("server is shutting down");
+    } else if (!principal.ok()) {
+      error = principal.status();
     } else if (absl::StatusOr<std::shared_ptr<Session>> found =
                    service_->registry()->Get(request.session_id());
                !found.ok()) {
       error = found.status();
+    } else if (absl::Status s = VoService::CheckOwner(**found, *principal); !s.ok()) {
+      error = s;
     } else {
       session = *std::move(found);
     }
@@ -491,6 +557,33 @@ VoService::VoService(VoServiceOptions options, SessionRegistry* registry, Worker
 
 VoService::~VoService() = default;
 
+absl::StatusOr<std::string> VoService::Authenticate(
+    const grpc::CallbackServerContext& context) const {
+  if (options_.tokens == nullptr) return std::string(kAnonymousPrincipal);
+  const auto& metadata = context.client_metadata();
+  // Exactly one header: with two, which one counts would be up to whoever
+  // reads them, and a proxy might check a different one than we do.
+  const auto [begin, end] = metadata.equal_range("authorization");
+  if (begin == end) {
+    return absl::UnauthenticatedError(
+        "this server requires 'authorization: Bearer <token>' metadata "
+        "(vo_client --auth_token_file)");
+  }
+  if (std::next(begin) != end) {
+    return absl::UnauthenticatedError("more than one authorization metadata entry");
+  }
+  return options_.tokens->Authenticate(absl::string_view(begin->second.data(),
+                                                         begin->second.size()));
+}
+
+absl::Status VoService::CheckOwner(const Session& session, absl::string_view principal) {
+  if (session.config().principal == principal) return absl::OkStatus();
+  // Said outright rather than NOT_FOUND: ids are 128 random bits, so naming
+  // one proves the caller was given it, and the code tells them why.
+  return absl::PermissionDeniedError(absl::StrCat(
+      "session '", session.id(), "' belongs to another principal"));
+}
+
 bool VoService::RegisterStream(DrainableStream* stream) {
   std::lock_guard<std::mutex> lock(streams_mu_);
   if (draining_) return false;
@@ -525,15 +618,22 @@ grpc::ServerUnaryReactor* VoService::CreateSession(grpc::CallbackServerContext* 
                                                    const v1::CreateSessionRequest* request,
                                                    v1::CreateSessionResponse* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  if (absl::Status quick = registry_->CheckCapacity(); !quick.ok()) {
+  absl::StatusOr<std::string> principal = Authenticate(*context);
+  if (!principal.ok()) {
+    LOG(INFO) << "CreateSession refused: " << principal.status();
+    metrics_->SessionCreateFailed(principal.status().code());
+    reactor->Finish(ToGrpcStatus(principal.status()));
+    return reactor;
+  }
+  if (absl::Status quick = registry_->CheckCapacity(*principal); !quick.ok()) {
     metrics_->SessionCreateFailed(quick.code());
     reactor->Finish(ToGrpcStatus(quick));
     return reactor;
   }
   // Rectification maps and the engine take milliseconds to build: not on a
   // gRPC callback thread.
-  pool_->Post([this, request, response, reactor] {
-    absl::Status status = CreateSessionOnWorker(*request, response);
+  pool_->Post([this, request, response, reactor, principal = *std::move(principal)] {
+    absl::Status status = CreateSessionOnWorker(*request, principal, response);
     if (!status.ok()) {
       metrics_->SessionCreateFailed(status.code());
       LOG(INFO) << "CreateSession refused: " << status;
@@ -543,9 +643,11 @@ grpc::ServerUnaryReactor* VoService::CreateSession(grpc::CallbackServerContext* 
   return reactor;
 }
 
-absl::Status VoService::CreateSessionOnWorker(const v1::CreateSessionRequest& request,
-                                              v1::CreateSessionResponse* response) {
+absl::StatusOr<std::shared_ptr<Session>> VoService::BuildSession(
+    const v1::CreateSessionRequest& request, const std::string& principal,
+    const std::string& id) {
   SessionConfig config;
+  config.principal = principal;
   if (request.label().size() > kMaxLabelBytes) {
     return absl::InvalidArgumentError(absl::StrCat(
         "label has ", request.label().size(), " bytes, at most ", kMaxLabelBytes, " allowed"));
@@ -603,12 +705,31 @@ absl::Status VoService::CreateSessionOnWorker(const v1::CreateSessionRequest& re
   absl::StatusOr<std::unique_ptr<StereoOdometry>> engine =
       StereoOdometry::Create(config.rig, engine_options, world_from_cam0);
   if (!engine.ok()) return engine.status();
+  return std::make_shared<Session>(id, std::move(config), *std::move(engine), pool_, metrics_,
+                                   options_.clock);
+}
 
+absl::Status VoService::CreateSessionOnWorker(const v1::CreateSessionRequest& request,
+                                              const std::string& principal,
+                                              v1::CreateSessionResponse* response) {
   absl::StatusOr<std::string> id = registry_->NewSessionId();
   if (!id.ok()) return id.status();
-  auto session = std::make_shared<Session>(*id, std::move(config), *std::move(engine), pool_,
-                                           metrics_, options_.clock);
-  if (absl::Status s = registry_->Insert(session); !s.ok()) return s;
+  absl::StatusOr<std::shared_ptr<Session>> built = BuildSession(request, principal, *id);
+  if (!built.ok()) return built.status();
+  std::shared_ptr<Session> session = *std::move(built);
+  const StereoOdometryOptions& engine_options = session->config().options;
+  if (options_.checkpoints != nullptr) {
+    if (absl::Status s = options_.checkpoints->AddSession(*id, principal, request); !s.ok()) {
+      LOG(ERROR) << "cannot checkpoint a new session: " << s;
+      return absl::UnavailableError(
+          absl::StrCat("the server cannot write its checkpoint folder: ", s.message()));
+    }
+    session->EnableCheckpoints(options_.checkpoints);
+  }
+  if (absl::Status s = registry_->Insert(session); !s.ok()) {
+    if (options_.checkpoints != nullptr) options_.checkpoints->RemoveSession(*id);
+    return s;
+  }
 
   response->set_session_id(*id);
   OptionsToProto(engine_options, response->mutable_resolved_options());
@@ -623,27 +744,71 @@ absl::Status VoService::CreateSessionOnWorker(const v1::CreateSessionRequest& re
   LOG(INFO) << "session " << ShortId(*id) << " created: " << session->config().input_size.width
             << "x" << session->config().input_size.height
             << (session->config().rectifier.has_value() ? " raw" : " rectified")
-            << (session->config().label.empty() ? "" : ", label '" + session->config().label + "'");
+            << (session->config().label.empty() ? "" : ", label '" + session->config().label + "'")
+            << (principal.empty() ? "" : ", principal '" + principal + "'");
   return absl::OkStatus();
 }
 
+int VoService::RestoreCheckpoints() {
+  if (options_.checkpoints == nullptr) return 0;
+  int restored = 0;
+  for (auto& stored : options_.checkpoints->LoadAll()) {
+    if (!stored.ok()) {
+      LOG(ERROR) << "not continued: " << stored.status();
+      continue;
+    }
+    auto fail = [&](const absl::Status& s) {
+      LOG(ERROR) << "checkpointed session " << ShortId(stored->id) << " not continued: " << s;
+    };
+    absl::StatusOr<std::shared_ptr<Session>> session =
+        BuildSession(stored->request, stored->principal, stored->id);
+    if (!session.ok()) {
+      fail(session.status());
+      continue;
+    }
+    if (absl::Status s = (*session)->RestoreCheckpoint(stored->trajectory, stored->engine_state);
+        !s.ok()) {
+      fail(s);
+      continue;
+    }
+    (*session)->EnableCheckpoints(options_.checkpoints);
+    if (absl::Status s = registry_->Insert(*session); !s.ok()) {
+      fail(s);
+      continue;
+    }
+    LOG(INFO) << "session " << ShortId(stored->id) << " continued from its checkpoint at "
+              << stored->trajectory.size() << " frames";
+    ++restored;
+  }
+  return restored;
+}
+
 grpc::ServerBidiReactor<v1::Frame, v1::PoseUpdate>* VoService::Track(
-    grpc::CallbackServerContext* /*context*/) {
-  return new TrackReactor(this);
+    grpc::CallbackServerContext* context) {
+  return new TrackReactor(this, Authenticate(*context));
 }
 
 grpc::ServerWriteReactor<v1::PoseUpdate>* VoService::WatchSession(
-    grpc::CallbackServerContext* /*context*/, const v1::WatchSessionRequest* request) {
-  return new WatchReactor(this, *request);
+    grpc::CallbackServerContext* context, const v1::WatchSessionRequest* request) {
+  return new WatchReactor(this, Authenticate(*context), *request);
 }
 
 grpc::ServerUnaryReactor* VoService::GetTrajectory(grpc::CallbackServerContext* context,
                                                    const v1::GetTrajectoryRequest* request,
                                                    v1::GetTrajectoryResponse* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  absl::StatusOr<std::string> principal = Authenticate(*context);
+  if (!principal.ok()) {
+    reactor->Finish(ToGrpcStatus(principal.status()));
+    return reactor;
+  }
   absl::StatusOr<std::shared_ptr<Session>> session = registry_->Get(request->session_id());
   if (!session.ok()) {
     reactor->Finish(ToGrpcStatus(session.status()));
+    return reactor;
+  }
+  if (absl::Status s = CheckOwner(**session, *principal); !s.ok()) {
+    reactor->Finish(ToGrpcStatus(s));
     return reactor;
   }
   std::optional<TrajectoryFormat> format;
@@ -676,7 +841,12 @@ grpc::ServerUnaryReactor* VoService::ListSessions(grpc::CallbackServerContext* c
                                                   const v1::ListSessionsRequest* /*request*/,
                                                   v1::ListSessionsResponse* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
-  for (const std::shared_ptr<Session>& session : registry_->List()) {
+  absl::StatusOr<std::string> principal = Authenticate(*context);
+  if (!principal.ok()) {
+    reactor->Finish(ToGrpcStatus(principal.status()));
+    return reactor;
+  }
+  for (const std::shared_ptr<Session>& session : registry_->ListOwnedBy(*principal)) {
     SessionInfoToProto(session->Info(), response->add_sessions());
   }
   reactor->Finish(grpc::Status::OK);
@@ -687,6 +857,20 @@ grpc::ServerUnaryReactor* VoService::CloseSession(grpc::CallbackServerContext* c
                                                   const v1::CloseSessionRequest* request,
                                                   v1::CloseSessionResponse* response) {
   grpc::ServerUnaryReactor* reactor = context->DefaultReactor();
+  absl::StatusOr<std::string> principal = Authenticate(*context);
+  if (!principal.ok()) {
+    reactor->Finish(ToGrpcStatus(principal.status()));
+    return reactor;
+  }
+  // Owner check before removing: owners never change, so a session found
+  // here and owned by the caller is still theirs when Remove runs.
+  if (absl::StatusOr<std::shared_ptr<Session>> found = registry_->Get(request->session_id());
+      found.ok()) {
+    if (absl::Status s = CheckOwner(**found, *principal); !s.ok()) {
+      reactor->Finish(ToGrpcStatus(s));
+      return reactor;
+    }
+  }
   absl::StatusOr<std::shared_ptr<Session>> session = registry_->Remove(request->session_id());
   if (!session.ok()) {
     reactor->Finish(ToGrpcStatus(session.status()));

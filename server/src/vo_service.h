@@ -3,11 +3,16 @@
 
 #include <condition_variable>
 #include <mutex>
+#include <memory>
 #include <set>
+#include <string>
 
 #include <grpcpp/grpcpp.h>
 
+#include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "auth.h"
+#include "checkpoint_store.h"
 #include "metrics.h"
 #include "session_registry.h"
 #include "types.h"
@@ -25,6 +30,20 @@ struct VoServiceOptions {
   StereoOdometryOptions engine_defaults;
   // Wall clock for session activity times.
   Clock clock = [] { return absl::Now(); };
+  // Null: no authentication, every call is kAnonymousPrincipal's. Set: every
+  // vo.v1 call needs a bearer token from this table (UNAUTHENTICATED
+  // otherwise). grpc.health.v1 and reflection are other services and never
+  // ask for one, so probes keep working.
+  std::shared_ptr<const TokenTable> tokens;
+  // A Track stream open this long ends with DEADLINE_EXCEEDED once the
+  // frames it has read are answered: the code vo_client (and any gRPC
+  // client) treats as "this attempt is over, retry", so a client resumes the
+  // session on a new stream. Bounds how long one connection can pin a
+  // session and a server thread's attention. Zero: no limit.
+  absl::Duration max_stream_duration = absl::ZeroDuration();
+  // Set (--checkpoint_dir): sessions are written to disk frame by frame and
+  // RestoreCheckpoints() continues them after a restart.
+  CheckpointStore* checkpoints = nullptr;
 };
 
 // A streaming RPC the service can drain on shutdown. The service pins it
@@ -71,6 +90,11 @@ class VoService final : public vo::v1::VisualOdometry::CallbackService {
                                          const vo::v1::CloseSessionRequest* request,
                                          vo::v1::CloseSessionResponse* response) override;
 
+  // Registers every session of options().checkpoints (before serving);
+  // returns how many were continued. Sessions that cannot be are logged and
+  // left on disk.
+  int RestoreCheckpoints();
+
   // Graceful shutdown, step 1: new sessions and streams get UNAVAILABLE;
   // open Track streams stop reading, answer the frames they have read, and
   // end with UNAVAILABLE; watchers end with UNAVAILABLE.
@@ -80,6 +104,11 @@ class VoService final : public vo::v1::VisualOdometry::CallbackService {
   const VoServiceOptions& options() const { return options_; }
   SessionRegistry* registry() const { return registry_; }
   Metrics* metrics() const { return metrics_; }
+  // The principal of a call: kAnonymousPrincipal with auth off, else the
+  // owner of its bearer token, or UNAUTHENTICATED. Never logs the token.
+  absl::StatusOr<std::string> Authenticate(const grpc::CallbackServerContext& context) const;
+  // PERMISSION_DENIED unless `principal` owns `session`.
+  static absl::Status CheckOwner(const Session& session, absl::string_view principal);
   // False when draining (the stream must finish with UNAVAILABLE).
   bool RegisterStream(DrainableStream* stream);
   // Idempotent. After it returns the service no longer pins `stream`.
@@ -89,8 +118,13 @@ class VoService final : public vo::v1::VisualOdometry::CallbackService {
   bool WaitForStreamsToEnd(absl::Time deadline);
 
  private:
+  // Validates `request` and builds its (unregistered) session.
+  absl::StatusOr<std::shared_ptr<Session>> BuildSession(const vo::v1::CreateSessionRequest& request,
+                                                        const std::string& principal,
+                                                        const std::string& id);
   // Runs on the pool: everything CreateSession does after the quick checks.
   absl::Status CreateSessionOnWorker(const vo::v1::CreateSessionRequest& request,
+                                     const std::string& principal,
                                      vo::v1::CreateSessionResponse* response);
 
   const VoServiceOptions options_;

@@ -13,6 +13,7 @@
 #include <gtest/gtest.h>
 
 #include "absl/time/time.h"
+#include "auth.h"
 #include "metrics.h"
 #include "proto_conversion.h"
 #include "session_registry.h"
@@ -29,6 +30,10 @@ struct HarnessOptions {
   int max_frames_in_flight = 4;
   int64_t max_image_pixels = int64_t{1} << 22;
   int workers = 2;
+  // Non-empty: auth on, with this tokens-file text (TokenTable::Parse).
+  std::string tokens_text;
+  int max_sessions_per_principal = 0;  // 0 = no per-principal limit
+  absl::Duration max_stream_duration = absl::ZeroDuration();
 };
 
 // VoService on a gRPC server with no port, reached through an in-process
@@ -37,14 +42,20 @@ class ServiceHarness {
  public:
   explicit ServiceHarness(const HarnessOptions& options = {})
       : pool_(options.workers),
-        registry_(
-            SessionRegistryOptions{options.max_sessions, absl::Seconds(300)}, &metrics_,
-            [] { return absl::Now(); }) {
+        registry_(RegistryOptions(options), &metrics_, [] { return absl::Now(); }) {
     VoServiceOptions service_options;
     service_options.limits.max_frames_in_flight = options.max_frames_in_flight;
     service_options.limits.max_image_pixels = options.max_image_pixels;
     service_options.limits.max_message_bytes = 64 << 20;
     service_options.engine_defaults.num_threads = 1;
+    service_options.max_stream_duration = options.max_stream_duration;
+    if (!options.tokens_text.empty()) {
+      absl::StatusOr<TokenTable> tokens = TokenTable::Parse(options.tokens_text);
+      EXPECT_TRUE(tokens.ok()) << tokens.status();
+      if (tokens.ok()) {
+        service_options.tokens = std::make_shared<const TokenTable>(*std::move(tokens));
+      }
+    }
     service_ = std::make_unique<VoService>(service_options, &registry_, &pool_, &metrics_);
     grpc::ServerBuilder builder;
     builder.RegisterService(service_.get());
@@ -59,7 +70,16 @@ class ServiceHarness {
     pool_.Shutdown();
   }
 
+  static SessionRegistryOptions RegistryOptions(const HarnessOptions& options) {
+    SessionRegistryOptions registry;
+    registry.max_sessions = options.max_sessions;
+    registry.max_sessions_per_principal = options.max_sessions_per_principal;
+    registry.idle_timeout = absl::Seconds(300);
+    return registry;
+  }
+
   vo::v1::VisualOdometry::Stub& stub() { return *stub_; }
+  const std::shared_ptr<grpc::Channel>& channel() const { return channel_; }
   VoService& service() { return *service_; }
   SessionRegistry& registry() { return registry_; }
   Metrics& metrics() { return metrics_; }
@@ -109,8 +129,15 @@ inline vo::v1::Frame SampleFrame(const std::string& session_id, int index) {
   return frame;
 }
 
-inline std::string CreateSampleSession(vo::v1::VisualOdometry::Stub& stub) {
+// Adds `authorization: Bearer <token>` unless `token` is empty.
+inline void AddToken(grpc::ClientContext* context, const std::string& token) {
+  if (!token.empty()) context->AddMetadata("authorization", "Bearer " + token);
+}
+
+inline std::string CreateSampleSession(vo::v1::VisualOdometry::Stub& stub,
+                                       const std::string& token = "") {
   grpc::ClientContext context;
+  AddToken(&context, token);
   vo::v1::CreateSessionResponse response;
   const grpc::Status status = stub.CreateSession(&context, SampleSessionRequest(), &response);
   EXPECT_TRUE(status.ok()) << status.error_message();
@@ -132,7 +159,8 @@ inline vo::v1::SessionInfo SessionInfoOf(vo::v1::VisualOdometry::Stub& stub,
 // A synchronous Track stream: one Write, then its answer.
 class SyncTrack {
  public:
-  explicit SyncTrack(vo::v1::VisualOdometry::Stub& stub) : stream_(stub.Track(&context_)) {}
+  explicit SyncTrack(vo::v1::VisualOdometry::Stub& stub, const std::string& token = "")
+      : stream_((AddToken(&context_, token), stub.Track(&context_))) {}
 
   vo::v1::PoseUpdate Send(const vo::v1::Frame& frame) {
     EXPECT_TRUE(stream_->Write(frame));

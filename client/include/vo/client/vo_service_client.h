@@ -24,8 +24,12 @@ namespace vo::client {
 
 struct ChannelOptions {
   std::string target = "127.0.0.1:50051";  // HOST:PORT or any gRPC target URI
-  // Null: plaintext. TLS and tokens plug in here (a later issue).
+  // Null: plaintext. grpc::SslCredentials for TLS (and mutual TLS).
   std::shared_ptr<grpc::ChannelCredentials> credentials;
+  // Non-empty: every call on the channel carries `authorization: Bearer
+  // <bearer_token>` (an interceptor adds it, so streams, reconnects and
+  // health checks all do). Sent as given, so use TLS off loopback.
+  std::string bearer_token;
   // GetTrajectory of a long session can exceed gRPC's 4 MiB default.
   int max_receive_message_bytes = 64 << 20;
 };

@@ -21,9 +21,25 @@ class SessionRegistry;
 struct VoServerOptions {
   // HOST:PORT to listen on; port 0 picks a free port (see VoServer::port()).
   std::string listen = "127.0.0.1:50051";
-  // Null: plaintext. TLS and client authentication plug in here (a later
-  // issue); nothing else in the server depends on the transport.
+  // Null: plaintext unless tls_cert_file is set. Set by tests that bring
+  // their own credentials; takes precedence over the TLS files.
   std::shared_ptr<grpc::ServerCredentials> credentials;
+  // PEM certificate chain and private key: serve TLS instead of plaintext.
+  std::string tls_cert_file;
+  std::string tls_key_file;
+  // PEM roots; set (with TLS): mutual TLS, clients must present a
+  // certificate these roots sign.
+  std::string tls_client_ca_file;
+  // `principal token` lines; set: every vo.v1 call needs
+  // `authorization: Bearer <token>` (grpc.health.v1 stays open for probes)
+  // and sessions belong to the principal that created them.
+  std::string auth_tokens_file;
+  // Sessions one principal may hold at once (with auth on; with auth off
+  // there is one anonymous principal and only max_sessions applies).
+  int max_sessions_per_principal = 8;
+  // A Track stream open longer than this ends with DEADLINE_EXCEEDED (the
+  // session stays; a new stream resumes it); 0 = no limit.
+  int max_stream_duration_s = 0;
   // Threads that decode frames and run the engines; 0 = one per core.
   int workers = 0;
   // Threads inside one engine (StereoOdometryOptions::num_threads). Results
@@ -39,6 +55,14 @@ struct VoServerOptions {
   int64_t max_message_bytes = 0;
   // HOST:PORT for Prometheus text on /metrics; empty = no metrics endpoint.
   std::string metrics_listen;
+  // Folder for session checkpoints; empty = none. Set: every processed frame
+  // and the engine state after it are written there before the frame is
+  // answered, and on start the sessions found there are continued, so a
+  // killed server loses no session.
+  std::string checkpoint_dir;
+  // fsync of the checkpoint files, at most this often per session (seconds):
+  // a crash of the process loses nothing, a power cut at most this interval.
+  double checkpoint_fsync_interval_s = 1.0;
 
   // InvalidArgument naming the bad field.
   absl::Status Validate() const;

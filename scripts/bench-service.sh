@@ -1,0 +1,141 @@
+#!/usr/bin/env bash
+# Service benchmarks for docs/BENCHMARKS.md: stream vs in-process run, added
+# latency of raw frames, session scaling and server RSS per idle session.
+# Everything on 127.0.0.1 with ephemeral ports. Run it on an idle machine:
+# the figures are wall-clock times.
+#
+#   scripts/bench-service.sh [SEQUENCE_DIR] [REPEATS]
+#
+# SEQUENCE_DIR defaults to ../shared/data/kitti_seq00_0000-0099 when present,
+# else the bundled tests/data/kitti00_sample. Each figure is the median of
+# REPEATS runs (default 3). Needs build/bin (scripts/build.sh).
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "${ROOT}"
+BIN="${ROOT}/build/bin"
+SEQ="${1:-}"
+if [[ -z "${SEQ}" ]]; then
+  if [[ -d "${ROOT}/../shared/data/kitti_seq00_0000-0099" ]]; then
+    SEQ="${ROOT}/../shared/data/kitti_seq00_0000-0099"
+  else
+    SEQ="${ROOT}/tests/data/kitti00_sample"
+  fi
+fi
+REPEATS="${2:-3}"
+for b in vo_server vo_client; do
+  [[ -x "${BIN}/${b}" ]] || { echo "bench-service: ${BIN}/${b} missing; run scripts/build.sh" >&2; exit 2; }
+done
+
+TMP="$(mktemp -d /tmp/vo-bench-service.XXXXXX)"
+SERVER_PID=""
+cleanup() {
+  [[ -n "${SERVER_PID}" ]] && kill "${SERVER_PID}" 2>/dev/null && wait "${SERVER_PID}" 2>/dev/null
+  rm -rf "${TMP}"
+}
+trap cleanup EXIT
+
+log() { echo "[$(date '+%H:%M:%S')] bench-service: $*" >&2; }
+# JSON number field of the last line of a file.
+field() { tail -n 1 "$1" | grep -o "\"$2\": *[-0-9.e+]*" | head -1 | sed 's/.*: *//'; }
+median() { sort -g | awk '{a[NR]=$1} END {if (NR%2) print a[(NR+1)/2]; else print (a[NR/2]+a[NR/2+1])/2}'; }
+rss_kb() { awk '/^VmRSS/ {print $2}' "/proc/$1/status"; }
+
+start_server() {
+  rm -f "${TMP}/port"
+  "${BIN}/vo_server" --listen=127.0.0.1:0 --port_file="${TMP}/port" "$@" \
+    >"${TMP}/server.log" 2>&1 &
+  SERVER_PID=$!
+  for _ in $(seq 1 200); do
+    [[ -s "${TMP}/port" ]] && break
+    kill -0 "${SERVER_PID}" 2>/dev/null || { cat "${TMP}/server.log" >&2; exit 1; }
+    sleep 0.05
+  done
+  ADDR="127.0.0.1:$(cat "${TMP}/port")"
+}
+stop_server() {
+  kill "${SERVER_PID}" 2>/dev/null || true
+  wait "${SERVER_PID}" 2>/dev/null || true
+  SERVER_PID=""
+}
+
+FRAMES="$(ls "${SEQ}/image_0" | wc -l)"
+echo "# stereo-vo service benchmarks, $(date -u '+%Y-%m-%d %H:%M UTC'), $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
+echo "# sequence ${SEQ} (${FRAMES} frames), median of ${REPEATS} runs"
+
+# --- 1. run vs stream throughput (PNG, window 4) ------------------------------
+log "run vs stream (png)"
+start_server
+for r in $(seq 1 "${REPEATS}"); do
+  "${BIN}/vo_client" run --sequence="${SEQ}" --json >"${TMP}/run.${r}" 2>/dev/null
+  "${BIN}/vo_client" stream --server="${ADDR}" --sequence="${SEQ}" --json >"${TMP}/png.${r}" 2>/dev/null
+  "${BIN}/vo_client" stream --server="${ADDR}" --sequence="${SEQ}" --encoding=raw --window=1 \
+    --json >"${TMP}/raw.${r}" 2>/dev/null
+done
+run_fps="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/run.${r}" fps; done | median)"
+run_ms="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/run.${r}" median_ms_per_frame; done | median)"
+png_fps="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/png.${r}" fps; done | median)"
+raw_p50="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/raw.${r}" latency_p50_ms; done | median)"
+raw_p99="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/raw.${r}" latency_p99_ms; done | median)"
+png_mb="$(field "${TMP}/png.1" bytes_sent)"
+raw_mb="$(field "${TMP}/raw.1" bytes_sent)"
+stop_server
+awk -v a="${run_fps}" -v b="${png_fps}" 'BEGIN {printf "run_fps %.1f  stream_png_fps %.1f  ratio %.2f\n", a, b, b / a}'
+awk -v m="${run_ms}" -v p="${raw_p50}" -v q="${raw_p99}" \
+  'BEGIN {printf "run engine ms/frame %.2f  stream raw window=1 latency p50 %.2f p99 %.2f  added p50 %.2f ms\n", m, p, q, p - m}'
+echo "bytes sent: png ${png_mb}  raw ${raw_mb}"
+
+# --- 2. session scaling, --engine_threads=1 ----------------------------------
+for n in 1 2 4; do
+  log "${n} concurrent sessions"
+  start_server --engine_threads=1
+  agg=()
+  for r in $(seq 1 "${REPEATS}"); do
+    t0="$(date +%s.%N)"
+    pids=()
+    for s in $(seq 1 "${n}"); do
+      "${BIN}/vo_client" stream --server="${ADDR}" --sequence="${SEQ}" --encoding=raw --json \
+        >"${TMP}/scale.${n}.${s}" 2>/dev/null &
+      pids+=($!)
+    done
+    for p in "${pids[@]}"; do wait "${p}"; done
+    t1="$(date +%s.%N)"
+    agg+=("$(awk -v n="${n}" -v f="${FRAMES}" -v a="${t0}" -v b="${t1}" 'BEGIN {print n * f / (b - a)}')")
+  done
+  stop_server
+  fps="$(printf '%s\n' "${agg[@]}" | median)"
+  [[ "${n}" == 1 ]] && one="${fps}"
+  awk -v n="${n}" -v f="${fps}" -v o="${one}" \
+    'BEGIN {printf "sessions %d  aggregate fps %.1f  x%.2f of one session\n", n, f, f / o}'
+done
+
+# --- 3. RSS per idle session ---------------------------------------------------
+IDLE=20
+log "RSS with ${IDLE} idle sessions"
+mkdir -p "${TMP}/two/image_0" "${TMP}/two/image_1"
+for i in 0 1; do
+  f="$(printf '%06d.png' "${i}")"
+  ln -s "$(cd "${SEQ}" && pwd)/image_0/${f}" "${TMP}/two/image_0/${f}"
+  ln -s "$(cd "${SEQ}" && pwd)/image_1/${f}" "${TMP}/two/image_1/${f}"
+done
+cp "${SEQ}/calib.txt" "${TMP}/two/"
+head -n 2 "${SEQ}/times.txt" >"${TMP}/two/times.txt"
+start_server --session_idle_timeout_s=3
+"${BIN}/vo_client" stream --server="${ADDR}" --sequence="${TMP}/two" >/dev/null 2>&1
+base="$(rss_kb "${SERVER_PID}")"
+for s in $(seq 1 "${IDLE}"); do
+  "${BIN}/vo_client" stream --server="${ADDR}" --sequence="${TMP}/two" --keep_session \
+    >/dev/null 2>&1
+done
+held="$(rss_kb "${SERVER_PID}")"
+for _ in $(seq 1 200); do
+  n="$("${BIN}/vo_client" sessions --server="${ADDR}" --json 2>/dev/null | tail -n 1 |
+    grep -o '"sessions": *[0-9]*' | sed 's/.*: *//')"
+  [[ "${n}" == 0 ]] && break
+  sleep 0.1
+done
+sleep 1
+after="$(rss_kb "${SERVER_PID}")"
+stop_server
+awk -v b="${base}" -v h="${held}" -v a="${after}" -v n="${IDLE}" \
+  'BEGIN {printf "server RSS: baseline %.1f MB, %d idle sessions %.1f MB (%.2f MB each), after eviction %.1f MB\n", b / 1024, n, h / 1024, (h - b) / 1024 / n, a / 1024}'
