@@ -85,6 +85,18 @@ awk -v m="${run_ms}" -v p="${raw_p50}" -v q="${raw_p99}" \
   'BEGIN {printf "run engine ms/frame %.2f  stream raw window=1 latency p50 %.2f p99 %.2f  added p50 %.2f ms\n", m, p, q, p - m}'
 echo "bytes sent: png ${png_mb}  raw ${raw_mb}"
 
+# --- 1b. cost of --checkpoint_dir (raw frames, window 1) -----------------------
+log "checkpoint overhead"
+start_server --checkpoint_dir="${TMP}/checkpoints"
+for r in $(seq 1 "${REPEATS}"); do
+  "${BIN}/vo_client" stream --server="${ADDR}" --sequence="${SEQ}" --encoding=raw --window=1 \
+    --json >"${TMP}/ckpt.${r}" 2>/dev/null
+done
+stop_server
+ckpt_p50="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/ckpt.${r}" latency_p50_ms; done | median)"
+awk -v a="${raw_p50}" -v b="${ckpt_p50}" \
+  'BEGIN {printf "latency p50 raw window=1: %.2f ms without checkpoints, %.2f ms with --checkpoint_dir (+%.2f)\n", a, b, b - a}'
+
 # --- 2. session scaling, --engine_threads=1 ----------------------------------
 for n in 1 2 4; do
   log "${n} concurrent sessions"

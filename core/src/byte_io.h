@@ -63,8 +63,9 @@ class ByteReader {
     int32_t rows = 0, cols = 0, type = 0;
     uint64_t bytes = 0;
     if (!Get(&rows) || !Get(&cols) || !Get(&type) || !Get(&bytes)) return false;
-    if (rows == 0 && cols == 0) {
-      if (bytes != 0) return Fail();
+    if (rows == 0 || cols == 0) {
+      // PutMat writes an empty matrix as 0 x 0 of type CV_8UC1 (cv::Mat()).
+      if (rows != 0 || cols != 0 || type != CV_8UC1 || bytes != 0) return Fail();
       *m = cv::Mat();
       return true;
     }

@@ -20,6 +20,14 @@ using internal::ByteWriter;
 
 constexpr uint32_t kMagic = 0x54534f56;  // "VOST"
 constexpr uint32_t kVersion = 1;
+// Bounds far beyond any real state, so that arithmetic on restored values
+// cannot overflow (a hostile file could otherwise hold 1e308 m poses or an
+// age of INT_MAX that the next frame increments).
+constexpr double kMaxTranslationM = 1e7;
+constexpr double kMaxPointM = 1e6;
+constexpr float kMaxPixel = 1e6f;
+constexpr int32_t kMaxAge = 1 << 30;
+constexpr int64_t kMaxFrames = int64_t{1} << 60;
 
 // What must match between the saving and the restoring engine: the state is
 // meaningless under another image size or pipeline.
@@ -62,7 +70,8 @@ bool GetRigid(ByteReader* r, Rigid3d* out) {
   if (!r->ok()) return false;
   out->rotation = Eigen::Quaterniond(q[0], q[1], q[2], q[3]);
   out->translation = Eigen::Vector3d(t[0], t[1], t[2]);
-  return out->IsFinite() && std::abs(out->rotation.norm() - 1.0) < 1e-6;
+  return out->IsFinite() && std::abs(out->rotation.norm() - 1.0) < 1e-6 &&
+         out->translation.norm() <= kMaxTranslationM;
 }
 
 void PutPoints(ByteWriter* w, const std::vector<cv::Point2f>& points) {
@@ -80,7 +89,7 @@ bool GetPoints(ByteReader* r, std::vector<cv::Point2f>* points) {
   for (cv::Point2f& p : *points) {
     r->Get(&p.x);
     r->Get(&p.y);
-    if (!std::isfinite(p.x) || !std::isfinite(p.y)) return false;
+    if (!(std::abs(p.x) <= kMaxPixel) || !(std::abs(p.y) <= kMaxPixel)) return false;
   }
   return r->ok();
 }
@@ -159,8 +168,8 @@ absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
   r.Get(&velocity_dt_s);
   r.Get(&last_timestamp_ns);
   r.Get(&num_frames);
-  if (!r.ok() || has_reference > 1 || has_velocity > 1 || !std::isfinite(velocity_dt_s) ||
-      num_frames < 0) {
+  if (!r.ok() || has_reference > 1 || has_velocity > 1 || !(velocity_dt_s > 0.0) ||
+      !(velocity_dt_s < 1e9) || num_frames < 0 || num_frames > kMaxFrames) {
     return corrupt("counters");
   }
 
@@ -170,6 +179,9 @@ absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
     if (!GetRigid(&r, &ref.world_from_cam)) return corrupt("reference pose");
     r.Get(&ref.left_klt_median);
     r.Get(&ref.right_klt_median);
+    for (double m : {ref.left_klt_median, ref.right_klt_median}) {
+      if (!(m >= 0.0 && m <= 1024.0)) return corrupt("reference grey level");
+    }
     cv::Mat left, right;
     if (!r.GetMat(&left) || !r.GetMat(&right)) return corrupt("reference images");
     for (const cv::Mat* m : {&left, &right}) {
@@ -194,8 +206,11 @@ absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
       r.Get(&age);
       f.age = age;
       // point_in_cam is NaN for descriptor features without depth: allowed.
-      if (!r.ok() || !std::isfinite(f.left.x) || !std::isfinite(f.left.y) ||
-          !std::isfinite(f.right.x) || !std::isfinite(f.right.y) || age < 0) {
+      const bool point_ok =
+          f.point_in_cam.array().isNaN().all() || f.point_in_cam.norm() <= kMaxPointM;
+      if (!r.ok() || !(std::abs(f.left.x) <= kMaxPixel) || !(std::abs(f.left.y) <= kMaxPixel) ||
+          !(std::abs(f.right.x) <= kMaxPixel) || !(std::abs(f.right.y) <= kMaxPixel) ||
+          age < 0 || age > kMaxAge || !point_ok) {
         return corrupt("feature");
       }
     }

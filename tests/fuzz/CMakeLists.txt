@@ -59,6 +59,7 @@ vo_add_fuzzer(fuzz_kitti_calibration)
 vo_add_fuzzer(fuzz_stereo_yaml opencv_imgproc)
 vo_add_fuzzer(fuzz_trajectory)
 vo_add_fuzzer(fuzz_image_decode)
+vo_add_fuzzer(fuzz_engine_state opencv_imgproc)
 
 # fuzz_frame: the server's frame validation and decoding (server/src/
 # proto_conversion.cc) on a serialized vo.v1.Frame; fuzz_session_config: its
