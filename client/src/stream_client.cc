@@ -164,6 +164,7 @@ class TrackCall final : public grpc::ClientBidiReactor<v1::Frame, v1::PoseUpdate
   }
 
   void Start(v1::VisualOdometry::Stub* stub) {
+    AddSessionMetadata(s_->session_id, &context_);
     stub->async()->Track(&context_, this);
     AddHold();
     StartRead(&response_);
@@ -182,6 +183,11 @@ class TrackCall final : public grpc::ClientBidiReactor<v1::Frame, v1::PoseUpdate
     std::unique_lock<std::mutex> lock(s_->mu);
     s_->cv.wait(lock, [this] { return done_; });
     return status_;
+  }
+
+  // After Await(): where the server redirected this stream to, if it did.
+  std::optional<std::string> redirect_owner() const {
+    return RedirectOwner(context_, status_);
   }
 
   // Under s_->mu.
@@ -459,6 +465,7 @@ absl::StatusOr<StreamResult> StreamFrames(VoServiceClient& client, const std::st
 
   absl::Status error;
   int failures = 0;
+  int redirects = 0;
   absl::Duration backoff = options.initial_backoff;
   for (;;) {
     int remaining = 0;
@@ -480,8 +487,11 @@ absl::StatusOr<StreamResult> StreamFrames(VoServiceClient& client, const std::st
     if (options.rate_hz > 0.0) per_frame = std::max(per_frame, absl::Seconds(2.0 / options.rate_hz));
     auto call = std::make_unique<TrackCall>(&state, absl::Now() + options.base_deadline +
                                                         remaining * per_frame);
-    call->Start(client.stub());
+    // Held for the call: a redirect replaces the client's route, not the stub.
+    const std::shared_ptr<v1::VisualOdometry::Stub> stub = client.StubForSession(session_id);
+    call->Start(stub.get());
     const grpc::Status status = call->Await();
+    const std::optional<std::string> owner = call->redirect_owner();
     bool progress = false;
     bool simulated = false;
     int first_unanswered = -1;
@@ -501,6 +511,12 @@ absl::StatusOr<StreamResult> StreamFrames(VoServiceClient& client, const std::st
     if (status.ok() && !simulated) {
       error = absl::InternalError("the server ended the stream before answering every frame");
       break;
+    }
+    // Another replica owns the session: go there at once (no backoff, not
+    // a failure); the frames without an answer are resent to it.
+    if (!simulated && owner.has_value() && client.FollowOwner(session_id, *owner, &redirects)) {
+      ++result.num_redirects;
+      continue;
     }
     if (!simulated && !IsRetryable(status.error_code())) {
       error = absl::Status(FromGrpcStatus(status).code(),

@@ -195,6 +195,7 @@ int RunStreamCommand() {
     line.AddRounded("latency_p99_ms", result->latency_p99_ms, 3);
     line.AddInt("bytes_sent", result->bytes_sent);
     line.AddInt("reconnects", result->num_reconnects);
+    line.AddInt("redirects", result->num_redirects);
     line.AddInt("replayed_frames", result->num_replayed);
     line.AddString("session_id", session->id);
     line.AddString("encoding", ToString(*encoding));

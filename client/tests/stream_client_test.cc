@@ -50,20 +50,33 @@ class FakeService final : public v1::VisualOdometry::Service {
     grpc::Status status = grpc::Status::OK;
     bool wrong_index = false;   // answer with an index off by one
     int error_frame = -1;       // answer this frame index with a per-frame error
+    // Non-empty: end the stream at its first frame with UNAVAILABLE and this
+    // address in trailing metadata x-vo-owner (a replica that does not own
+    // the session).
+    std::string owner = std::string();
   };
 
   explicit FakeService(std::vector<Attempt> script) : script_(std::move(script)) {}
 
-  grpc::Status Track(grpc::ServerContext*,
+  grpc::Status Track(grpc::ServerContext* context,
                      grpc::ServerReaderWriter<v1::PoseUpdate, v1::Frame>* stream) override {
     Attempt attempt;
     {
       std::lock_guard<std::mutex> lock(mu_);
       const size_t k = static_cast<size_t>(calls_++);
       if (k < script_.size()) attempt = script_[k];
+      const auto session = context->client_metadata().find(kSessionMetadataKey);
+      session_metadata_.push_back(session == context->client_metadata().end()
+                                      ? std::string()
+                                      : std::string(session->second.data(),
+                                                    session->second.size()));
     }
     int answered = 0;
     v1::Frame frame;
+    if (!attempt.owner.empty() && stream->Read(&frame)) {
+      context->AddTrailingMetadata(kOwnerMetadataKey, attempt.owner);
+      return grpc::Status(grpc::StatusCode::UNAVAILABLE, "owned by " + attempt.owner);
+    }
     while (stream->Read(&frame)) {
       if (attempt.answer_then_fail >= 0 && answered == attempt.answer_then_fail) {
         return attempt.status;
@@ -93,9 +106,18 @@ class FakeService final : public v1::VisualOdometry::Service {
     std::lock_guard<std::mutex> lock(mu_);
     return calls_;
   }
+  void SetScript(std::vector<Attempt> script) {
+    std::lock_guard<std::mutex> lock(mu_);
+    script_ = std::move(script);
+  }
   std::vector<uint64_t> received() {
     std::lock_guard<std::mutex> lock(mu_);
     return received_;
+  }
+  // x-vo-session of every Track call ("" when missing).
+  std::vector<std::string> session_metadata() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return session_metadata_;
   }
 
  private:
@@ -103,6 +125,7 @@ class FakeService final : public v1::VisualOdometry::Service {
   std::vector<Attempt> script_;
   int calls_ = 0;
   std::vector<uint64_t> received_;
+  std::vector<std::string> session_metadata_;
 };
 
 class StreamClientTest : public ::testing::Test {
@@ -149,6 +172,94 @@ TEST_F(StreamClientTest, AnswersEveryFrameInOrder) {
   EXPECT_EQ(result->num_frame_errors, 0);
   EXPECT_GT(result->bytes_sent, 25 * 8);
   EXPECT_EQ(service_->calls(), 1);
+}
+
+TEST_F(StreamClientTest, EveryAttemptCarriesTheSessionIdInMetadata) {
+  Serve({{/*answer_then_fail=*/3, grpc::Status(grpc::StatusCode::UNAVAILABLE, "link down")}});
+  CountingSource source(6);
+  absl::StatusOr<StreamResult> result = StreamFrames(*client_, "s-1", source, FastRetries());
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_THAT(service_->session_metadata(), ::testing::ElementsAre("s-1", "s-1"));
+}
+
+// Two fake replicas on real loopback ports: the first says the second owns
+// the session; the stream follows it without counting a reconnect.
+TEST(StreamClientRedirect, FollowsTheOwnerNamedInTrailingMetadata) {
+  FakeService owner_service({});
+  grpc::ServerBuilder owner_builder;
+  int owner_port = 0;
+  owner_builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &owner_port);
+  owner_builder.RegisterService(&owner_service);
+  std::unique_ptr<grpc::Server> owner = owner_builder.BuildAndStart();
+  ASSERT_GT(owner_port, 0);
+  const std::string owner_address = "127.0.0.1:" + std::to_string(owner_port);
+
+  FakeService::Attempt redirect;
+  redirect.owner = owner_address;
+  FakeService other_service({redirect});
+  grpc::ServerBuilder other_builder;
+  int other_port = 0;
+  other_builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &other_port);
+  other_builder.RegisterService(&other_service);
+  std::unique_ptr<grpc::Server> other = other_builder.BuildAndStart();
+  ASSERT_GT(other_port, 0);
+
+  ChannelOptions channel;
+  channel.target = "127.0.0.1:" + std::to_string(other_port);
+  std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(channel);
+  CountingSource source(10);
+  StreamOptions options;
+  options.initial_backoff = absl::Hours(1);  // a backoff would hang the test: there is none
+  absl::StatusOr<StreamResult> result = StreamFrames(*client, "sid", source, options);
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_EQ(result->num_redirects, 1);
+  EXPECT_EQ(result->num_reconnects, 0);
+  ASSERT_EQ(result->poses.size(), 10u);
+  EXPECT_EQ(client->RedirectedTarget("sid"), owner_address);
+  EXPECT_EQ(other_service.calls(), 1);
+  EXPECT_EQ(owner_service.calls(), 1);
+  EXPECT_THAT(owner_service.session_metadata(), ::testing::ElementsAre("sid"));
+  EXPECT_EQ(owner_service.received().size(), 10u);
+  other->Shutdown();
+  owner->Shutdown();
+}
+
+TEST(StreamClientRedirect, GivesUpAfterAFewRedirects) {
+  // Two replicas that each name the other as the owner: a loop the client
+  // must cut after kMaxOwnerRedirects, then fail like any other UNAVAILABLE.
+  FakeService a_service({}), b_service({});
+  grpc::ServerBuilder a_builder, b_builder;
+  int a_port = 0, b_port = 0;
+  a_builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &a_port);
+  b_builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &b_port);
+  a_builder.RegisterService(&a_service);
+  b_builder.RegisterService(&b_service);
+  std::unique_ptr<grpc::Server> a = a_builder.BuildAndStart();
+  std::unique_ptr<grpc::Server> b = b_builder.BuildAndStart();
+  ASSERT_GT(a_port, 0);
+  ASSERT_GT(b_port, 0);
+  FakeService::Attempt to_a, to_b;
+  to_a.owner = "127.0.0.1:" + std::to_string(a_port);
+  to_b.owner = "127.0.0.1:" + std::to_string(b_port);
+  a_service.SetScript(std::vector<FakeService::Attempt>(10, to_b));
+  b_service.SetScript(std::vector<FakeService::Attempt>(10, to_a));
+
+  ChannelOptions channel;
+  channel.target = to_a.owner;
+  std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(channel);
+  CountingSource source(4);
+  StreamOptions options;
+  options.initial_backoff = absl::Milliseconds(1);
+  options.max_backoff = absl::Milliseconds(2);
+  options.max_reconnects = 2;
+  absl::StatusOr<StreamResult> result = StreamFrames(*client, "sid", source, options);
+  EXPECT_EQ(result.status().code(), absl::StatusCode::kUnavailable);
+  // A -> B -> A -> B (three redirects), then B is retried as a plain
+  // UNAVAILABLE until max_reconnects is spent.
+  EXPECT_EQ(a_service.calls(), 2);
+  EXPECT_EQ(b_service.calls(), 2 + options.max_reconnects);
+  a->Shutdown();
+  b->Shutdown();
 }
 
 TEST_F(StreamClientTest, BrokenStreamResumesFromTheFirstUnansweredFrame) {

@@ -4,6 +4,22 @@
 # again elsewhere). Hence: drain slowly (terminationGracePeriodSeconds covers
 # preStop + --shutdown_grace_s), never scale down eagerly (hpa.yaml), and keep
 # one pod through voluntary disruptions (pdb.yaml).
+#
+# Session affinity: each pod advertises its pod IP (--advertise_address,
+# from the downward API), so the session ids it creates carry its tag
+# ("<8 hex>-<32 hex>", the first 8 hex digits of SHA-256("IP:50051")). Clients
+# send the id in request metadata x-vo-session (a proxy can hash on it), and
+# a pod asked about a session of a pod it knows answers UNAVAILABLE with the
+# owner's address in trailing metadata x-vo-owner; vo_client reconnects
+# there by itself. A pod learns the other pods' addresses only from the
+# static --peer_addresses list: pod IPs are not known when this manifest is
+# written, so here it is unset and a pod answers another pod's session with
+# NOT_FOUND ("unknown replica tag"). Clients should reach the pods through
+# the headless Service (service.yaml: DNS returns every ready pod IP), which
+# are the peers; turning that DNS answer (or the Endpoints API) into a live
+# peer list is peer discovery, and out of scope. With stable addresses (a
+# StatefulSet's pod DNS names as --advertise_address) a static
+# --peer_addresses list works as is.
 apiVersion: apps/v1
 kind: Deployment
 metadata:
@@ -55,8 +71,16 @@ spec:
           image: stereo-vo
           imagePullPolicy: IfNotPresent
           command: ["/usr/local/bin/vo_server"]
+          env:
+            - name: POD_IP
+              valueFrom:
+                fieldRef:
+                  fieldPath: status.podIP
           args:
             - --listen=0.0.0.0:50051
+            # The address other pods and clients reach this pod at; its tag
+            # goes into every session id this pod creates.
+            - --advertise_address=$(POD_IP):50051
             - --metrics_listen=0.0.0.0:9464
             # One worker per requested core; one engine thread per session
             # scales best with many sessions.

@@ -125,11 +125,13 @@ void SyncDir(const std::string& dir) {
   ::close(fd);
 }
 
-// Session ids are lowercase hex (session_registry.cc); anything else in the
-// folder is not ours, and never becomes part of a path.
+// Session ids are lowercase hex, optionally with a replica tag and '-'
+// ("<tag>-<hex>", session_registry.h); anything else in the folder is not
+// ours, and never becomes part of a path. No '/', '.', or leading '-'.
 bool IsSessionId(absl::string_view name) {
-  if (name.empty() || name.size() > 64) return false;
+  if (name.empty() || name.size() > 64 || name.front() == '-') return false;
   for (char c : name) {
+    if (c == '-') continue;
     if (!absl::ascii_isxdigit(c) || absl::ascii_isupper(c)) return false;
   }
   return true;

@@ -10,6 +10,7 @@
 #include <iostream>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <glog/logging.h>
 #include <opencv2/core.hpp>
@@ -70,6 +71,15 @@ ABSL_FLAG(std::string, checkpoint_dir, "",
 ABSL_FLAG(double, checkpoint_fsync_interval_s, 1.0,
           "fsync checkpoint files at most this often per session (a killed process loses "
           "nothing; a power cut at most this interval)");
+ABSL_FLAG(std::string, advertise_address, "",
+          "HOST:PORT clients reach this replica at (e.g. the pod IP): new session ids carry "
+          "its tag (<8 hex>-<32 hex>) and calls for another replica's session end with "
+          "UNAVAILABLE naming the owner in trailing metadata x-vo-owner (empty: single "
+          "replica)");
+ABSL_FLAG(std::vector<std::string>, peer_addresses, {},
+          "Comma-separated HOST:PORT of every replica, each as it advertises itself (this one "
+          "may be included): lets a replica name a session's owner; needs "
+          "--advertise_address");
 ABSL_FLAG(bool, version, false, "Print the version and exit");
 
 #ifndef VO_VERSION
@@ -141,6 +151,10 @@ int main(int argc, char** argv) {
   options.max_stream_duration_s = absl::GetFlag(FLAGS_max_stream_duration_s);
   options.checkpoint_dir = absl::GetFlag(FLAGS_checkpoint_dir);
   options.checkpoint_fsync_interval_s = absl::GetFlag(FLAGS_checkpoint_fsync_interval_s);
+  options.advertise_address = absl::GetFlag(FLAGS_advertise_address);
+  for (const std::string& peer : absl::GetFlag(FLAGS_peer_addresses)) {
+    if (!peer.empty()) options.peer_addresses.push_back(peer);  // tolerate "a,,b" and "a,"
+  }
   const double grace_s = absl::GetFlag(FLAGS_shutdown_grace_s);
   if (!(grace_s >= 0.0)) {
     LOG(ERROR) << "--shutdown_grace_s is " << grace_s << ", expected >= 0";

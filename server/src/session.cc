@@ -90,7 +90,7 @@ std::atomic<uint64_t> g_sessions_destroyed{0};
 
 Session::~Session() {
   g_sessions_destroyed.fetch_add(1, std::memory_order_relaxed);
-  VLOG(1) << "session " << id_.substr(0, 8) << " freed";
+  VLOG(1) << "session " << ShortSessionId(id_) << " freed";
 }
 
 uint64_t Session::num_destroyed() { return g_sessions_destroyed.load(std::memory_order_relaxed); }
@@ -202,7 +202,7 @@ vo::v1::PoseUpdate Session::Process(PendingFrame& pending) {
       ++frames_rejected_;
     }
     metrics_->FrameRejected(status.code());
-    VLOG(1) << "session " << id_.substr(0, 8) << " frame " << pending.index
+    VLOG(1) << "session " << ShortSessionId(id_) << " frame " << pending.index
             << " rejected: " << status;
     return ErrorPoseUpdate(pending.index, pending.timestamp_ns, status);
   };
@@ -235,7 +235,7 @@ vo::v1::PoseUpdate Session::Process(PendingFrame& pending) {
     result = engine_->Track(pending.frame);
   } catch (const std::exception& e) {
     // The engine should not throw; if it does, only this frame fails.
-    LOG(ERROR) << "session " << id_.substr(0, 8) << ": engine threw on frame "
+    LOG(ERROR) << "session " << ShortSessionId(id_) << ": engine threw on frame "
                << pending.index << ": " << e.what();
     result = absl::InternalError(absl::StrCat("engine failed on this frame: ", e.what()));
   }
@@ -263,7 +263,7 @@ vo::v1::PoseUpdate Session::Process(PendingFrame& pending) {
     // Before the answer: a client never holds a pose a restarted server
     // would not know. A failed write costs the checkpoint, not the frame.
     if (absl::Status s = checkpoints_->SaveFrame(id_, entry, engine_->SaveState()); !s.ok()) {
-      LOG_EVERY_N(WARNING, 100) << "session " << id_.substr(0, 8)
+      LOG_EVERY_N(WARNING, 100) << "session " << ShortSessionId(id_)
                                 << ": checkpoint not written: " << s;
     }
   }

@@ -8,7 +8,9 @@
 #include <utility>
 
 #include <glog/logging.h>
+#include <openssl/sha.h>
 
+#include "absl/strings/ascii.h"
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
 
@@ -38,17 +40,101 @@ bool FillFromUrandom(unsigned char* buf, size_t n) {
   return got == n;
 }
 
-std::string ShortId(absl::string_view id) { return std::string(id.substr(0, 8)); }
+std::string ShortId(absl::string_view id) { return ShortSessionId(id); }
+
+bool IsLowerHex(absl::string_view s) {
+  for (char c : s) {
+    if (!absl::ascii_isxdigit(c) || absl::ascii_isupper(c)) return false;
+  }
+  return true;
+}
+
+// gRPC metadata values (x-vo-owner) are printable ASCII without spaces.
+bool IsPrintableAddress(absl::string_view s) {
+  if (s.empty()) return false;
+  for (char c : s) {
+    if (c < 0x21 || c > 0x7e) return false;
+  }
+  return true;
+}
 
 }  // namespace
 
-absl::StatusOr<std::string> GenerateSessionId() {
+std::string ReplicaTag(absl::string_view address) {
+  unsigned char digest[SHA256_DIGEST_LENGTH];
+  SHA256(reinterpret_cast<const unsigned char*>(address.data()), address.size(), digest);
+  return absl::BytesToHexString(absl::string_view(reinterpret_cast<const char*>(digest),
+                                                  kReplicaTagLength / 2));
+}
+
+absl::StatusOr<std::string> GenerateSessionId(absl::string_view replica_tag) {
+  if (!replica_tag.empty() &&
+      (replica_tag.size() != kReplicaTagLength || !IsLowerHex(replica_tag))) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "replica tag '", replica_tag, "' is not ", kReplicaTagLength, " lowercase hex digits"));
+  }
   unsigned char buf[kSessionIdBytes];
   if (!FillFromGetrandom(buf, sizeof(buf)) && !FillFromUrandom(buf, sizeof(buf))) {
     return absl::InternalError("no cryptographic random source (getrandom, /dev/urandom)");
   }
-  return absl::BytesToHexString(
-      absl::string_view(reinterpret_cast<const char*>(buf), sizeof(buf)));
+  std::string random =
+      absl::BytesToHexString(absl::string_view(reinterpret_cast<const char*>(buf), sizeof(buf)));
+  if (replica_tag.empty()) return random;
+  return absl::StrCat(replica_tag, "-", random);
+}
+
+absl::string_view SessionIdReplicaTag(absl::string_view id) {
+  if (id.size() != kReplicaTagLength + 1 + kRandomSessionIdLength ||
+      id[kReplicaTagLength] != '-') {
+    return {};
+  }
+  const absl::string_view tag = id.substr(0, kReplicaTagLength);
+  if (!IsLowerHex(tag) || !IsLowerHex(id.substr(kReplicaTagLength + 1))) return {};
+  return tag;
+}
+
+absl::StatusOr<ReplicaMap> ReplicaMap::Create(const std::string& self,
+                                              const std::vector<std::string>& peers) {
+  ReplicaMap map;
+  if (self.empty()) {
+    if (!peers.empty()) {
+      return absl::InvalidArgumentError(
+          "peer_addresses needs advertise_address (the address this replica is reached at)");
+    }
+    return map;
+  }
+  std::vector<std::string> all = peers;
+  all.push_back(self);
+  for (const std::string& address : all) {
+    if (!IsPrintableAddress(address)) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "replica address '", address, "' is empty or not printable ASCII without spaces"));
+    }
+    const std::string tag = ReplicaTag(address);
+    auto [it, inserted] = map.address_by_tag_.emplace(tag, address);
+    if (!inserted && it->second != address) {
+      return absl::InvalidArgumentError(absl::StrCat("replica addresses '", it->second, "' and '",
+                                                     address, "' share the tag ", tag,
+                                                     "; session ids could not tell them apart"));
+    }
+  }
+  map.self_address_ = self;
+  map.self_tag_ = ReplicaTag(self);
+  return map;
+}
+
+ReplicaMap::Owner ReplicaMap::OwnerOf(absl::string_view session_id) const {
+  Owner owner;
+  owner.tag = std::string(SessionIdReplicaTag(session_id));
+  if (owner.tag.empty() || owner.tag == self_tag_) return owner;  // kSelf
+  auto it = address_by_tag_.find(owner.tag);
+  if (it == address_by_tag_.end()) {
+    owner.kind = Owner::Kind::kUnknownTag;
+  } else {
+    owner.kind = Owner::Kind::kPeer;
+    owner.address = it->second;
+  }
+  return owner;
 }
 
 SessionRegistry::SessionRegistry(SessionRegistryOptions options, Metrics* metrics, Clock clock)
@@ -89,7 +175,7 @@ absl::StatusOr<std::string> SessionRegistry::NewSessionId() const {
   // A collision among 2^128 ids is not going to happen; the check costs
   // nothing and makes uniqueness a fact rather than a probability.
   for (;;) {
-    absl::StatusOr<std::string> id = GenerateSessionId();
+    absl::StatusOr<std::string> id = GenerateSessionId(options_.replica_tag);
     if (!id.ok()) return id;
     std::lock_guard<std::mutex> lock(mu_);
     if (sessions_.count(*id) == 0) return id;

@@ -6,6 +6,7 @@
 #include <optional>
 #include <string>
 
+#include "absl/strings/string_view.h"
 #include "absl/time/time.h"
 #include "vo/core/stereo_odometry.h"
 #include "vo/core/stereo_rig.h"
@@ -14,6 +15,15 @@ namespace vo::server {
 
 // Wall clock, injectable so tests can drive idle eviction without sleeping.
 using Clock = std::function<absl::Time()>;
+
+// A session id for logs: the first 8 random hex digits, after the replica
+// tag if the id has one ("<tag>-<32 hex>"), so sessions of one replica do
+// not all log as their shared tag. Never the whole id: it is a secret.
+inline std::string ShortSessionId(absl::string_view id) {
+  const size_t dash = id.rfind('-');
+  if (dash != absl::string_view::npos) id.remove_prefix(dash + 1);
+  return std::string(id.substr(0, 8));
+}
 
 // Limits every stream of every session obeys (from the vo_server flags).
 struct StreamLimits {

@@ -84,6 +84,28 @@ absl::Status VoServerOptions::Validate() const {
     return absl::InvalidArgumentError(
         "tls_client_ca needs tls_cert and tls_key (mutual TLS is on top of TLS)");
   }
+  // A replica address ends up in clients' x-vo-owner: it must be dialable.
+  auto check_address = [](absl::string_view field, const std::string& address) {
+    std::string host;
+    int port = 0;
+    if (!SplitHostPort(address, &host, &port).ok() || host.empty() || port == 0) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          field, " has '", address, "', expected HOST:PORT with a port in 1..65535"));
+    }
+    return absl::OkStatus();
+  };
+  if (!advertise_address.empty()) {
+    if (absl::Status s = check_address("advertise_address", advertise_address); !s.ok()) {
+      return s;
+    }
+  }
+  for (const std::string& peer : peer_addresses) {
+    if (absl::Status s = check_address("peer_addresses", peer); !s.ok()) return s;
+  }
+  if (absl::StatusOr<ReplicaMap> replicas = ReplicaMap::Create(advertise_address, peer_addresses);
+      !replicas.ok()) {
+    return replicas.status();
+  }
   if (!metrics_listen.empty()) {
     std::string host;
     int port = 0;
@@ -181,6 +203,11 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
   // global limit applies, as before auth existed.
   registry_options.max_sessions_per_principal =
       tokens != nullptr ? options.max_sessions_per_principal : 0;
+  // Validate() has built it once already.
+  absl::StatusOr<ReplicaMap> replicas =
+      ReplicaMap::Create(options.advertise_address, options.peer_addresses);
+  if (!replicas.ok()) return replicas.status();
+  registry_options.replica_tag = replicas->self_tag();
   impl.registry = std::make_unique<SessionRegistry>(registry_options, impl.metrics.get(),
                                                     [] { return absl::Now(); });
   VoServiceOptions service_options;
@@ -190,6 +217,7 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
   service_options.limits.session_idle_timeout_s = options.session_idle_timeout_s;
   service_options.engine_defaults.num_threads = options.engine_threads;
   service_options.tokens = tokens;
+  service_options.replicas = *std::move(replicas);
   service_options.max_stream_duration = absl::Seconds(options.max_stream_duration_s);
   if (!options.checkpoint_dir.empty()) {
     absl::StatusOr<std::unique_ptr<CheckpointStore>> store = CheckpointStore::Open(
@@ -262,7 +290,12 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
                     : std::string(", no auth"))
             << (impl.metrics_http != nullptr
                     ? absl::StrCat(", metrics on port ", impl.metrics_http->port())
-                    : std::string());
+                    : std::string())
+            << (options.advertise_address.empty()
+                    ? std::string()
+                    : absl::StrCat(", replica ", registry_options.replica_tag, " advertised as ",
+                                   options.advertise_address, " (", options.peer_addresses.size(),
+                                   " peer addresses)"));
   return server;
 }
 

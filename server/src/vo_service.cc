@@ -26,7 +26,7 @@ namespace v1 = ::vo::v1;
 
 constexpr size_t kMaxLabelBytes = 256;
 
-std::string ShortId(const std::string& id) { return id.substr(0, 8); }
+std::string ShortId(const std::string& id) { return ShortSessionId(id); }
 
 // ---------------------------------------------------------------------------
 // TrackReactor: one per Track stream.
@@ -50,8 +50,10 @@ std::string ShortId(const std::string& id) { return id.substr(0, 8); }
 class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpdate>,
                            public DrainableStream {
  public:
-  TrackReactor(VoService* service, absl::StatusOr<std::string> principal)
+  TrackReactor(VoService* service, grpc::CallbackServerContext* context,
+               absl::StatusOr<std::string> principal)
       : service_(service),
+        context_(context),
         window_(std::max(1, service->options().limits.max_frames_in_flight)),
         principal_(principal.ok() ? *principal : std::string()) {
     service_->metrics()->StreamStarted(StreamKind::kTrack);
@@ -284,7 +286,11 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
       }
       absl::StatusOr<std::shared_ptr<Session>> found =
           service_->registry()->Get(frame.session_id());
-      if (!found.ok()) return FailStream(found.status());
+      if (!found.ok()) {
+        // Before Finish: final_status_ is set below, Finish comes later.
+        return FailStream(
+            service_->AnswerForMissingSession(frame.session_id(), found.status(), context_));
+      }
       if (absl::Status s = VoService::CheckOwner(**found, principal_); !s.ok()) {
         return FailStream(s);
       }
@@ -338,6 +344,7 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
   }
 
   VoService* const service_;
+  grpc::CallbackServerContext* const context_;  // gRPC's; valid until OnDone
   const int window_;
   const std::string principal_;         // of the caller (valid when authenticated)
   std::optional<uint64_t> last_index_;  // of this stream; see HandleFrame
@@ -373,7 +380,8 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::PoseUpdate>,
                            public DrainableStream,
                            public SessionWatcher {
  public:
-  WatchReactor(VoService* service, const absl::StatusOr<std::string>& principal,
+  WatchReactor(VoService* service, grpc::CallbackServerContext* context,
+               const absl::StatusOr<std::string>& principal,
                const v1::WatchSessionRequest& request)
       : service_(service) {
     service_->metrics()->StreamStarted(StreamKind::kWatch);
@@ -386,7 +394,7 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::PoseUpdate>,
     } else if (absl::StatusOr<std::shared_ptr<Session>> found =
                    service_->registry()->Get(request.session_id());
                !found.ok()) {
-      error = found.status();
+      error = service_->AnswerForMissingSession(request.session_id(), found.status(), context);
     } else if (absl::Status s = VoService::CheckOwner(**found, *principal); !s.ok()) {
       error = s;
     } else {
@@ -574,6 +582,33 @@ absl::StatusOr<std::string> VoService::Authenticate(
   }
   return options_.tokens->Authenticate(absl::string_view(begin->second.data(),
                                                          begin->second.size()));
+}
+
+absl::Status VoService::AnswerForMissingSession(absl::string_view id,
+                                                const absl::Status& not_found,
+                                                grpc::CallbackServerContext* context) const {
+  if (not_found.code() != absl::StatusCode::kNotFound) return not_found;
+  const ReplicaMap::Owner owner = options_.replicas.OwnerOf(id);
+  switch (owner.kind) {
+    case ReplicaMap::Owner::Kind::kSelf:
+      return not_found;
+    case ReplicaMap::Owner::Kind::kUnknownTag:
+      return absl::NotFoundError(absl::StrCat(
+          "unknown session id '", id, "': its replica tag ", owner.tag,
+          " is neither this replica's (", options_.replicas.self_tag().empty()
+                                              ? std::string("none")
+                                              : options_.replicas.self_tag(),
+          ") nor one of --peer_addresses; the owner may have been replaced"));
+    case ReplicaMap::Owner::Kind::kPeer:
+      break;
+  }
+  if (context != nullptr) context->AddTrailingMetadata(kOwnerMetadataKey, owner.address);
+  VLOG(1) << "session " << ShortId(std::string(id)) << " belongs to replica " << owner.tag
+          << " at " << owner.address << ": redirecting";
+  return absl::UnavailableError(absl::StrCat(
+      "session is owned by replica ", owner.tag, " at ", owner.address, ", not by this one (",
+      options_.replicas.self_address(), "); reconnect to ", owner.address,
+      " (its address is in trailing metadata '", kOwnerMetadataKey, "')"));
 }
 
 absl::Status VoService::CheckOwner(const Session& session, absl::string_view principal) {
@@ -785,12 +820,12 @@ int VoService::RestoreCheckpoints() {
 
 grpc::ServerBidiReactor<v1::Frame, v1::PoseUpdate>* VoService::Track(
     grpc::CallbackServerContext* context) {
-  return new TrackReactor(this, Authenticate(*context));
+  return new TrackReactor(this, context, Authenticate(*context));
 }
 
 grpc::ServerWriteReactor<v1::PoseUpdate>* VoService::WatchSession(
     grpc::CallbackServerContext* context, const v1::WatchSessionRequest* request) {
-  return new WatchReactor(this, Authenticate(*context), *request);
+  return new WatchReactor(this, context, Authenticate(*context), *request);
 }
 
 grpc::ServerUnaryReactor* VoService::GetTrajectory(grpc::CallbackServerContext* context,
@@ -804,7 +839,8 @@ grpc::ServerUnaryReactor* VoService::GetTrajectory(grpc::CallbackServerContext* 
   }
   absl::StatusOr<std::shared_ptr<Session>> session = registry_->Get(request->session_id());
   if (!session.ok()) {
-    reactor->Finish(ToGrpcStatus(session.status()));
+    reactor->Finish(ToGrpcStatus(
+        AnswerForMissingSession(request->session_id(), session.status(), context)));
     return reactor;
   }
   if (absl::Status s = CheckOwner(**session, *principal); !s.ok()) {
@@ -873,7 +909,8 @@ grpc::ServerUnaryReactor* VoService::CloseSession(grpc::CallbackServerContext* c
   }
   absl::StatusOr<std::shared_ptr<Session>> session = registry_->Remove(request->session_id());
   if (!session.ok()) {
-    reactor->Finish(ToGrpcStatus(session.status()));
+    reactor->Finish(ToGrpcStatus(
+        AnswerForMissingSession(request->session_id(), session.status(), context)));
     return reactor;
   }
   SessionInfoToProto((*session)->Info(), response->mutable_session());

@@ -22,6 +22,10 @@
 
 namespace vo::server {
 
+// Trailing metadata of a call for a session another replica owns: that
+// replica's advertised HOST:PORT (see VoService::AnswerForMissingSession).
+inline constexpr char kOwnerMetadataKey[] = "x-vo-owner";
+
 struct VoServiceOptions {
   StreamLimits limits;
   // Engine defaults a session starts from before the client's options are
@@ -44,6 +48,9 @@ struct VoServiceOptions {
   // Set (--checkpoint_dir): sessions are written to disk frame by frame and
   // RestoreCheckpoints() continues them after a restart.
   CheckpointStore* checkpoints = nullptr;
+  // Which replica owns a session id (--advertise_address, --peer_addresses);
+  // the default is a single replica that owns everything.
+  ReplicaMap replicas;
 };
 
 // A streaming RPC the service can drain on shutdown. The service pins it
@@ -107,6 +114,18 @@ class VoService final : public vo::v1::VisualOdometry::CallbackService {
   // The principal of a call: kAnonymousPrincipal with auth off, else the
   // owner of its bearer token, or UNAUTHENTICATED. Never logs the token.
   absl::StatusOr<std::string> Authenticate(const grpc::CallbackServerContext& context) const;
+  // The status for a call naming session `id` that the registry does not
+  // hold (`not_found`, its NOT_FOUND). Untagged ids and ids with this
+  // replica's tag: `not_found` as is. Another known replica's tag:
+  // UNAVAILABLE naming the owner, and the owner's address added to
+  // `context`'s trailing metadata (kOwnerMetadataKey), so a client retries
+  // there (vo_client does by itself). UNAVAILABLE rather than
+  // FAILED_PRECONDITION because the session is fine and retrying is the
+  // right reaction: every gRPC client retries it, and behind a per-call load
+  // balancer a plain retry can reach the owner. An unknown tag: NOT_FOUND
+  // that says so. Call before Finish, from the call's own reaction.
+  absl::Status AnswerForMissingSession(absl::string_view id, const absl::Status& not_found,
+                                       grpc::CallbackServerContext* context) const;
   // PERMISSION_DENIED unless `principal` owns `session`.
   static absl::Status CheckOwner(const Session& session, absl::string_view principal);
   // False when draining (the stream must finish with UNAVAILABLE).

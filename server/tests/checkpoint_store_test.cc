@@ -186,6 +186,29 @@ TEST_F(CheckpointStoreTest, RemovedSessionsAreGoneAndForeignOrBrokenFoldersAreRe
             absl::StatusCode::kInvalidArgument);
 }
 
+TEST_F(CheckpointStoreTest, AcceptsReplicaTaggedIdsAndNothingPathLike) {
+  // vo_server --advertise_address ids: "<8 hex tag>-<32 hex>".
+  const std::string tagged = std::string("0a1b2c3d-") + kId;
+  ASSERT_TRUE(store_->AddSession(tagged, "alice", MakeRequest()).ok());
+  ASSERT_TRUE(store_->SaveFrame(tagged, MakeEntry(0), "s0").ok());
+  for (const std::string& bad :
+       {std::string("../etc"), std::string("0a1b2c3d/x"), std::string("0a1b.2c3d"),
+        std::string("-0a1b2c3d"), std::string("0A1B2C3D-") + kId, std::string("0a1b 2c3d"),
+        std::string(65, 'a'), std::string()}) {
+    SCOPED_TRACE(bad);
+    EXPECT_EQ(store_->AddSession(bad, "eve", MakeRequest()).code(),
+              absl::StatusCode::kInvalidArgument);
+  }
+  store_.reset();
+  auto reopened = CheckpointStore::Open(dir_, absl::Seconds(1));
+  ASSERT_TRUE(reopened.ok());
+  auto sessions = (*reopened)->LoadAll();
+  ASSERT_EQ(sessions.size(), 1u);
+  ASSERT_TRUE(sessions[0].ok()) << sessions[0].status();
+  EXPECT_EQ(sessions[0]->id, tagged);
+  EXPECT_EQ(sessions[0]->trajectory.size(), 1u);
+}
+
 TEST(CheckpointStore, OpenRefusesAFileOrAnUnwritablePath) {
   const std::string dir = vo::testing::MakeTempDir("checkpoint");
   const std::string file = dir + "/plain-file";

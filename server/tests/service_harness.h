@@ -8,6 +8,7 @@
 #include <memory>
 #include <string>
 #include <thread>
+#include <vector>
 
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
@@ -34,6 +35,9 @@ struct HarnessOptions {
   std::string tokens_text;
   int max_sessions_per_principal = 0;  // 0 = no per-principal limit
   absl::Duration max_stream_duration = absl::ZeroDuration();
+  // Session affinity (vo_server --advertise_address, --peer_addresses).
+  std::string advertise_address;
+  std::vector<std::string> peer_addresses;
 };
 
 // VoService on a gRPC server with no port, reached through an in-process
@@ -49,6 +53,10 @@ class ServiceHarness {
     service_options.limits.max_message_bytes = 64 << 20;
     service_options.engine_defaults.num_threads = 1;
     service_options.max_stream_duration = options.max_stream_duration;
+    absl::StatusOr<ReplicaMap> replicas =
+        ReplicaMap::Create(options.advertise_address, options.peer_addresses);
+    EXPECT_TRUE(replicas.ok()) << replicas.status();
+    if (replicas.ok()) service_options.replicas = *std::move(replicas);
     if (!options.tokens_text.empty()) {
       absl::StatusOr<TokenTable> tokens = TokenTable::Parse(options.tokens_text);
       EXPECT_TRUE(tokens.ok()) << tokens.status();
@@ -75,6 +83,9 @@ class ServiceHarness {
     registry.max_sessions = options.max_sessions;
     registry.max_sessions_per_principal = options.max_sessions_per_principal;
     registry.idle_timeout = absl::Seconds(300);
+    if (!options.advertise_address.empty()) {
+      registry.replica_tag = ReplicaTag(options.advertise_address);
+    }
     return registry;
   }
 

@@ -88,6 +88,9 @@ struct StreamResult {
   int num_frame_errors = 0;
   int num_replayed = 0;
   int num_reconnects = 0;
+  // Times the stream followed the session to its owner replica
+  // (kOwnerMetadataKey); not counted in num_reconnects.
+  int num_redirects = 0;
   int64_t bytes_sent = 0;  // Frame messages, resends included
   double wall_time_s = 0.0;  // first send -> last answer
   double fps = 0.0;          // answered frames / wall time
@@ -101,7 +104,10 @@ struct StreamResult {
 // breaks (UNAVAILABLE, a reset, a cancel) it reconnects with backoff and
 // resends the frames that have no answer yet: the server answers the ones it
 // already processed from its trajectory (replayed), so no frame is processed
-// twice and none is missing.
+// twice and none is missing. Every attempt carries the session id in request
+// metadata (kSessionMetadataKey); when a replica answers that another one
+// owns the session (UNAVAILABLE + kOwnerMetadataKey), the stream moves there
+// (client.FollowOwner, at most kMaxOwnerRedirects times) and resumes.
 //
 // Per-frame errors are results (PoseRecord::error), not failures. Returns an
 // error for a stream-level failure that retrying cannot fix (NOT_FOUND,

@@ -3,13 +3,17 @@
 
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
+#include <mutex>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include <grpcpp/channel.h>
+#include <grpcpp/client_context.h>
 #include <grpcpp/security/credentials.h>
+#include <grpcpp/support/status.h>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -32,7 +36,30 @@ struct ChannelOptions {
   std::string bearer_token;
   // GetTrajectory of a long session can exceed gRPC's 4 MiB default.
   int max_receive_message_bytes = 64 << 20;
+  // TLS only: the name the server's certificate must carry, when it is not
+  // the host of `target`. A redirect to a session's owner (an IP address)
+  // sets it to the original target's host, so the owner must present the
+  // same certificate as the address the client was configured with.
+  std::string ssl_target_name;
 };
+
+// Session affinity (several vo_server replicas behind one address):
+// every call about a session carries its id in request metadata
+// kSessionMetadataKey, so a proxy can hash on it. A replica that does not
+// hold a session another replica owns answers UNAVAILABLE with the owner's
+// HOST:PORT in trailing metadata kOwnerMetadataKey; VoServiceClient then
+// reconnects to the owner by itself, at most kMaxOwnerRedirects times per
+// call (or per StreamFrames), and keeps using the owner for that session.
+inline constexpr char kSessionMetadataKey[] = "x-vo-session";
+inline constexpr char kOwnerMetadataKey[] = "x-vo-owner";
+inline constexpr int kMaxOwnerRedirects = 3;
+
+// Adds kSessionMetadataKey to a call's request metadata (before it starts).
+void AddSessionMetadata(const std::string& session_id, grpc::ClientContext* context);
+// The owner a finished call was redirected to: kOwnerMetadataKey from its
+// trailing metadata when `status` is UNAVAILABLE, else nullopt.
+std::optional<std::string> RedirectOwner(const grpc::ClientContext& context,
+                                         const grpc::Status& status);
 
 // A gRPC channel to vo_server with keepalive tuned so a dead link is
 // noticed within ~15 s (ping after 10 s of silence, 5 s to answer; the
@@ -60,7 +87,12 @@ struct CreatedSession {
 // stream_client.h.
 class VoServiceClient {
  public:
+  // Without ChannelOptions the client cannot open a channel to a session's
+  // owner: redirects are then returned as the UNAVAILABLE they are.
   explicit VoServiceClient(std::shared_ptr<grpc::Channel> channel);
+  // Redirects use `options` (credentials, token, limits) with the owner as
+  // target.
+  VoServiceClient(std::shared_ptr<grpc::Channel> channel, ChannelOptions options);
   static std::unique_ptr<VoServiceClient> Connect(const ChannelOptions& options);
 
   absl::StatusOr<CreatedSession> CreateSession(const SessionSpec& spec,
@@ -90,9 +122,31 @@ class VoServiceClient {
   vo::v1::VisualOdometry::Stub* stub() { return stub_.get(); }
   const std::shared_ptr<grpc::Channel>& channel() const { return channel_; }
 
+  // The stub for calls about `session_id`: the owner's after a redirect,
+  // else stub(). Shared so a redirect by another thread cannot free it under
+  // a call in progress.
+  std::shared_ptr<vo::v1::VisualOdometry::Stub> StubForSession(const std::string& session_id);
+  // Where calls about `session_id` go: the owner's address after a
+  // redirect, else empty (the channel's own target).
+  std::string RedirectedTarget(const std::string& session_id) const;
+  // Sends later calls about `session_id` to `owner` (a new channel with this
+  // client's ChannelOptions) and returns true, unless `*redirects` already
+  // reached kMaxOwnerRedirects, `owner` is where the calls already go, or
+  // there are no ChannelOptions. Increments `*redirects`; logs at WARNING.
+  bool FollowOwner(const std::string& session_id, const std::string& owner, int* redirects);
+
  private:
+  struct Route {
+    std::string target;
+    std::shared_ptr<vo::v1::VisualOdometry::Stub> stub;
+  };
+
   std::shared_ptr<grpc::Channel> channel_;
-  std::unique_ptr<vo::v1::VisualOdometry::Stub> stub_;
+  std::shared_ptr<vo::v1::VisualOdometry::Stub> stub_;
+  std::optional<ChannelOptions> options_;
+
+  mutable std::mutex routes_mu_;
+  std::map<std::string, Route> routes_;  // session id -> its owner, after a redirect
 };
 
 // The poses of a GetTrajectory answer as a core trajectory (timestamps in

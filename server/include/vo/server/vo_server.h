@@ -4,6 +4,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include <grpcpp/channel.h>
 #include <grpcpp/security/server_credentials.h>
@@ -63,6 +64,18 @@ struct VoServerOptions {
   // fsync of the checkpoint files, at most this often per session (seconds):
   // a crash of the process loses nothing, a power cut at most this interval.
   double checkpoint_fsync_interval_s = 1.0;
+  // Session affinity for several replicas behind one address. Empty: a
+  // single replica (session ids are 32 hex digits, as always). Set to the
+  // HOST:PORT clients can reach this replica at (in Kubernetes: the pod IP):
+  // new session ids become "<tag>-<32 hex>" with tag = the first 8 hex
+  // digits of SHA-256(advertise_address), and a call for a session this
+  // replica does not hold but another one owns ends with UNAVAILABLE and the
+  // owner's address in the trailing metadata key `x-vo-owner`.
+  std::string advertise_address;
+  // HOST:PORT of every replica (this one may be listed too), exactly as each
+  // advertises itself: the tag -> address map for x-vo-owner. A tag not in
+  // it stays NOT_FOUND. Needs advertise_address.
+  std::vector<std::string> peer_addresses;
 
   // InvalidArgument naming the bad field.
   absl::Status Validate() const;
