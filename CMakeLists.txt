@@ -40,6 +40,71 @@ if(VO_BUILD_TESTS)
   include(GoogleTest)
 endif()
 
+# Tests labelled `slow` besides their component: whole synthetic drives and
+# real KITTI frames through the engine, and bench-like end-to-end runs. A
+# plain `scripts/test.sh` (and ctest) runs them; the sanitizer runs
+# (`scripts/test.sh --sanitize=...`, ctest -LE slow) skip them, because ASan
+# makes them 2-3x and TSan 5-15x slower and they add no code paths the other
+# tests miss. One regex per entry, matched against the full CTest name
+# (<component>/<file>.<Suite>.<Test>); a file's every test: ^<component>/<file>\.
+# Times: Release, ctest -j1 on the 2-core CI machine kind (under load).
+set(VO_SLOW_TESTS
+  # 41 s, 24 s, 13 s: 100+ frame synthetic drives through every front end.
+  [[^core/stereo_odometry_test\.StereoOdometry\.AlternativeFrontEndsTrackSyntheticDrive$]]
+  [[^core/stereo_odometry_test\.StereoOdometry\.RecoversTrajectoryOnSyntheticDriveWithTurnsAndStop$]]
+  [[^core/stereo_odometry_test\.StereoOdometry\.ClientDisparityReplacesOwnDepth$]]
+  # 5 s: accuracy on 100 real KITTI 00 frames (skipped when ../shared/data lacks them).
+  [[^core/stereo_odometry_test\.StereoOdometry\.SharedKittiClipStaysAccurate$]]
+  # 35 s: a batch over several servers, one killed mid-run.
+  [[^e2e/batch_failover_test\.BatchFailover\.AllSequencesCompleteIdenticallyWhenAServerDiesMidRun$]]
+  # 31 s: eight concurrent streams, each compared with its solo run.
+  [[^e2e/concurrent_sessions_test\.ConcurrentSessions\.EightStreamsEachMatchTheirSoloRun$]]
+  # 22 s: the bundled sequence streamed once per lossless encoding and run.
+  [[^e2e/stream_vs_run_test\.StreamVsRun\.StreamGivesTheSamePosesAsRunForEveryLosslessEncoding$]]
+  # 37 s: cmake --install, then builds a consumer project against the package
+  # (a packaging check; a consumer without -fsanitize cannot link sanitizer builds).
+  [[^e2e/install_package$]]
+)
+
+# vo_test_labels(<out_var> <test name> <labels...>): <labels>, plus `slow` when
+# the name matches VO_SLOW_TESTS (for tests added with add_test).
+function(vo_test_labels out_var name)
+  set(labels ${ARGN})
+  foreach(regex IN LISTS VO_SLOW_TESTS)
+    if(name MATCHES "${regex}")
+      list(APPEND labels slow)
+      break()
+    endif()
+  endforeach()
+  set(${out_var} "${labels}" PARENT_SCOPE)
+endfunction()
+
+# vo_label_slow_tests(<target> <labels...>): call right after
+# gtest_discover_tests(<target> ... PROPERTIES LABELS <labels>). The discovered
+# test names are only known when CTest reads them, so this writes a small CTest
+# script, included after the discovered tests, that sets LABELS to
+# "<labels>;slow" on those of <target>'s tests matching VO_SLOW_TESTS.
+function(vo_label_slow_tests target)
+  set(script "${CMAKE_CURRENT_BINARY_DIR}/${target}_slow_labels.cmake")
+  set(regexes "")
+  foreach(regex IN LISTS VO_SLOW_TESTS)
+    string(APPEND regexes "  [==[${regex}]==]\n")
+  endforeach()
+  list(JOIN ARGN ";" labels)
+  file(WRITE "${script}"
+    "# Written by vo_label_slow_tests() in CMakeLists.txt.\n"
+    "set(vo_slow_regexes\n${regexes})\n"
+    "foreach(vo_test IN LISTS ${target}_TESTS)\n"
+    "  foreach(vo_regex IN LISTS vo_slow_regexes)\n"
+    "    if(vo_test MATCHES \"\${vo_regex}\")\n"
+    "      set_tests_properties(\"\${vo_test}\" PROPERTIES LABELS \"${labels};slow\")\n"
+    "      break()\n"
+    "    endif()\n"
+    "  endforeach()\n"
+    "endforeach()\n")
+  set_property(DIRECTORY APPEND PROPERTY TEST_INCLUDE_FILES "${script}")
+endfunction()
+
 # vo_add_tests(<component> <library> <files...>): one binary per *_test.cc, registered
 # with CTest as <component>/<name> (the colmap convention), so one broken test file
 # never hides the others.
@@ -54,6 +119,7 @@ function(vo_add_tests component library)
       VO_SOURCE_DIR="${PROJECT_SOURCE_DIR}" VO_BINARY_DIR="${CMAKE_BINARY_DIR}")
     gtest_discover_tests(${target} TEST_PREFIX "${component}/${name}." DISCOVERY_TIMEOUT 60
       PROPERTIES LABELS "${component}")
+    vo_label_slow_tests(${target} ${component})
   endforeach()
 endfunction()
 

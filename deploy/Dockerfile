@@ -16,8 +16,8 @@
 #               already run them on the host).
 #   JOBS        parallel compile jobs (the build machines have 2 cores).
 #
-# Both stages install from the same apt sources in the same build, so the
-# runtime libraries are exactly the versions the binaries were linked with.
+# The runtime stage installs no packages: it copies the exact library files
+# the binaries were linked with from the build stage (deploy/runtime-libs.sh).
 
 ARG BASE_IMAGE=localhost/debian:bookworm-minbase
 
@@ -35,6 +35,17 @@ RUN rm -f /etc/apt/sources.list.d/debian.sources \
  && printf '%s\n' 'APT::Install-Recommends "false";' 'APT::Install-Suggests "false";' \
       > /etc/apt/apt.conf.d/90stereo-vo-no-recommends
 ENV DEBIAN_FRONTEND=noninteractive LANG=C.UTF-8
+# Security and point-release updates of the base packages, once, for both the
+# build and the runtime stage: the runtime image reuses the base's own
+# libraries (libc, libstdc++, zlib, ...), so they must be the versions the
+# build stage links with. The package list is what runtime-libs.sh checks
+# that against.
+RUN apt-get update \
+ && apt-get -y upgrade \
+ && apt-get clean \
+ && rm -rf /var/lib/apt/lists/* /var/cache/apt/*.bin \
+ && mkdir -p /usr/share/stereo-vo \
+ && dpkg-query -W -f='${Package} ${Version}\n' > /usr/share/stereo-vo/base-packages.txt
 
 # --- build-deps: the toolchain and -dev packages -----------------------------
 FROM debian AS build-deps
@@ -44,7 +55,7 @@ FROM debian AS build-deps
 COPY scripts/setup.sh /src/scripts/setup.sh
 RUN /src/scripts/setup.sh && rm -rf /var/lib/apt/lists/*
 
-# --- build: compile, run the unit tests, pick the runtime packages -----------
+# --- build: compile, run the unit tests, collect the runtime libraries -------
 FROM build-deps AS build
 
 COPY . /src
@@ -62,62 +73,36 @@ RUN set -eu; \
       cmake --build /build -j"${JOBS}"; \
       ctest --test-dir /build --output-on-failure -j"${JOBS}" -LE e2e; \
     fi
-# The runtime package set is derived, not hand-kept: the packages that own
-# the libraries the two binaries link directly (see runtime-packages.sh).
-COPY deploy/runtime-packages.sh /usr/local/bin/runtime-packages.sh
+# The runtime libraries are derived, not hand-kept: the DT_NEEDED closure
+# of the two binaries as resolved here, minus what the base image has, with
+# GDAL replaced by a stub (see runtime-libs.sh).
+COPY deploy/runtime-libs.sh /usr/local/bin/runtime-libs.sh
 RUN set -eu; \
-    mkdir -p /out/bin; \
+    mkdir -p /out/rootfs/usr/local/bin; \
     for b in vo_server vo_client; do \
-      cp "/build/bin/$b" /out/bin/; \
-      strip --strip-unneeded "/out/bin/$b"; \
+      cp "/build/bin/$b" /out/rootfs/usr/local/bin/; \
+      strip --strip-unneeded "/out/rootfs/usr/local/bin/$b"; \
     done; \
-    sh /usr/local/bin/runtime-packages.sh /out/bin/vo_server /out/bin/vo_client \
-      > /out/runtime-packages.txt; \
-    echo "runtime packages: $(tr '\n' ' ' < /out/runtime-packages.txt)"
+    bash /usr/local/bin/runtime-libs.sh /out/rootfs \
+      /out/rootfs/usr/local/bin/vo_server /out/rootfs/usr/local/bin/vo_client
 
-# --- runtime: the two binaries and their shared libraries --------------------
+# --- runtime: the base image, the two binaries and their libraries ----------
+# No apt-get here: the package dependencies of libopencv-*406 would bring
+# Mesa and LLVM (~190 MB, via libglx0) and GDAL with its dependencies
+# (~140 MB, via libopencv-imgcodecs406), none of which the binaries load.
+# /usr/share/stereo-vo/runtime-libraries.txt lists every library with the
+# Debian package and version it was copied from (for scanners and licences;
+# the packages' copyright files are under /usr/share/doc).
 FROM debian AS runtime
-# Files dpkg leaves out of the runtime image. The packages stay installed
-# (apt and scanners see them); only files neither binary can ever load go:
-# - libLLVM-15, libz3 and the Mesa DRI drivers (~190 MB): libopencv-core406
-#   depends on libglx0, which depends on Mesa, whose drivers pull in LLVM.
-#   vo_server links libGLX but never creates a GL context, the only thing
-#   that would load a driver.
-# - PROJ and GDAL data (~25 MB): GDAL is linked by libopencv_imgcodecs
-#   (see below) but only used for geo formats, never for our PNG/JPEG.
-# - documentation, man pages, locales.
-# The ldd check after the COPY below fails the build if this ever removes a
-# library the binaries link.
-RUN printf '%s\n' \
-      'path-exclude=/usr/lib/*/libLLVM-*' \
-      'path-exclude=/usr/lib/*/libz3.so*' \
-      'path-exclude=/usr/lib/*/dri/*' \
-      'path-exclude=/usr/share/proj/*' \
-      'path-exclude=/usr/share/gdal/*' \
-      'path-exclude=/usr/share/doc/*' \
-      'path-include=/usr/share/doc/*/copyright' \
-      'path-exclude=/usr/share/man/*' \
-      'path-exclude=/usr/share/info/*' \
-      'path-exclude=/usr/share/locale/*' \
-      'path-exclude=/usr/share/lintian/*' \
-      > /etc/dpkg/dpkg.cfg.d/90stereo-vo-runtime
-# Only the packages the binaries need, without recommends. This cannot drop
-# GDAL: libopencv_imgcodecs.so.406 itself has DT_NEEDED libgdal.so.32, so
-# libopencv-imgcodecs406 hard-depends on libgdal32 (not a recommend).
-COPY --from=build /out/runtime-packages.txt /usr/share/stereo-vo/runtime-packages.txt
-RUN apt-get update \
- && xargs -a /usr/share/stereo-vo/runtime-packages.txt apt-get install -y --no-install-recommends \
- && apt-get clean \
- && rm -rf /var/lib/apt/lists/* /var/cache/apt/*.bin /var/cache/debconf/*-old \
-      /var/log/apt /var/log/dpkg.log /var/log/alternatives.log \
- && useradd --system --uid 10001 --user-group --home-dir /nonexistent --no-create-home \
+RUN useradd --system --uid 10001 --user-group --home-dir /nonexistent --no-create-home \
       --shell /usr/sbin/nologin vo \
  && mkdir -p /data && chown vo:vo /data
-
-COPY --from=build /out/bin/vo_server /out/bin/vo_client /usr/local/bin/
-RUN if ldd /usr/local/bin/vo_server /usr/local/bin/vo_client | grep 'not found'; then \
+COPY --from=build /out/rootfs/ /
+RUN ldconfig \
+ && if ldd /usr/local/bin/vo_server /usr/local/bin/vo_client | grep 'not found'; then \
       echo "a linked library is missing from the runtime image" >&2; exit 1; \
-    fi
+    fi \
+ && /usr/local/bin/vo_server --version && /usr/local/bin/vo_client --version
 
 LABEL org.opencontainers.image.title="stereo-vo" \
       org.opencontainers.image.description="gRPC stereo visual odometry service (vo_server) and client (vo_client)" \

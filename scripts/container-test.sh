@@ -6,8 +6,9 @@
 #      debootstrap minbase tarball cached in the cache folder, imported into
 #      podman storage that lives in the same folder (never the system's);
 #   2. builds the image (the build-deps stage, toolchain and -dev packages,
-#      is kept tagged as a cache: a source change recompiles, ~5 min on 2
-#      idle cores, but does not download ~1 GB of packages again);
+#      is kept tagged as a cache: a source change recompiles, >= 4.5 min on
+#      2 idle cores, but does not download ~1 GB of packages again); the
+#      runtime stage copies the binaries' library closure, no apt-get;
 #   3. checks the image: non-root user, exposed port, HEALTHCHECK, size;
 #   4. runs it with the gRPC port published on 127.0.0.1 (an ephemeral host
 #      port), waits for `vo_client health`, runs the image's own HEALTHCHECK;
@@ -18,13 +19,16 @@
 #   7. runs the Kubernetes manifests' Deployment and batch pod spec with
 #      `podman kube play` (scripts/k8s-check.sh --play);
 #   8. removes what it made: containers, the test image, dangling images,
-#      pods, temporary folders, and the iptables chains, IP forwarding and
-#      /run state netavark leaves behind. The base image and the build-deps image stay
-#      (tagged caches, --purge removes them too).
+#      pods, networks (their definitions live in the cache folder, not in
+#      /etc/containers), temporary folders, and the iptables chains, IP
+#      forwarding and /run state netavark leaves behind. The base image and
+#      the build-deps image stay (tagged caches, --purge removes them too).
+#   Measured times (cold: 26.5 min on this shared machine, warm 8.3 min) and
+#   the image size are in docs/BENCHMARKS.md, section "Container".
 #
 # Usage: scripts/container-test.sh [--skip-tests] [--client=PATH]
 #          [--sequence=DIR] [--cache=DIR] [--keep-image] [--no-kube-play]
-#          [--keep-cache] [--purge]
+#          [--keep-cache] [--purge] [--max-size-mb=N]
 #   --skip-tests   build with SKIP_TESTS=1 (CI: the unit tests already ran)
 #   --client       host vo_client (default build/bin/vo_client)
 #   --sequence     KITTI-layout sequence to stream (default tests/data/kitti00_sample)
@@ -34,6 +38,8 @@
 #   --keep-cache   keep the dangling build-stage layers (a source-only change
 #                  then recompiles only what changed; they are pruned by default)
 #   --purge        remove the cached base and build-deps images afterwards
+#   --max-size-mb  fail when the runtime image is bigger (default 350)
+#   --no-kube-play skip step 7
 # Prints a timestamp and duration per stage; exits non-zero on any failure.
 set -euo pipefail
 
@@ -51,9 +57,12 @@ stage() {
   STAGE_START="$(date +%s)"
   log "stage '${STAGE_NAME}' started"
 }
+STAGE_TIMES=()
 stage_end() {
   if [[ -n "${STAGE_NAME}" ]]; then
-    log "stage '${STAGE_NAME}' passed in $(( $(date +%s) - STAGE_START )) s"
+    local took=$(( $(date +%s) - STAGE_START ))
+    log "stage '${STAGE_NAME}' passed in ${took} s"
+    STAGE_TIMES+=("$(printf '%-32s %5d s' "${STAGE_NAME}" "${took}")")
     STAGE_NAME=""
   fi
 }
@@ -66,6 +75,7 @@ KEEP_IMAGE=0
 KEEP_CACHE=0
 KUBE_PLAY=1
 PURGE=0
+MAX_SIZE_MB=350
 for arg in "$@"; do
   case "${arg}" in
     --skip-tests) SKIP_TESTS=1 ;;
@@ -76,6 +86,7 @@ for arg in "$@"; do
     --keep-cache) KEEP_CACHE=1 ;;
     --no-kube-play) KUBE_PLAY=0 ;;
     --purge) PURGE=1 ;;
+    --max-size-mb=*) MAX_SIZE_MB="${arg#*=}" ;;
     -h|--help) sed -n '2,/^set -euo/p' "${BASH_SOURCE[0]}" | sed '$d; s/^# \{0,1\}//'; exit 0 ;;
     *) echo "container-test: unknown argument '${arg}' (see --help)" >&2; exit 2 ;;
   esac
@@ -111,6 +122,7 @@ events_logger = "file"
 tmp_dir = "${CACHE}/run/libpod"
 [network]
 network_backend = "netavark"
+network_config_dir = "${CACHE}/networks"
 EOF
 cat > "${CONTAINERS_STORAGE_CONF}" <<EOF
 [storage]
@@ -179,8 +191,18 @@ cleanup() {
       | xargs -r podman rmi -f >/dev/null 2>&1
   fi
   [[ "${KEEP_CACHE}" == "1" ]] || podman image prune -f >/dev/null 2>&1
+  # Networks this run made (kube play's podman-default-kube-network); their
+  # definitions live under ${CACHE}/networks, never /etc/containers.
+  if [[ -z "$(podman ps -aq 2>/dev/null)" ]]; then
+    podman network ls --format '{{.Name}}' 2>/dev/null | grep -vx podman \
+      | xargs -r podman network rm -f >/dev/null 2>&1
+  fi
   restore_network
   rm -rf "${TMP}"
+  if [[ ${#STAGE_TIMES[@]} -gt 0 ]]; then
+    log "stage times:"
+    printf '  %s\n' "${STAGE_TIMES[@]}"
+  fi
   if [[ ${rc} -eq 0 ]]; then
     log "all stages passed in $(( $(date +%s) - SCRIPT_START )) s"
   else
@@ -222,7 +244,7 @@ else
     log "debootstrap --variant=minbase bookworm (about 2 min, cached afterwards)"
     rootfs="${CACHE}/rootfs.partial"
     rm -rf "${rootfs}"
-    debootstrap --variant=minbase bookworm "${rootfs}" http://deb.debian.org/debian \
+    nice -n 10 debootstrap --variant=minbase bookworm "${rootfs}" http://deb.debian.org/debian \
       > "${CACHE}/debootstrap.log" 2>&1 || { tail -20 "${CACHE}/debootstrap.log"; fail "debootstrap"; }
     # Package lists are fetched again by every image build anyway.
     rm -rf "${rootfs}/var/lib/apt/lists/"* "${rootfs}/var/cache/apt/"*.bin \
@@ -233,7 +255,8 @@ else
   else
     log "importing the cached tarball ${BASE_TARBALL}"
   fi
-  podman import --change 'CMD ["/bin/bash"]' "${BASE_TARBALL}" "${BASE_IMAGE}" >/dev/null
+  podman import --change 'CMD ["/bin/bash"]' "${BASE_TARBALL}" "${BASE_IMAGE}" \
+    > "${TMP}/import.log" 2>&1 || { cat "${TMP}/import.log"; fail "podman import"; }
 fi
 log "${BASE_IMAGE}: $(podman image inspect -f '{{.Size}}' "${BASE_IMAGE}" | awk '{printf "%.0f MB", $1/1e6}')"
 
@@ -244,12 +267,12 @@ BUILD_ARGS=(--network host --format docker -f "${ROOT}/deploy/Dockerfile"
 stage "build deps image"
 # A tagged image is never pruned as dangling: it keeps the expensive
 # apt-get layer of the build stage between runs.
-podman build "${BUILD_ARGS[@]}" --target build-deps -t "${DEPS_IMAGE}" "${ROOT}" \
+nice -n 10 podman build "${BUILD_ARGS[@]}" --target build-deps -t "${DEPS_IMAGE}" "${ROOT}" \
   > "${TMP}/build-deps.log" 2>&1 || { tail -40 "${TMP}/build-deps.log"; fail "build-deps"; }
 stage "image build (SKIP_TESTS=${SKIP_TESTS})"
-podman build "${BUILD_ARGS[@]}" --build-arg "SKIP_TESTS=${SKIP_TESTS}" -t "${IMAGE}" "${ROOT}" \
+nice -n 10 podman build "${BUILD_ARGS[@]}" --build-arg "SKIP_TESTS=${SKIP_TESTS}" -t "${IMAGE}" "${ROOT}" \
   > "${TMP}/build.log" 2>&1 || { tail -60 "${TMP}/build.log"; fail "image build"; }
-grep -E "runtime packages:|tests passed|tests failed" "${TMP}/build.log" | sed 's/^/  | /' || true
+grep -E "runtime-libs:|tests passed|tests failed" "${TMP}/build.log" | sed 's/^/  | /' || true
 
 # --- 3. image checks -----------------------------------------------------------
 stage "image checks"
@@ -261,7 +284,8 @@ health="$(podman image inspect -f '{{json .Config.Healthcheck}}' "${IMAGE}")"
 [[ "${health}" == *"vo_client"*"health"* ]] || fail "image has no vo_client HEALTHCHECK: ${health}"
 [[ "$(podman image inspect -f '{{.Config.StopSignal}}' "${IMAGE}")" == *TERM* ]] || fail "STOPSIGNAL"
 size_mb="$(podman image inspect -f '{{.Size}}' "${IMAGE}" | awk '{printf "%.0f", $1/1e6}')"
-log "image ${IMAGE}: ${size_mb} MB, user ${user}"
+log "image ${IMAGE}: ${size_mb} MB (limit ${MAX_SIZE_MB}), user ${user}"
+[[ "${size_mb}" -le "${MAX_SIZE_MB}" ]] || fail "image is ${size_mb} MB, over ${MAX_SIZE_MB} MB"
 podman run --rm --no-healthcheck "${IMAGE}" /usr/local/bin/vo_server --version | sed 's/^/  | /'
 podman run --rm --no-healthcheck "${IMAGE}" /usr/local/bin/vo_client --version | sed 's/^/  | /'
 

@@ -22,7 +22,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BUILD="${ROOT}/build-fuzz"
 SECONDS_PER_TARGET=20
 ALL_TARGETS=(fuzz_kitti_calibration fuzz_stereo_yaml fuzz_trajectory fuzz_image_decode fuzz_frame
-             fuzz_session_config)
+             fuzz_session_config fuzz_engine_state)
 TARGETS=()
 
 for arg in "$@"; do
@@ -39,6 +39,9 @@ if ! [[ "${SECONDS_PER_TARGET}" =~ ^[1-9][0-9]*$ ]]; then
 fi
 if [[ ${#TARGETS[@]} -eq 0 ]]; then TARGETS=("${ALL_TARGETS[@]}"); fi
 
+# The build packages plus clang and libclang-rt-14-dev (libFuzzer, the
+# sanitizer runtimes); only what is missing is installed.
+"${ROOT}/scripts/setup.sh" --fuzz
 if ! command -v clang++ >/dev/null; then
   echo "fuzz.sh: clang++ not found; apt-get install -y clang libclang-rt-14-dev" >&2
   exit 1
@@ -81,7 +84,10 @@ for target in "${TARGETS[@]}"; do
     # invariants still fail it.
     extra=(-fork=1 -ignore_timeouts=1)
   fi
-  timeouts_before="$(find "${artifacts}" -name 'timeout-*' | wc -l)"
+  # Artifacts written by this run are newer than the stamp (an input that hung
+  # before keeps its name: counting files would miss it).
+  stamp="${BUILD}/logs/${target}.start"
+  touch "${stamp}"
   # The first folder receives new inputs; the seed folder is only read.
   # -timeout: one input taking 10 s is a hang. -rss_limit_mb also caps a
   # single allocation (malloc_limit_mb defaults to it).
@@ -97,9 +103,18 @@ for target in "${TARGETS[@]}"; do
     execs="$(grep -Eo '^#[0-9]+: cov' "${target_log}" | tail -n 1 | grep -Eo '[0-9]+' || true)"
   fi
   cov="$(grep -Eo 'cov: [0-9]+ ft: [0-9]+' "${target_log}" | tail -n 1 || true)"
-  timeouts=$(( $(find "${artifacts}" -name 'timeout-*' | wc -l) - timeouts_before ))
+  timeouts="$(find "${artifacts}" -name 'timeout-*' -newer "${stamp}" | wc -l)"
   if [[ ${timeouts} -gt 0 ]]; then
     log "${target}: WARNING: ${timeouts} hanging input(s) recorded in ${artifacts#"${ROOT}/"}"
+  fi
+  # Fork mode checks -max_total_time before -ignore_timeouts: when the job
+  # that ends the run was stopped by -timeout, the parent exits with the
+  # timeout exit code (70) although the hang is ignored. A crash, leak or
+  # broken invariant exits with another code (ASan 1, libFuzzer 77/-error_exitcode).
+  if [[ ${#extra[@]} -gt 0 && ${rc} -eq 70 && ${timeouts} -gt 0 ]] &&
+     grep -q '^INFO: fuzzed for .* wrapping up soon' "${target_log}"; then
+    log "${target}: the last fork job hung (ignored timeout), not a failure"
+    rc=0
   fi
   if [[ ${rc} -ne 0 ]]; then
     log "${target}: FAILED (exit ${rc}); last lines of ${target_log#"${ROOT}/"}:"

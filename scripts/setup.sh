@@ -2,6 +2,10 @@
 # Installs the Debian 12 packages stereo-vo needs to build, test and run, and
 # only those that are missing (checked with dpkg-query), so a second run does
 # nothing. Runs as root (or through sudo when that is available).
+#
+#   scripts/setup.sh          build, test and run (g++ also does ASan/UBSan/TSan)
+#   scripts/setup.sh --fuzz   also clang and its runtimes (libFuzzer), for
+#                             scripts/fuzz.sh
 set -euo pipefail
 
 log() { echo "[$(date '+%Y-%m-%d %H:%M:%S')] setup: $*"; }
@@ -13,6 +17,12 @@ PACKAGES=(
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler grpc-proto
   libcpp-httplib-dev python3-grpcio python3-protobuf
 )
+for arg in "$@"; do
+  case "${arg}" in
+    --fuzz) PACKAGES+=(clang libclang-rt-14-dev) ;;
+    *) echo "setup.sh: unknown argument '${arg}' (--fuzz or nothing)" >&2; exit 2 ;;
+  esac
+done
 
 log "checking ${#PACKAGES[@]} packages"
 missing=()

@@ -3,11 +3,14 @@
 #   scripts/test.sh -R client/      scripts/test.sh -L core
 #
 # Sanitizer builds, each in its own folder (the Release build/ is not touched):
-#   scripts/test.sh --sanitize=address   ASan+UBSan in build-asan/: every test
-#                                        except those labelled slow
+#   scripts/test.sh --sanitize=address   ASan+UBSan in build-asan/: the core,
+#                                        client and server tests except slow ones
 #   scripts/test.sh --sanitize=thread    TSan in build-tsan/: the server and
 #                                        e2e tests, except slow ones, with
-#                                        tests/tsan.supp (see docs/ROBUSTNESS.md)
+#                                        tests/tsan.supp (see docs/ROBUSTNESS.md);
+#                                        builds only what those tests run
+# "slow" tests are listed in VO_SLOW_TESTS in CMakeLists.txt (long accuracy
+# and end-to-end runs); the plain run includes them.
 # Extra arguments still go to ctest, e.g. scripts/test.sh --sanitize=address -L core
 set -euo pipefail
 
@@ -37,7 +40,12 @@ fi
 case "${SANITIZE}" in
   address)
     BUILD_DIR=build-asan
-    LABELS=(-LE slow)
+    # The unit and service tests (core, client, server). The e2e tests start
+    # real processes and mostly re-run the same code paths; under ASan they
+    # would double the stage for little more coverage (CI budget).
+    LABELS=(-L 'core|client|server' -LE slow)
+    BUILD_TARGETS=(vo_server vo_client)
+    TARGET_PATTERN='^(core|client|server)_[a-z0-9_]+_test$'
     # halt_on_error: the first finding fails the test. detect_leaks: LSan runs
     # at exit of every test binary. UBSan findings abort too (the build uses
     # -fno-sanitize-recover=undefined).
@@ -47,6 +55,12 @@ case "${SANITIZE}" in
   thread)
     BUILD_DIR=build-tsan
     LABELS=(-L 'server|e2e' -LE slow)
+    # Only what those tests run is built: the server and e2e test binaries,
+    # vo_server, vo_client and the Python stubs of the interop test. The core/
+    # and client/ test binaries (about half of the compile time) run under
+    # ASan instead; TSan has little to find in single-threaded code.
+    BUILD_TARGETS=(vo_server vo_client vo_proto_python)
+    TARGET_PATTERN='^(server|e2e)_[a-z0-9_]+_test$'
     # Debian's absl, gRPC, OpenCV and TBB are not instrumented; the
     # suppressions are limited to reports inside those libraries.
     export TSAN_OPTIONS="${TSAN_OPTIONS:-halt_on_error=1:second_deadlock_stack=1:suppressions=${ROOT}/tests/tsan.supp}"
@@ -67,8 +81,17 @@ log "configure (${BUILD_DIR}/, -DVO_SANITIZE=${SANITIZE})"
 # numbers in sanitizer reports. No benchmarks: they are not run here.
 cmake -S . -B "${BUILD_DIR}" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DVO_SANITIZE="${SANITIZE}" \
   -DVO_BUILD_BENCH=OFF
-log "compile with $(nproc) jobs"
-cmake --build "${BUILD_DIR}" -j"$(nproc)"
+if [[ ${#BUILD_TARGETS[@]} -gt 0 ]]; then
+  # Test targets by name, from the generator's list of targets.
+  mapfile -t test_targets < <(cmake --build "${BUILD_DIR}" --target help |
+                              awk '{print $2}' | grep -E "${TARGET_PATTERN}" || true)
+  BUILD_TARGETS+=("${test_targets[@]}")
+  log "compile ${#BUILD_TARGETS[@]} targets with $(nproc) jobs: ${BUILD_TARGETS[*]}"
+  cmake --build "${BUILD_DIR}" -j"$(nproc)" --target "${BUILD_TARGETS[@]}"
+else
+  log "compile with $(nproc) jobs"
+  cmake --build "${BUILD_DIR}" -j"$(nproc)"
+fi
 log "ctest ${LABELS[*]}"
 ctest --test-dir "${BUILD_DIR}" --output-on-failure -j2 "${LABELS[@]}" "${CTEST_ARGS[@]}"
 log "done: all tests passed under ${SANITIZE} sanitizer"

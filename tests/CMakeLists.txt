@@ -33,6 +33,7 @@ foreach(src ${VO_E2E_TESTS})
   add_dependencies(${target} vo_server vo_client)
   gtest_discover_tests(${target} TEST_PREFIX "e2e/${name}." DISCOVERY_TIMEOUT 60
     PROPERTIES LABELS "e2e" RUN_SERIAL TRUE TIMEOUT 600)
+  vo_label_slow_tests(${target} e2e)
 endforeach()
 
 # Interop: a Python client (Debian's python3-grpcio, stubs generated from the
@@ -49,7 +50,9 @@ if(EXISTS ${VO_PYTHON3} AND VO_PROTO_PYTHON_DIR)
         --stubs=${VO_PROTO_PYTHON_DIR}
         --sequence=${PROJECT_SOURCE_DIR}/tests/data/kitti00_sample
         --work_dir=${CMAKE_BINARY_DIR}/test_tmp/interop_python)
-    set_tests_properties(e2e/interop_python PROPERTIES LABELS "e2e" RUN_SERIAL TRUE TIMEOUT 300)
+    vo_test_labels(VO_INTEROP_TEST_LABELS e2e/interop_python e2e)
+    set_tests_properties(e2e/interop_python PROPERTIES LABELS "${VO_INTEROP_TEST_LABELS}"
+      RUN_SERIAL TRUE TIMEOUT 300)
   else()
     message(STATUS "tests/: ${VO_PYTHON3} lacks grpcio (apt-get install python3-grpcio "
                    "python3-protobuf); interop test skipped")
@@ -65,4 +68,6 @@ add_test(NAME e2e/install_package
     -DWORK_DIR=${CMAKE_BINARY_DIR}/test_tmp/install_package
     -DCONSUMER_SRC=${CMAKE_CURRENT_SOURCE_DIR}/install/consumer
     -P ${CMAKE_CURRENT_SOURCE_DIR}/install/CheckInstall.cmake)
-set_tests_properties(e2e/install_package PROPERTIES LABELS "e2e" RUN_SERIAL TRUE TIMEOUT 900)
+vo_test_labels(VO_INSTALL_TEST_LABELS e2e/install_package e2e)
+set_tests_properties(e2e/install_package PROPERTIES LABELS "${VO_INSTALL_TEST_LABELS}"
+  RUN_SERIAL TRUE TIMEOUT 900)

@@ -20,6 +20,10 @@ namespace vo::internal {
 
 class ByteWriter {
  public:
+  // Writes into `*out` from its start, keeping its capacity: a snapshot a
+  // frame would otherwise cost a fresh megabyte of pages each time.
+  explicit ByteWriter(std::string* out) : out_(*out) { out_.clear(); }
+
   template <typename T>
   void Put(const T& value) {
     static_assert(std::is_trivially_copyable_v<T>);
@@ -34,10 +38,9 @@ class ByteWriter {
     Put<uint64_t>(static_cast<uint64_t>(row_bytes) * m.rows);
     for (int y = 0; y < m.rows; ++y) out_.append(m.ptr<char>(y), row_bytes);
   }
-  std::string Take() { return std::move(out_); }
 
  private:
-  std::string out_;
+  std::string& out_;
 };
 
 class ByteReader {

@@ -100,8 +100,8 @@ cv::Mat BaseImage(const std::vector<cv::Mat>& pyramid) {
 
 }  // namespace
 
-std::string StereoOdometry::Impl::SaveState() const {
-  ByteWriter w;
+void StereoOdometry::Impl::SaveState(std::string* out) const {
+  ByteWriter w(out);
   w.Put(kMagic);
   w.Put(kVersion);
   w.Put(Fingerprint::Of(rig_, options_));
@@ -135,7 +135,6 @@ std::string StereoOdometry::Impl::SaveState() const {
     w.PutMat(ref.descriptors.right_descriptors);
     w.Put<uint64_t>(ref.descriptors.num_left_keypoints);
   }
-  return w.Take();
 }
 
 absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {

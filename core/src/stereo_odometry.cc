@@ -597,7 +597,12 @@ absl::StatusOr<TrackResult> StereoOdometry::Track(const StereoFrame& frame) {
   return impl_->Track(frame);
 }
 const Rigid3d& StereoOdometry::world_from_cam() const { return impl_->world_from_cam(); }
-std::string StereoOdometry::SaveState() const { return impl_->SaveState(); }
+std::string StereoOdometry::SaveState() const {
+  std::string out;
+  impl_->SaveState(&out);
+  return out;
+}
+void StereoOdometry::SaveState(std::string* out) const { impl_->SaveState(out); }
 absl::Status StereoOdometry::RestoreState(absl::string_view state) {
   return impl_->RestoreState(state);
 }

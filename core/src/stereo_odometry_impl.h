@@ -67,7 +67,7 @@ class StereoOdometry::Impl {
   int64_t num_frames() const { return num_frames_; }
 
   // odometry_state.cc
-  std::string SaveState() const;
+  void SaveState(std::string* out) const;
   absl::Status RestoreState(absl::string_view state);
 
  private:

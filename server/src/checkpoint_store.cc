@@ -105,13 +105,15 @@ absl::StatusOr<std::string> ReadFile(const std::string& path) {
   return out;
 }
 
-// Writes `data` to `path` through a temporary file and a rename, so a
-// reader sees the old or the new file, never half of one.
-absl::Status ReplaceFile(const std::string& path, absl::string_view data, bool sync) {
+// Writes `head` then `data` to `path` through a temporary file and a
+// rename, so a reader sees the old or the new file, never half of one.
+absl::Status ReplaceFile(const std::string& path, absl::string_view data, bool sync,
+                         absl::string_view head = {}) {
   const std::string tmp = path + ".tmp";
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
   if (fd < 0) return ErrnoError("cannot create", tmp);
-  absl::Status s = WriteAll(fd, data, tmp);
+  absl::Status s = WriteAll(fd, head, tmp);
+  if (s.ok()) s = WriteAll(fd, data, tmp);
   if (s.ok() && sync && ::fdatasync(fd) != 0) s = ErrnoError("cannot sync", tmp);
   ::close(fd);
   if (s.ok() && ::rename(tmp.c_str(), path.c_str()) != 0) s = ErrnoError("cannot rename", tmp);
@@ -307,12 +309,12 @@ absl::Status CheckpointStore::SaveFrame(const std::string& id, const TrajectoryE
     return s;
   }
   if (sync) ::fdatasync(files->trajectory_fd);
-  std::string state;
-  state.reserve(engine_state.size() + 12);
-  Put(&state, kStateMagic);
-  Put(&state, entry.frame_index);
-  state.append(engine_state);
-  if (absl::Status s = ReplaceFile(dir + "/state.bin", state, sync); !s.ok()) return s;
+  std::string head;
+  Put(&head, kStateMagic);
+  Put(&head, entry.frame_index);
+  if (absl::Status s = ReplaceFile(dir + "/state.bin", engine_state, sync, head); !s.ok()) {
+    return s;
+  }
   if (sync) {
     SyncDir(dir);
     files->last_sync = now;

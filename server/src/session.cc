@@ -262,7 +262,8 @@ vo::v1::PoseUpdate Session::Process(PendingFrame& pending) {
   if (checkpoints_ != nullptr) {
     // Before the answer: a client never holds a pose a restarted server
     // would not know. A failed write costs the checkpoint, not the frame.
-    if (absl::Status s = checkpoints_->SaveFrame(id_, entry, engine_->SaveState()); !s.ok()) {
+    engine_->SaveState(&checkpoint_buffer_);
+    if (absl::Status s = checkpoints_->SaveFrame(id_, entry, checkpoint_buffer_); !s.ok()) {
       LOG_EVERY_N(WARNING, 100) << "session " << ShortSessionId(id_)
                                 << ": checkpoint not written: " << s;
     }

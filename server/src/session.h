@@ -166,6 +166,7 @@ class Session : public std::enable_shared_from_this<Session> {
   // Only touched by the (single) running DrainOne.
   std::unique_ptr<StereoOdometry> engine_;
   CheckpointStore* checkpoints_ = nullptr;
+  std::string checkpoint_buffer_;  // engine snapshot, reused frame to frame
 
   TrajectoryStore trajectory_;
 

@@ -98,6 +98,8 @@ class StereoOdometry {
   // uncompressed (about 2 bytes per pixel of one camera). The bytes use this
   // machine's byte order and are not an interchange format.
   std::string SaveState() const;
+  // The same into `*out`, reusing its capacity (for a snapshot every frame).
+  void SaveState(std::string* out) const;
   // InvalidArgument, with the engine unchanged, when `state` is truncated,
   // corrupt, or was saved by an engine with another image size, matcher,
   // depth source or pyramid configuration.
