@@ -69,20 +69,28 @@ start_server
 for r in $(seq 1 "${REPEATS}"); do
   "${BIN}/vo_client" run --sequence="${SEQ}" --json >"${TMP}/run.${r}" 2>/dev/null
   "${BIN}/vo_client" stream --server="${ADDR}" --sequence="${SEQ}" --json >"${TMP}/png.${r}" 2>/dev/null
+  # Raw frames preloaded: the client's PNG decoding would otherwise share the
+  # two cores with the engine and slow it down, which is not what streaming
+  # adds (a robot has its pixels already).
   "${BIN}/vo_client" stream --server="${ADDR}" --sequence="${SEQ}" --encoding=raw --window=1 \
-    --json >"${TMP}/raw.${r}" 2>/dev/null
+    --preload --json >"${TMP}/raw.${r}" 2>/dev/null
 done
 run_fps="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/run.${r}" fps; done | median)"
 run_ms="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/run.${r}" median_ms_per_frame; done | median)"
 png_fps="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/png.${r}" fps; done | median)"
 raw_p50="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/raw.${r}" latency_p50_ms; done | median)"
 raw_p99="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/raw.${r}" latency_p99_ms; done | median)"
+raw_ms="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/raw.${r}" median_ms_per_frame; done | median)"
+add_p50="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/raw.${r}" added_latency_p50_ms; done | median)"
+add_p99="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/raw.${r}" added_latency_p99_ms; done | median)"
 png_mb="$(field "${TMP}/png.1" bytes_sent)"
 raw_mb="$(field "${TMP}/raw.1" bytes_sent)"
 stop_server
 awk -v a="${run_fps}" -v b="${png_fps}" 'BEGIN {printf "run_fps %.1f  stream_png_fps %.1f  ratio %.2f\n", a, b, b / a}'
-awk -v m="${run_ms}" -v p="${raw_p50}" -v q="${raw_p99}" \
-  'BEGIN {printf "run engine ms/frame %.2f  stream raw window=1 latency p50 %.2f p99 %.2f  added p50 %.2f ms\n", m, p, q, p - m}'
+awk -v m="${run_ms}" -v p="${raw_p50}" -v q="${raw_p99}" -v e="${raw_ms}" \
+  'BEGIN {printf "run engine ms/frame %.2f  stream raw window=1 preloaded: latency p50 %.2f p99 %.2f, engine in the server %.2f ms/frame\n", m, p, q, e}'
+awk -v a="${add_p50}" -v b="${add_p99}" -v p="${raw_p50}" -v m="${run_ms}" \
+  'BEGIN {printf "added latency per frame (latency - that frame'"'"'s Track() time): p50 %.2f p99 %.2f ms; latency p50 - run engine median: %.2f ms\n", a, b, p - m}'
 echo "bytes sent: png ${png_mb}  raw ${raw_mb}"
 
 # --- 1b. cost of --checkpoint_dir (raw frames, window 1) -----------------------
@@ -90,7 +98,7 @@ log "checkpoint overhead"
 start_server --checkpoint_dir="${TMP}/checkpoints"
 for r in $(seq 1 "${REPEATS}"); do
   "${BIN}/vo_client" stream --server="${ADDR}" --sequence="${SEQ}" --encoding=raw --window=1 \
-    --json >"${TMP}/ckpt.${r}" 2>/dev/null
+    --preload --json >"${TMP}/ckpt.${r}" 2>/dev/null
 done
 stop_server
 ckpt_p50="$(for r in $(seq 1 "${REPEATS}"); do field "${TMP}/ckpt.${r}" latency_p50_ms; done | median)"
@@ -98,21 +106,28 @@ awk -v a="${raw_p50}" -v b="${ckpt_p50}" \
   'BEGIN {printf "latency p50 raw window=1: %.2f ms without checkpoints, %.2f ms with --checkpoint_dir (+%.2f)\n", a, b, b - a}'
 
 # --- 2. session scaling, --engine_threads=1 ----------------------------------
+# Clients preload their frames (decoded before the clock starts): on this
+# machine they share the two cores with the server, and the figure is the
+# server's. Each session has its own copy of the clip in client memory.
 for n in 1 2 4; do
   log "${n} concurrent sessions"
   start_server --engine_threads=1
   agg=()
   for r in $(seq 1 "${REPEATS}"); do
-    t0="$(date +%s.%N)"
     pids=()
+    # All clients load their frames first and start sending together.
+    start="$(awk -v t="$(date +%s.%N)" -v n="${n}" 'BEGIN {printf "%.3f", t + 3 + n}')"
     for s in $(seq 1 "${n}"); do
-      "${BIN}/vo_client" stream --server="${ADDR}" --sequence="${SEQ}" --encoding=raw --json \
-        >"${TMP}/scale.${n}.${s}" 2>/dev/null &
+      "${BIN}/vo_client" stream --server="${ADDR}" --sequence="${SEQ}" --encoding=raw --preload \
+        --start_at_unix_s="${start}" --json >"${TMP}/scale.${n}.${s}" 2>/dev/null &
       pids+=($!)
     done
     for p in "${pids[@]}"; do wait "${p}"; done
-    t1="$(date +%s.%N)"
-    agg+=("$(awk -v n="${n}" -v f="${FRAMES}" -v a="${t0}" -v b="${t1}" 'BEGIN {print n * f / (b - a)}')")
+    # Frames of all sessions / (last answer of any - first send of any).
+    agg+=("$(for s in $(seq 1 "${n}"); do
+      echo "$(field "${TMP}/scale.${n}.${s}" first_send_unix_s) $(field "${TMP}/scale.${n}.${s}" last_answer_unix_s)"
+    done | awk -v n="${n}" -v f="${FRAMES}" \
+      'NR == 1 {a = $1; b = $2} {if ($1 < a) a = $1; if ($2 > b) b = $2} END {print n * f / (b - a)}')")
   done
   stop_server
   fps="$(printf '%s\n' "${agg[@]}" | median)"

@@ -31,6 +31,15 @@ ABSL_FLAG(double, rate_hz, 0.0,
 ABSL_FLAG(int32_t, window, 4,
           "stream: frames in flight (sent, not yet answered); the server reads at most its "
           "--max_frames_in_flight ahead");
+ABSL_FLAG(bool, preload, false,
+          "stream: load (and encode) every frame before streaming starts, so the client's "
+          "decoding neither delays frames nor takes CPU from a server on the same machine "
+          "(benchmarks); refused above --preload_max_mb");
+ABSL_FLAG(int64_t, preload_max_mb, 2048, "stream --preload: memory limit of the loaded frames");
+ABSL_FLAG(double, start_at_unix_s, 0.0,
+          "stream: wait until this time (seconds since the Unix epoch) before sending the "
+          "first frame, after loading and creating the session; lines up several clients in a "
+          "benchmark. 0 = start at once");
 ABSL_FLAG(int32_t, max_reconnects, 5,
           "stream: consecutive failed reconnect attempts before giving up (backoff 0.2 s, "
           "doubling to 5 s)");

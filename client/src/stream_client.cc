@@ -17,6 +17,8 @@
 #include <grpcpp/grpcpp.h>
 
 #include "absl/strings/str_cat.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
 #include "vo/core/kitti_sequence.h"
 
 namespace vo::client {
@@ -93,6 +95,25 @@ class SequenceFrameSource final : public FrameSource {
   const SequenceInput* const input_;
   const FrameEncoding encoding_;
   const int jpeg_quality_;
+};
+
+class PreloadedFrameSource final : public FrameSource {
+ public:
+  explicit PreloadedFrameSource(std::vector<absl::StatusOr<v1::Frame>> frames)
+      : frames_(std::move(frames)) {}
+
+  int num_frames() const override { return static_cast<int>(frames_.size()); }
+
+  absl::StatusOr<v1::Frame> Load(int index) const override {
+    if (index < 0 || index >= num_frames()) {
+      return absl::OutOfRangeError(
+          absl::StrCat("frame ", index, " is out of range [0, ", num_frames(), ")"));
+    }
+    return frames_[index];
+  }
+
+ private:
+  const std::vector<absl::StatusOr<v1::Frame>> frames_;
 };
 
 bool IsRetryable(grpc::StatusCode code) {
@@ -444,6 +465,23 @@ SessionSpec SessionSpecForSequence(const SequenceInput& input,
   return spec;
 }
 
+absl::StatusOr<std::unique_ptr<FrameSource>> PreloadFrames(const FrameSource& inner,
+                                                           int64_t max_bytes) {
+  std::vector<absl::StatusOr<v1::Frame>> frames;
+  frames.reserve(inner.num_frames());
+  int64_t total = 0;
+  for (int i = 0; i < inner.num_frames(); ++i) {
+    frames.push_back(inner.Load(i));
+    if (frames.back().ok()) total += static_cast<int64_t>(frames.back()->ByteSizeLong());
+    if (total > max_bytes) {
+      return absl::ResourceExhaustedError(
+          absl::StrCat("preloading: the first ", i + 1, " frames already take ", total,
+                       " bytes, over the limit of ", max_bytes));
+    }
+  }
+  return std::make_unique<PreloadedFrameSource>(std::move(frames));
+}
+
 double Percentile(std::vector<double> values, double percent) {
   if (values.empty()) return 0.0;
   std::sort(values.begin(), values.end());
@@ -552,23 +590,34 @@ absl::StatusOr<StreamResult> StreamFrames(VoServiceClient& client, const std::st
   if (!error.ok()) return error;
   if (!state.producer_status.ok()) return state.producer_status;
 
-  std::vector<double> latencies;
+  std::vector<double> latencies, added;
   latencies.reserve(n);
+  added.reserve(n);
   for (std::optional<PoseRecord>& answer : state.answers) {
     if (!answer.has_value()) return absl::InternalError("a frame was left without an answer");
     if (!answer->error.ok()) ++result.num_frame_errors;
     if (answer->replayed) ++result.num_replayed;
     latencies.push_back(answer->latency_ms);
+    if (answer->error.ok() && !answer->replayed) {
+      added.push_back(answer->latency_ms - answer->result.timings.total_ms);
+    }
     result.poses.push_back(*std::move(answer));
   }
   result.bytes_sent = state.bytes_sent;
   if (state.first_send.has_value()) {
     result.wall_time_s =
         std::chrono::duration<double>(state.last_answer - *state.first_send).count();
+    // On the system clock, so runs in different processes can be lined up.
+    const absl::Time now = absl::Now();
+    result.first_send_time =
+        now - absl::FromChrono(SteadyClock::now() - *state.first_send);
+    result.last_answer_time = now - absl::FromChrono(SteadyClock::now() - state.last_answer);
   }
   result.fps = result.wall_time_s > 0.0 ? n / result.wall_time_s : 0.0;
   result.latency_p50_ms = Percentile(latencies, 50.0);
   result.latency_p99_ms = Percentile(latencies, 99.0);
+  result.added_latency_p50_ms = Percentile(added, 50.0);
+  result.added_latency_p99_ms = Percentile(added, 99.0);
   return result;
 }
 

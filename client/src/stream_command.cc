@@ -11,6 +11,8 @@
 #include "absl/flags/flag.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/time/clock.h"
+#include "absl/time/time.h"
 #include "commands.h"
 #include "flags.h"
 #include "grpc_flags.h"
@@ -57,6 +59,11 @@ int RunStreamCommand() {
     return UsageError(kCommand, "--window must be in 1..1024");
   }
   if (stream.max_reconnects < 0) return UsageError(kCommand, "--max_reconnects must be >= 0");
+  // A start far in the future is a typo, not a plan.
+  if (absl::UnixEpoch() + absl::Seconds(absl::GetFlag(FLAGS_start_at_unix_s)) >
+      absl::Now() + absl::Hours(1)) {
+    return UsageError(kCommand, "--start_at_unix_s is more than an hour away");
+  }
 
   absl::StatusOr<StereoOdometryOptions> engine = EngineOptionsFromFlags(*overrides);
   if (!engine.ok()) return Failure(kCommand, engine.status());
@@ -65,6 +72,19 @@ int RunStreamCommand() {
   absl::StatusOr<std::optional<GroundTruth>> ground_truth = LoadGroundTruth(
       absl::GetFlag(FLAGS_gt), input->ground_truth_path(), input->num_frames());
   if (!ground_truth.ok()) return Failure(kCommand, ground_truth.status());
+
+  std::unique_ptr<FrameSource> source = MakeSequenceFrameSource(&*input, *encoding, jpeg_quality);
+  // Before the session exists, so a long preload cannot run into its idle
+  // timeout.
+  if (absl::GetFlag(FLAGS_preload)) {
+    if (absl::GetFlag(FLAGS_preload_max_mb) <= 0) {
+      return UsageError(kCommand, "--preload_max_mb must be > 0");
+    }
+    absl::StatusOr<std::unique_ptr<FrameSource>> loaded =
+        PreloadFrames(*source, absl::GetFlag(FLAGS_preload_max_mb) * (int64_t{1} << 20));
+    if (!loaded.ok()) return Failure(kCommand, loaded.status());
+    source = *std::move(loaded);
+  }
 
   const std::string server = absl::GetFlag(FLAGS_server);
   absl::StatusOr<ChannelOptions> channel = ChannelOptionsFromFlags();
@@ -101,7 +121,10 @@ int RunStreamCommand() {
                                                      pose.latency_ms)
                                    : std::string("frame error"));
   };
-  std::unique_ptr<FrameSource> source = MakeSequenceFrameSource(&*input, *encoding, jpeg_quality);
+  if (const double start = absl::GetFlag(FLAGS_start_at_unix_s); start > 0.0) {
+    const absl::Duration wait = absl::UnixEpoch() + absl::Seconds(start) - absl::Now();
+    if (wait > absl::ZeroDuration()) absl::SleepFor(wait);
+  }
   absl::StatusOr<StreamResult> result = StreamFrames(*client, session->id, *source, stream);
   progress->Finish();
   const bool keep = absl::GetFlag(FLAGS_keep_session);
@@ -179,6 +202,9 @@ int RunStreamCommand() {
   summary << FormatRunReport(report);
   summary << absl::StrFormat("%-18s %.2f ms p50, %.2f ms p99 (send -> pose)\n", "latency",
                              result->latency_p50_ms, result->latency_p99_ms);
+  summary << absl::StrFormat("%-18s %.2f ms p50, %.2f ms p99 (latency - engine time)\n",
+                             "added latency", result->added_latency_p50_ms,
+                             result->added_latency_p99_ms);
   summary << absl::StrFormat("%-18s %d bytes (%s)\n", "sent", result->bytes_sent,
                              ToString(*encoding));
   summary << absl::StrFormat("%-18s %d reconnects, %d replayed frames\n", "link",
@@ -193,7 +219,13 @@ int RunStreamCommand() {
     JsonObject line = RunReportJson(report);
     line.AddRounded("latency_p50_ms", result->latency_p50_ms, 3);
     line.AddRounded("latency_p99_ms", result->latency_p99_ms, 3);
+    line.AddRounded("added_latency_p50_ms", result->added_latency_p50_ms, 3);
+    line.AddRounded("added_latency_p99_ms", result->added_latency_p99_ms, 3);
     line.AddInt("bytes_sent", result->bytes_sent);
+    if (result->first_send_time != absl::InfinitePast()) {
+      line.AddRounded("first_send_unix_s", absl::ToDoubleSeconds(result->first_send_time - absl::UnixEpoch()), 3);
+      line.AddRounded("last_answer_unix_s", absl::ToDoubleSeconds(result->last_answer_time - absl::UnixEpoch()), 3);
+    }
     line.AddInt("reconnects", result->num_reconnects);
     line.AddInt("redirects", result->num_redirects);
     line.AddInt("replayed_frames", result->num_replayed);

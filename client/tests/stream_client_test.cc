@@ -41,6 +41,9 @@ class CountingSource final : public FrameSource {
   const int n_;
 };
 
+// The Track() time the fake claims for every frame.
+constexpr double kClaimedEngineMs = 500.0;
+
 // A synchronous fake: answers each frame with a pose whose x equals the
 // frame index, and follows a script per stream attempt.
 class FakeService final : public v1::VisualOdometry::Service {
@@ -95,6 +98,7 @@ class FakeService final : public v1::VisualOdometry::Service {
         update.set_state(v1::TRACKING_STATE_TRACKING);
         update.mutable_world_from_cam()->mutable_rotation()->set_w(1.0);
         update.mutable_world_from_cam()->mutable_translation()->set_x(frame.frame_index());
+        update.mutable_timings()->set_total_ms(kClaimedEngineMs);
       }
       if (!stream->Write(update)) break;
       ++answered;
@@ -172,6 +176,56 @@ TEST_F(StreamClientTest, AnswersEveryFrameInOrder) {
   EXPECT_EQ(result->num_frame_errors, 0);
   EXPECT_GT(result->bytes_sent, 25 * 8);
   EXPECT_EQ(service_->calls(), 1);
+  // Subtracting the same engine time from every frame keeps their order.
+  EXPECT_DOUBLE_EQ(result->added_latency_p50_ms, result->latency_p50_ms - kClaimedEngineMs);
+  EXPECT_DOUBLE_EQ(result->added_latency_p99_ms, result->latency_p99_ms - kClaimedEngineMs);
+}
+
+TEST_F(StreamClientTest, RejectedFramesDoNotCountAsAddedLatency) {
+  Serve({{/*answer_then_fail=*/-1, grpc::Status::OK, /*wrong_index=*/false, /*error_frame=*/0}});
+  CountingSource source(1);
+  absl::StatusOr<StreamResult> result = StreamFrames(*client_, "s", source, FastRetries());
+  ASSERT_TRUE(result.ok()) << result.status();
+  EXPECT_EQ(result->num_frame_errors, 1);
+  EXPECT_GT(result->latency_p50_ms, 0.0);
+  EXPECT_EQ(result->added_latency_p50_ms, 0.0);
+}
+
+// Frame 2 cannot be loaded.
+class SourceWithABadFrame final : public FrameSource {
+ public:
+  int num_frames() const override { return 4; }
+  absl::StatusOr<v1::Frame> Load(int index) const override {
+    ++loads;
+    if (index == 2) return absl::InvalidArgumentError("frame 2: corrupt PNG");
+    return CountingSource(4).Load(index);
+  }
+  mutable int loads = 0;
+};
+
+TEST(PreloadFrames, ServesTheSameFramesAndKeepsLoadErrors) {
+  SourceWithABadFrame inner;
+  absl::StatusOr<std::unique_ptr<FrameSource>> loaded = PreloadFrames(inner, 1 << 20);
+  ASSERT_TRUE(loaded.ok()) << loaded.status();
+  EXPECT_EQ(inner.loads, 4);
+  ASSERT_EQ((*loaded)->num_frames(), 4);
+  for (int i : {0, 1, 3}) {
+    absl::StatusOr<v1::Frame> frame = (*loaded)->Load(i);
+    ASSERT_TRUE(frame.ok()) << frame.status();
+    EXPECT_EQ(frame->SerializeAsString(), CountingSource(4).Load(i)->SerializeAsString());
+  }
+  EXPECT_EQ((*loaded)->Load(2).status().message(), "frame 2: corrupt PNG");
+  EXPECT_EQ((*loaded)->Load(4).status().code(), absl::StatusCode::kOutOfRange);
+  EXPECT_EQ(inner.loads, 4);  // served from memory
+}
+
+TEST(PreloadFrames, RefusesMoreThanTheMemoryLimit) {
+  CountingSource inner(100);
+  const int64_t one = static_cast<int64_t>(inner.Load(0)->ByteSizeLong());
+  absl::StatusOr<std::unique_ptr<FrameSource>> loaded = PreloadFrames(inner, 10 * one);
+  EXPECT_EQ(loaded.status().code(), absl::StatusCode::kResourceExhausted);
+  EXPECT_THAT(loaded.status().message(), HasSubstr("the first 11 frames"));
+  EXPECT_TRUE(PreloadFrames(inner, 100 * one).ok());
 }
 
 TEST_F(StreamClientTest, EveryAttemptCarriesTheSessionIdInMetadata) {

@@ -38,6 +38,14 @@ std::unique_ptr<FrameSource> MakeSequenceFrameSource(const SequenceInput* input,
                                                      FrameEncoding encoding,
                                                      int jpeg_quality = 95);
 
+// Loads every frame of `inner` up front and serves copies of them, so that
+// the client's own decoding neither delays frames nor competes with the
+// server for the CPU while streaming (benchmarks on one machine, replaying a
+// clip). A frame that fails to load keeps its error for Load(). Refuses
+// (ResourceExhausted) once the frames would take more than `max_bytes`.
+absl::StatusOr<std::unique_ptr<FrameSource>> PreloadFrames(const FrameSource& inner,
+                                                           int64_t max_bytes);
+
 // The session a sequence needs: its calibration (rectified or raw) and the
 // engine options.
 SessionSpec SessionSpecForSequence(const SequenceInput& input,
@@ -93,9 +101,18 @@ struct StreamResult {
   int num_redirects = 0;
   int64_t bytes_sent = 0;  // Frame messages, resends included
   double wall_time_s = 0.0;  // first send -> last answer
+  // The same two instants on the system clock (InfinitePast when nothing
+  // was sent).
+  absl::Time first_send_time = absl::InfinitePast();
+  absl::Time last_answer_time = absl::InfinitePast();
   double fps = 0.0;          // answered frames / wall time
   double latency_p50_ms = 0.0;
   double latency_p99_ms = 0.0;
+  // What streaming adds to the engine: per processed frame, latency minus
+  // the Track() time the server reports (transport, queueing, decoding,
+  // session bookkeeping); replayed and rejected frames are left out.
+  double added_latency_p50_ms = 0.0;
+  double added_latency_p99_ms = 0.0;
 };
 
 // Streams every frame of `source` to session `session_id` on one Track
