@@ -88,6 +88,7 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
 
   void OnReadDone(bool ok) override {
     Actions actions;
+    v1::Frame frame;
     {
       std::lock_guard<std::mutex> lock(mu_);
       read_in_flight_ = false;
@@ -100,10 +101,13 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
         actions = NextActionsLocked();
       } else {
         ++pins_;  // HandleFrame works without the lock
+        // Taken out under the lock: once read_in_flight_ is false, another
+        // thread (OnFrameDone, OnWriteDone) may StartRead into request_.
+        frame = std::move(request_);
       }
     }
     if (ok) {
-      HandleFrame(std::move(request_));
+      HandleFrame(std::move(frame));
       std::lock_guard<std::mutex> lock(mu_);
       actions = NextActionsLocked();
       --pins_;
