@@ -45,7 +45,7 @@ if(TARGET vo_proto)
   endif()
   add_library(vo_client_grpc ${VO_CLIENT_GRPC_SOURCES})
   target_include_directories(vo_client_grpc PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
-  target_link_libraries(vo_client_grpc PUBLIC vo_client_lib vo_proto gRPC::grpc++
+  target_link_libraries(vo_client_grpc PUBLIC vo_client_lib vo_proto vo_wire gRPC::grpc++
     PRIVATE opencv_core opencv_imgcodecs absl::flags absl::str_format absl::synchronization
             absl::time glog::glog Threads::Threads)
   set(VO_CLIENT_GRPC_COMMANDS vo_client_grpc)

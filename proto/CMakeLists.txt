@@ -1,7 +1,8 @@
 # vo_proto: the generated C++ messages and gRPC stubs of the vo.v1 contract,
 # plus the standard grpc.health.v1 stubs (from Debian's grpc-proto) so clients
-# can probe health without hand-written messages. Server and client share
-# nothing but this library.
+# can probe health without hand-written messages. vo_wire: the conversions
+# between those messages and core types that both ends need (calibration,
+# options, poses). Server and client share nothing but these two libraries.
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 
@@ -47,6 +48,15 @@ target_link_libraries(vo_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
 # Generated code is not ours to warn about.
 target_compile_options(vo_proto PRIVATE -w)
 set_target_properties(vo_proto PROPERTIES EXPORT_NAME proto VO_PROTO_GEN_DIR ${VO_PROTO_OUT})
+
+add_library(vo_wire src/core_conversion.cc)
+target_include_directories(vo_wire PUBLIC
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
+target_link_libraries(vo_wire PUBLIC vo_proto vo_core absl::status absl::statusor
+  PRIVATE opencv_core absl::strings)
+if(VO_BUILD_TESTS)
+  vo_add_tests(wire vo_wire ${CMAKE_CURRENT_SOURCE_DIR}/tests/core_conversion_test.cc)
+endif()
 
 # Python stubs for the interop test (tests/interop), generated only when the
 # Python plugin is there.

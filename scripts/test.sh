@@ -43,9 +43,9 @@ case "${SANITIZE}" in
     # The unit and service tests (core, client, server). The e2e tests start
     # real processes and mostly re-run the same code paths; under ASan they
     # would double the stage for little more coverage (CI budget).
-    LABELS=(-L 'core|client|server' -LE slow)
+    LABELS=(-L 'core|wire|client|server' -LE slow)
     BUILD_TARGETS=(vo_server vo_client)
-    TARGET_PATTERN='^(core|client|server)_[a-z0-9_]+_test$'
+    TARGET_PATTERN='^(core|wire|client|server)_[a-z0-9_]+_test$'
     # halt_on_error: the first finding fails the test. detect_leaks: LSan runs
     # at exit of every test binary. UBSan findings abort too (the build uses
     # -fno-sanitize-recover=undefined).

@@ -28,7 +28,7 @@ target_include_directories(vo_server_lib
   PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>
   PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(vo_server_lib
-  PUBLIC vo_core vo_proto gRPC::grpc++ absl::status absl::statusor absl::time
+  PUBLIC vo_core vo_proto vo_wire gRPC::grpc++ absl::status absl::statusor absl::time
   PRIVATE gRPC::grpc++_reflection protobuf::libprotobuf glog::glog PkgConfig::VO_HTTPLIB
           opencv_core opencv_imgcodecs absl::strings absl::str_format Threads::Threads
           OpenSSL::Crypto)

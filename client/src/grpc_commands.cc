@@ -78,7 +78,8 @@ int RunWatchCommand() {
                                        t.y(), t.z(), update.replayed() ? "  (history)" : "");
         }
         std::cout.flush();
-        absl::StatusOr<Rigid3d> pose = Rigid3FromProto(update.world_from_cam());
+        absl::StatusOr<Rigid3d> pose = wire::Rigid3FromProto(update.world_from_cam(), "world_from_cam",
+                                                       wire::Quaternion::kAsSent);
         if (pose.ok()) {
           trajectory.push_back(
               StampedPose{static_cast<double>(update.timestamp_ns()) * 1e-9, *pose});

@@ -215,13 +215,13 @@ absl::StatusOr<CreatedSession> VoServiceClient::CreateSession(const SessionSpec&
     return absl::InvalidArgumentError("SessionSpec needs exactly one of rig and raw");
   }
   if (spec.rig.has_value()) {
-    RigToProto(*spec.rig, request.mutable_calibration()->mutable_rectified());
+    wire::RigToProto(*spec.rig, request.mutable_calibration()->mutable_rectified());
   } else {
-    RawCalibrationToProto(*spec.raw, request.mutable_calibration()->mutable_raw());
+    wire::RawCalibrationToProto(*spec.raw, request.mutable_calibration()->mutable_raw());
   }
-  OptionsToProto(spec.options, request.mutable_options());
+  wire::OptionsToProto(spec.options, request.mutable_options());
   if (spec.world_from_cam0.has_value()) {
-    Rigid3ToProto(*spec.world_from_cam0, request.mutable_world_from_cam0());
+    wire::Rigid3ToProto(*spec.world_from_cam0, request.mutable_world_from_cam0());
   }
   request.set_label(spec.label);
   grpc::ClientContext context;
@@ -233,7 +233,7 @@ absl::StatusOr<CreatedSession> VoServiceClient::CreateSession(const SessionSpec&
   }
   CreatedSession created;
   created.id = response.session_id();
-  absl::StatusOr<StereoRig> rig = RigFromProto(response.rectified_calibration());
+  absl::StatusOr<StereoRig> rig = wire::RigFromProto(response.rectified_calibration());
   if (!rig.ok()) {
     return absl::InternalError(
         absl::StrCat("server returned a bad rectified calibration: ", rig.status().message()));
@@ -344,7 +344,8 @@ absl::StatusOr<Trajectory> TrajectoryFromProto(const v1::GetTrajectoryResponse& 
   Trajectory trajectory;
   trajectory.reserve(response.poses_size());
   for (const v1::PoseUpdate& update : response.poses()) {
-    absl::StatusOr<Rigid3d> pose = Rigid3FromProto(update.world_from_cam());
+    absl::StatusOr<Rigid3d> pose = wire::Rigid3FromProto(update.world_from_cam(), "world_from_cam",
+                                                       wire::Quaternion::kAsSent);
     if (!pose.ok()) return pose.status();
     trajectory.push_back(
         StampedPose{static_cast<double>(update.timestamp_ns()) * 1e-9, *pose});

@@ -5,7 +5,7 @@
 #   find_package(vo_client REQUIRED)   # CMAKE_PREFIX_PATH=/opt/stereo-vo
 #   target_link_libraries(my_service PRIVATE vo::client)
 #
-# Installs vo_server and vo_client, the static libraries vo::core, vo::proto,
+# Installs vo_server and vo_client, the static libraries vo::core, vo::proto, vo::wire,
 # vo::client_lib and vo::client (the gRPC client: VoServiceClient,
 # StreamFrames), their public headers (core/include, client/include, the
 # generated vo/v1 and grpc/health/v1 headers) and vo_client-config.cmake.
@@ -18,7 +18,7 @@ include_guard(GLOBAL)
 include(GNUInstallDirs)
 include(CMakePackageConfigHelpers)
 
-foreach(t vo_core vo_proto vo_client_lib vo_client_grpc vo_server vo_client)
+foreach(t vo_core vo_proto vo_wire vo_client_lib vo_client_grpc vo_server vo_client)
   if(NOT TARGET ${t})
     message(STATUS "VoInstall: target ${t} missing; package not installed")
     return()
@@ -27,17 +27,19 @@ endforeach()
 
 set_target_properties(vo_core PROPERTIES EXPORT_NAME core)
 set_target_properties(vo_proto PROPERTIES EXPORT_NAME proto)
+set_target_properties(vo_wire PROPERTIES EXPORT_NAME wire)
 set_target_properties(vo_client_lib PROPERTIES EXPORT_NAME client_lib)
 set_target_properties(vo_client_grpc PROPERTIES EXPORT_NAME client)
 
 # vo_server installs itself (server/CMakeLists.txt).
 install(TARGETS vo_client RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
-install(TARGETS vo_core vo_proto vo_client_lib vo_client_grpc
+install(TARGETS vo_core vo_proto vo_wire vo_client_lib vo_client_grpc
   EXPORT vo_clientTargets
   ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
   LIBRARY DESTINATION ${CMAKE_INSTALL_LIBDIR}
   INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-install(DIRECTORY ${PROJECT_SOURCE_DIR}/core/include/ ${PROJECT_SOURCE_DIR}/client/include/
+install(DIRECTORY ${PROJECT_SOURCE_DIR}/core/include/ ${PROJECT_SOURCE_DIR}/proto/include/
+  ${PROJECT_SOURCE_DIR}/client/include/
   DESTINATION ${CMAKE_INSTALL_INCLUDEDIR} FILES_MATCHING PATTERN "*.h")
 get_target_property(VO_PROTO_GEN_DIR vo_proto VO_PROTO_GEN_DIR)
 install(DIRECTORY ${VO_PROTO_GEN_DIR}/

@@ -1,10 +1,11 @@
 #ifndef VO_SERVER_SRC_PROTO_CONVERSION_H_
 #define VO_SERVER_SRC_PROTO_CONVERSION_H_
 
-// The only place where vo.v1 messages and core types are converted into each
-// other on the server (the client has its own twin). Everything arriving from
-// the wire is validated here: a bad value is InvalidArgument naming the field,
-// never a CHECK.
+// The server's side of the wire: frames (checked before and while decoding),
+// answers and session listings. Everything arriving from the wire is
+// validated here: a bad value is InvalidArgument naming the field, never a
+// CHECK. Calibration, options and poses are converted by
+// vo/wire/core_conversion.h, shared with the client.
 
 #include <cstdint>
 #include <string>
@@ -20,30 +21,9 @@
 #include "vo/core/stereo_odometry.h"
 #include "vo/core/stereo_rig.h"
 #include "vo/v1/visual_odometry.pb.h"
+#include "vo/wire/core_conversion.h"
 
 namespace vo::server {
-
-// --- Calibration -----------------------------------------------------------
-absl::StatusOr<StereoRig> RigFromProto(const vo::v1::RectifiedCalibration& proto);
-void RigToProto(const StereoRig& rig, vo::v1::RectifiedCalibration* proto);
-absl::StatusOr<RawStereoCalibration> RawCalibrationFromProto(
-    const vo::v1::RawCalibration& proto);
-
-// --- Options ---------------------------------------------------------------
-// Overwrites the fields of `options` that `proto` sets; unset fields keep
-// their value. InvalidArgument for an enum value this server does not know.
-// The result still has to pass StereoOdometryOptions::Validate().
-absl::Status ApplyOptionsProto(const vo::v1::OdometryOptions& proto,
-                               StereoOdometryOptions* options);
-// Every field set (the "resolved options" of CreateSession).
-void OptionsToProto(const StereoOdometryOptions& options, vo::v1::OdometryOptions* proto);
-
-// --- Geometry --------------------------------------------------------------
-// InvalidArgument (naming `what`) for a non-finite value or a zero
-// quaternion; the quaternion is normalised. An unset rotation is identity.
-absl::StatusOr<Rigid3d> Rigid3FromProto(const vo::v1::Rigid3& proto, absl::string_view what);
-void Rigid3ToProto(const Rigid3d& pose, vo::v1::Rigid3* proto);
-vo::v1::TrackingState TrackingStateToProto(TrackingState state);
 
 // --- Frames ----------------------------------------------------------------
 // Width and height of PNG or JPEG bytes, read from the header only (so a

@@ -689,18 +689,32 @@ absl::StatusOr<std::shared_ptr<Session>> VoService::BuildSession(
   }
   config.label = request.label();
 
+  // Before anything is allocated for the images: a raw calibration's
+  // rectification maps are four float images of this size.
+  const auto check_pixels = [this](cv::Size size) -> absl::Status {
+    const int64_t pixels = static_cast<int64_t>(size.width) * size.height;
+    if (pixels > options_.limits.max_image_pixels) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "images of ", size.width, "x", size.height, " have ", pixels,
+          " pixels, the server allows at most ", options_.limits.max_image_pixels,
+          " (--max_image_pixels)"));
+    }
+    return absl::OkStatus();
+  };
   const v1::Calibration& calibration = request.calibration();
   switch (calibration.model_case()) {
     case v1::Calibration::kRectified: {
-      absl::StatusOr<StereoRig> rig = RigFromProto(calibration.rectified());
+      absl::StatusOr<StereoRig> rig = wire::RigFromProto(calibration.rectified());
       if (!rig.ok()) return rig.status();
+      if (absl::Status s = check_pixels(rig->image_size); !s.ok()) return s;
       config.rig = *rig;
       config.input_size = rig->image_size;
       break;
     }
     case v1::Calibration::kRaw: {
-      absl::StatusOr<RawStereoCalibration> raw = RawCalibrationFromProto(calibration.raw());
+      absl::StatusOr<RawStereoCalibration> raw = wire::RawCalibrationFromProto(calibration.raw());
       if (!raw.ok()) return raw.status();
+      if (absl::Status s = check_pixels(raw->image_size); !s.ok()) return s;
       absl::StatusOr<StereoRectifier> rectifier = StereoRectifier::Create(*raw);
       if (!rectifier.ok()) {
         return absl::InvalidArgumentError(
@@ -714,16 +728,9 @@ absl::StatusOr<std::shared_ptr<Session>> VoService::BuildSession(
     default:
       return absl::InvalidArgumentError("calibration is not set (rectified or raw)");
   }
-  const int64_t pixels = static_cast<int64_t>(config.input_size.area());
-  if (pixels > options_.limits.max_image_pixels) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "images of ", config.input_size.width, "x", config.input_size.height, " have ", pixels,
-        " pixels, the server allows at most ", options_.limits.max_image_pixels,
-        " (--max_image_pixels)"));
-  }
 
   StereoOdometryOptions engine_options = options_.engine_defaults;
-  if (absl::Status s = ApplyOptionsProto(request.options(), &engine_options); !s.ok()) return s;
+  if (absl::Status s = wire::ApplyOptionsProto(request.options(), &engine_options); !s.ok()) return s;
   engine_options.num_threads = options_.engine_defaults.num_threads;
   if (absl::Status s = engine_options.Validate(); !s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("options: ", s.message()));
@@ -732,7 +739,7 @@ absl::StatusOr<std::shared_ptr<Session>> VoService::BuildSession(
 
   Rigid3d world_from_cam0;
   if (request.has_world_from_cam0()) {
-    absl::StatusOr<Rigid3d> pose = Rigid3FromProto(request.world_from_cam0(), "world_from_cam0");
+    absl::StatusOr<Rigid3d> pose = wire::Rigid3FromProto(request.world_from_cam0(), "world_from_cam0");
     if (!pose.ok()) return pose.status();
     world_from_cam0 = *pose;
   }
@@ -767,8 +774,8 @@ absl::Status VoService::CreateSessionOnWorker(const v1::CreateSessionRequest& re
   }
 
   response->set_session_id(*id);
-  OptionsToProto(engine_options, response->mutable_resolved_options());
-  RigToProto(session->config().rig, response->mutable_rectified_calibration());
+  wire::OptionsToProto(engine_options, response->mutable_resolved_options());
+  wire::RigToProto(session->config().rig, response->mutable_rectified_calibration());
   v1::ServerLimits* limits = response->mutable_limits();
   limits->set_max_frames_in_flight(
       static_cast<uint32_t>(std::max(1, options_.limits.max_frames_in_flight)));

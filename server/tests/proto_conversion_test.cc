@@ -27,62 +27,6 @@ cv::Mat Gradient(cv::Size size) {
   return m;
 }
 
-TEST(OptionsProto, ResolvedOptionsReadBackToTheSameOptions) {
-  StereoOdometryOptions options;
-  options.features.detector = DetectorType::kOrb;
-  options.features.fast_threshold = 11;
-  options.depth = DepthSource::kStereoBm;
-  options.temporal.matcher = TemporalMatcher::kDescriptor;
-  options.ransac.seed = 12345678901ull;
-  options.keyframe.min_rotation_deg = 0.25;
-  options.min_inliers = 20;
-  v1::OdometryOptions proto;
-  OptionsToProto(options, &proto);
-
-  StereoOdometryOptions back;  // defaults, every field overwritten
-  ASSERT_TRUE(ApplyOptionsProto(proto, &back).ok());
-  v1::OdometryOptions again;
-  OptionsToProto(back, &again);
-  EXPECT_EQ(proto.SerializeAsString(), again.SerializeAsString());
-  EXPECT_EQ(back.features.detector, DetectorType::kOrb);
-  EXPECT_EQ(back.ransac.seed, 12345678901ull);
-  EXPECT_EQ(back.depth, DepthSource::kStereoBm);
-}
-
-TEST(OptionsProto, UnsetFieldsKeepDefaultsAndUnknownEnumsAreRefused) {
-  v1::OdometryOptions proto;
-  proto.mutable_stereo()->set_max_disparity_px(96);
-  StereoOdometryOptions options;
-  ASSERT_TRUE(ApplyOptionsProto(proto, &options).ok());
-  EXPECT_EQ(options.stereo.max_disparity_px, 96);
-  EXPECT_EQ(options.stereo.patch_radius_px, StereoMatchOptions().patch_radius_px);
-  EXPECT_EQ(options.features.detector, FeatureOptions().detector);
-
-  proto.set_depth(static_cast<v1::DepthSource>(42));
-  const absl::Status s = ApplyOptionsProto(proto, &options);
-  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_THAT(s.message(), HasSubstr("options.depth has unknown value 42"));
-}
-
-TEST(Rigid3Proto, NormalisesAndRejectsBadValues) {
-  v1::Rigid3 proto;
-  proto.mutable_rotation()->set_w(2.0);  // identity, scaled
-  proto.mutable_translation()->set_z(1.5);
-  absl::StatusOr<Rigid3d> pose = Rigid3FromProto(proto, "world_from_cam0");
-  ASSERT_TRUE(pose.ok());
-  EXPECT_DOUBLE_EQ(pose->rotation.w(), 1.0);
-  EXPECT_DOUBLE_EQ(pose->translation.z(), 1.5);
-  EXPECT_TRUE(Rigid3FromProto(v1::Rigid3(), "p").ok());  // unset = identity
-
-  v1::Rigid3 zero;
-  zero.mutable_rotation();
-  EXPECT_EQ(Rigid3FromProto(zero, "p").status().code(), absl::StatusCode::kInvalidArgument);
-  v1::Rigid3 nan;
-  nan.mutable_translation()->set_x(std::nan(""));
-  EXPECT_THAT(Rigid3FromProto(nan, "world_from_cam0").status().message(),
-              HasSubstr("world_from_cam0.translation is not finite"));
-}
-
 TEST(PeekEncodedImageSize, ReadsPngAndJpegHeaders) {
   const cv::Mat image = Gradient(cv::Size(123, 45));
   absl::StatusOr<cv::Size> png = PeekEncodedImageSize(Encode(image, ".png"), v1::IMAGE_ENCODING_PNG);
@@ -148,26 +92,6 @@ TEST(DecodeFrame, DecodesEveryEncodingToTheSamePixels) {
   frame.clear_disparity();
   frame.clear_right();
   EXPECT_THAT(DecodeFrame(frame, size).status().message(), HasSubstr("lacks the right image"));
-}
-
-TEST(RawCalibrationFromProto, NamesTheBadField) {
-  v1::RawCalibration raw;
-  for (int i = 0; i < 9; ++i) raw.add_k1(i % 4 == 0 ? 1.0 : 0.0);
-  *raw.mutable_k2() = raw.k1();
-  *raw.mutable_r() = raw.k1();
-  raw.add_t(-0.5);
-  raw.add_t(0.0);
-  raw.set_width(640);
-  raw.set_height(480);
-  raw.add_d1(0.1);
-  raw.add_d1(0.0);
-  raw.add_d1(0.0);  // 3 values: not an OpenCV model
-  const absl::Status s = RawCalibrationFromProto(raw).status();
-  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_THAT(s.message(), HasSubstr("calibration.raw.d1 has 3 values"));
-  raw.clear_d1();
-  EXPECT_THAT(RawCalibrationFromProto(raw).status().message(),
-              HasSubstr("calibration.raw.t has 2 values, expected 3"));
 }
 
 }  // namespace

@@ -117,7 +117,7 @@ inline const KittiSequence& Sample() {
 
 inline vo::v1::CreateSessionRequest SampleSessionRequest() {
   vo::v1::CreateSessionRequest request;
-  RigToProto(Sample().rig(), request.mutable_calibration()->mutable_rectified());
+  wire::RigToProto(Sample().rig(), request.mutable_calibration()->mutable_rectified());
   return request;
 }
 

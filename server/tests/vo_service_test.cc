@@ -112,6 +112,24 @@ TEST(VoService, InvalidCreateSessionRequestsAreInvalidArgument) {
   const grpc::Status raw = create(bad_raw);
   EXPECT_EQ(raw.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_THAT(raw.error_message(), HasSubstr("calibration.raw.k1 has 1 values"));
+
+  // A raw calibration of 30000 x 30000 is refused before its rectification
+  // maps (4 float images, 14 GB) are built.
+  v1::CreateSessionRequest huge_raw = SampleSessionRequest();
+  v1::RawCalibration* r = huge_raw.mutable_calibration()->mutable_raw();
+  for (int i = 0; i < 9; ++i) r->add_k1(i == 0 || i == 4 ? 700.0 : i == 8 ? 1.0 : 0.0);
+  r->set_k1(2, 15000.0);
+  r->set_k1(5, 15000.0);
+  *r->mutable_k2() = r->k1();
+  for (int i = 0; i < 9; ++i) r->add_r(i % 4 == 0 ? 1.0 : 0.0);
+  r->add_t(-0.5);
+  r->add_t(0.0);
+  r->add_t(0.0);
+  r->set_width(30000);
+  r->set_height(30000);
+  const grpc::Status huge = create(huge_raw);
+  EXPECT_EQ(huge.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(huge.error_message(), HasSubstr("900000000 pixels"));
   EXPECT_EQ(harness.registry().size(), 0u);
 }
 

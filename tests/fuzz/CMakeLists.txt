@@ -78,9 +78,11 @@ if(VO_FUZZ_FRAME AND EXISTS ${VO_SOURCE}/server/src/proto_conversion.h)
     COMMENT "Generating vo.v1 messages for fuzz_frame")
   add_library(vo_fuzz_server_conversion STATIC
     ${VO_FUZZ_GEN}/vo/v1/visual_odometry.pb.cc
+    ${VO_SOURCE}/proto/src/core_conversion.cc
     ${VO_SOURCE}/server/src/proto_conversion.cc
     ${VO_SOURCE}/server/src/status_conversion.cc)
-  target_include_directories(vo_fuzz_server_conversion PUBLIC ${VO_SOURCE}/server/src)
+  target_include_directories(vo_fuzz_server_conversion PUBLIC ${VO_SOURCE}/server/src
+    ${VO_SOURCE}/proto/include)
   target_include_directories(vo_fuzz_server_conversion SYSTEM PUBLIC ${VO_FUZZ_GEN})
   target_link_libraries(vo_fuzz_server_conversion PUBLIC vo_core protobuf::libprotobuf
     gRPC::grpc++ absl::time absl::strings absl::str_format opencv_core opencv_imgcodecs)

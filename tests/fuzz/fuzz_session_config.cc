@@ -71,7 +71,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const vo::v1::Calibration& calibration = request.calibration();
   switch (calibration.model_case()) {
     case vo::v1::Calibration::kRectified: {
-      absl::StatusOr<vo::StereoRig> r = vo::server::RigFromProto(calibration.rectified());
+      absl::StatusOr<vo::StereoRig> r = vo::wire::RigFromProto(calibration.rectified());
       if (!r.ok()) return Refused(r.status(), "RigFromProto");
       vo::fuzz::CheckRig(*r);
       rig = *r;
@@ -80,7 +80,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     }
     case vo::v1::Calibration::kRaw: {
       absl::StatusOr<vo::RawStereoCalibration> raw =
-          vo::server::RawCalibrationFromProto(calibration.raw());
+          vo::wire::RawCalibrationFromProto(calibration.raw());
       if (!raw.ok()) return Refused(raw.status(), "RawCalibrationFromProto");
       VO_FUZZ_CHECK(raw->Validate().ok(), raw->Validate().ToString());
       if (static_cast<int64_t>(raw->image_size.area()) > kMaxPixels) return 0;
@@ -96,7 +96,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
 
   vo::StereoOdometryOptions options;
   options.num_threads = 1;  // the server sets it; results do not depend on it
-  if (absl::Status s = vo::server::ApplyOptionsProto(request.options(), &options); !s.ok()) {
+  if (absl::Status s = vo::wire::ApplyOptionsProto(request.options(), &options); !s.ok()) {
     return Refused(s, "ApplyOptionsProto");
   }
   options.num_threads = 1;
@@ -106,7 +106,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   bool unit_rotation = true;
   if (request.has_world_from_cam0()) {
     absl::StatusOr<vo::Rigid3d> pose =
-        vo::server::Rigid3FromProto(request.world_from_cam0(), "world_from_cam0");
+        vo::wire::Rigid3FromProto(request.world_from_cam0(), "world_from_cam0");
     if (!pose.ok()) return Refused(pose.status(), "Rigid3FromProto");
     VO_FUZZ_CHECK(pose->IsFinite(), "world_from_cam0");
     // Rigid3FromProto normalises, but a quaternion whose squared norm

@@ -181,7 +181,7 @@ int main(int argc, char** argv) {
     small.features.border_px = 5;
     small.stereo.max_disparity_px = 32;
     small.temporal.klt_window_px = 7;
-    vo::server::OptionsToProto(small, request.mutable_options());
+    vo::wire::OptionsToProto(small, request.mutable_options());
     vo::v1::Rigid3* pose = request.mutable_world_from_cam0();
     pose->mutable_rotation()->set_w(0.9998);
     pose->mutable_rotation()->set_y(0.02);
@@ -192,7 +192,7 @@ int main(int argc, char** argv) {
     small.dense.num_disparities = 16;
     small.dense.block_size = 9;
     request.clear_options();
-    vo::server::OptionsToProto(small, request.mutable_options());
+    vo::wire::OptionsToProto(small, request.mutable_options());
     rectified->set_width(128);
     rectified->set_height(96);
     rectified->set_cx(64.0);
@@ -203,7 +203,7 @@ int main(int argc, char** argv) {
     small.temporal.matcher = vo::TemporalMatcher::kDescriptor;
     small.features.detector = vo::DetectorType::kOrb;
     request.clear_options();
-    vo::server::OptionsToProto(small, request.mutable_options());
+    vo::wire::OptionsToProto(small, request.mutable_options());
     WriteFile(sessions + "rectified_sgbm_orb.pb", request.SerializeAsString());
   }
   {

@@ -1,9 +1,9 @@
 #ifndef VO_CLIENT_GRPC_CONVERSION_H_
 #define VO_CLIENT_GRPC_CONVERSION_H_
 
-// The client's twin of server/src/proto_conversion.h: the only place in
-// client/ where vo.v1 messages and core types are converted, and where a gRPC
-// status becomes an absl::Status.
+// The client's side of the wire: image encodings, frames, answers, and where
+// a gRPC status becomes an absl::Status. Calibration, options and poses are
+// converted by vo/wire/core_conversion.h, shared with the server.
 
 #include <string>
 
@@ -18,6 +18,7 @@
 #include "vo/core/stereo_odometry.h"
 #include "vo/core/stereo_rig.h"
 #include "vo/v1/visual_odometry.pb.h"
+#include "vo/wire/core_conversion.h"
 
 namespace vo::client {
 
@@ -33,18 +34,6 @@ absl::string_view ToString(FrameEncoding encoding);
 
 // Same code numbering (google.rpc.Code); the message is kept.
 absl::Status FromGrpcStatus(const grpc::Status& status);
-
-void RigToProto(const StereoRig& rig, vo::v1::RectifiedCalibration* proto);
-absl::StatusOr<StereoRig> RigFromProto(const vo::v1::RectifiedCalibration& proto);
-void RawCalibrationToProto(const RawStereoCalibration& calib, vo::v1::RawCalibration* proto);
-// Every field set, so the server runs exactly these options (num_threads is
-// the server's choice and is not sent).
-void OptionsToProto(const StereoOdometryOptions& options, vo::v1::OdometryOptions* proto);
-
-void Rigid3ToProto(const Rigid3d& pose, vo::v1::Rigid3* proto);
-// An unset rotation is identity; a zero or non-finite one is InvalidArgument.
-absl::StatusOr<Rigid3d> Rigid3FromProto(const vo::v1::Rigid3& proto);
-TrackingState TrackingStateFromProto(vo::v1::TrackingState state);
 
 // An 8-bit grey image as a wire image. PNG and JPEG are encoded here
 // (jpeg_quality 1..100); InvalidArgument for a non-CV_8UC1 image.
