@@ -5,8 +5,8 @@
 # Sanitizer builds, each in its own folder (the Release build/ is not touched):
 #   scripts/test.sh --sanitize=address   ASan+UBSan in build-asan/: the core,
 #                                        client and server tests except slow ones
-#   scripts/test.sh --sanitize=thread    TSan in build-tsan/: the server and
-#                                        e2e tests, except slow ones, with
+#   scripts/test.sh --sanitize=thread    TSan in build-tsan/: the server unit
+#                                        tests that make no RPC, with
 #                                        tests/tsan.supp (see docs/ROBUSTNESS.md);
 #                                        builds only what those tests run
 # "slow" tests are listed in VO_SLOW_TESTS in CMakeLists.txt (long accuracy
@@ -37,6 +37,8 @@ if [[ -z "${SANITIZE}" ]]; then
   exit 0
 fi
 
+BUILD_TARGETS=()
+TARGET_EXCLUDE=""
 case "${SANITIZE}" in
   address)
     BUILD_DIR=build-asan
@@ -54,13 +56,16 @@ case "${SANITIZE}" in
     ;;
   thread)
     BUILD_DIR=build-tsan
-    LABELS=(-L 'server|e2e' -LE slow)
-    # Only what those tests run is built: the server and e2e test binaries,
-    # vo_server, vo_client and the Python stubs of the interop test. The core/
-    # and client/ test binaries (about half of the compile time) run under
-    # ASan instead; TSan has little to find in single-threaded code.
-    BUILD_TARGETS=(vo_server vo_client vo_proto_python)
-    TARGET_PATTERN='^(server|e2e)_[a-z0-9_]+_test$'
+    # The server's own concurrency (worker pool, sessions, registry,
+    # checkpoints, metrics, auth, TLS files) through its unit tests. Tests
+    # that make RPCs (vo_service*, the affinity service, e2e) are left out:
+    # Debian's gRPC and protobuf are not instrumented, so TSan cannot see the
+    # hand-offs inside them and reports thousands of races in their header
+    # code (docs/ROBUSTNESS.md, "What TSan cannot see"). They run under ASan.
+    LABELS=(-L server -LE slow
+            -E '^server/(vo_service_test|vo_service_auth_test)\.|^server/replica_map_test\.AffinityServiceTest\.')
+    TARGET_PATTERN='^server_[a-z0-9_]+_test$'
+    TARGET_EXCLUDE='^server_(vo_service_test|vo_service_auth_test)$'
     # Debian's absl, gRPC, OpenCV and TBB are not instrumented; the
     # suppressions are limited to reports inside those libraries.
     export TSAN_OPTIONS="${TSAN_OPTIONS:-halt_on_error=1:second_deadlock_stack=1:suppressions=${ROOT}/tests/tsan.supp}"
@@ -77,14 +82,17 @@ esac
 log "setup"
 scripts/setup.sh
 log "configure (${BUILD_DIR}/, -DVO_SANITIZE=${SANITIZE})"
-# RelWithDebInfo: optimised enough for the tests' time limits, with line
-# numbers in sanitizer reports. No benchmarks: they are not run here.
+# RelWithDebInfo with -g1: optimised enough for the tests' time limits, and
+# line tables for the sanitizer reports without the full debug information,
+# which costs compile and link time (CI budget) and which reports do not use.
+# No benchmarks: they are not run here.
 cmake -S . -B "${BUILD_DIR}" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DVO_SANITIZE="${SANITIZE}" \
-  -DVO_BUILD_BENCH=OFF
-if [[ ${#BUILD_TARGETS[@]} -gt 0 ]]; then
+  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O2 -g1 -DNDEBUG" -DVO_BUILD_BENCH=OFF
+if [[ -n "${TARGET_PATTERN}" ]]; then
   # Test targets by name, from the generator's list of targets.
   mapfile -t test_targets < <(cmake --build "${BUILD_DIR}" --target help |
-                              awk '{print $2}' | grep -E "${TARGET_PATTERN}" || true)
+                              awk '{print $2}' | grep -E "${TARGET_PATTERN}" |
+                              grep -vE "${TARGET_EXCLUDE:-^$}" || true)
   BUILD_TARGETS+=("${test_targets[@]}")
   log "compile ${#BUILD_TARGETS[@]} targets with $(nproc) jobs: ${BUILD_TARGETS[*]}"
   cmake --build "${BUILD_DIR}" -j"$(nproc)" --target "${BUILD_TARGETS[@]}"

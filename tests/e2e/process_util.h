@@ -8,7 +8,7 @@
 
 #include <fcntl.h>
 #include <signal.h>
-#include <spawn.h>
+#include <sys/prctl.h>
 #include <sys/types.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -61,25 +61,32 @@ bool PollUntil(Condition condition, absl::Duration timeout) {
 }
 
 // A child process with stdout and stderr redirected to files. Killed (and
-// reaped) on destruction if still running.
+// reaped) on destruction if still running, and by the kernel when the test
+// process dies without running destructors (a ctest timeout, a sanitizer
+// abort): no vo_server is left behind listening. PR_SET_PDEATHSIG follows
+// the creating thread, which is the test's main thread here.
 class ChildProcess {
  public:
   ChildProcess(const std::vector<std::string>& argv, const std::string& stdout_path,
                const std::string& stderr_path)
       : stdout_path_(stdout_path), stderr_path_(stderr_path) {
-    posix_spawn_file_actions_t actions;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawn_file_actions_addopen(&actions, 1, stdout_path.c_str(),
-                                     O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_addopen(&actions, 2, stderr_path.c_str(),
-                                     O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    // Everything the child needs is prepared before fork: between fork and
+    // exec a multi-threaded parent's child may only make system calls.
     std::vector<char*> args;
     for (const std::string& a : argv) args.push_back(const_cast<char*>(a.c_str()));
     args.push_back(nullptr);
-    const int rc = posix_spawn(&pid_, args[0], &actions, nullptr, args.data(), environ);
-    posix_spawn_file_actions_destroy(&actions);
-    if (rc != 0) {
-      ADD_FAILURE() << "cannot start " << argv[0] << ": " << rc;
+    const pid_t parent = getpid();
+    pid_ = fork();
+    if (pid_ == 0) {
+      if (prctl(PR_SET_PDEATHSIG, SIGKILL) != 0 || getppid() != parent) _exit(127);
+      const int out = open(stdout_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      const int err = open(stderr_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      if (out < 0 || err < 0 || dup2(out, 1) < 0 || dup2(err, 2) < 0) _exit(127);
+      execve(args[0], args.data(), environ);
+      _exit(127);
+    }
+    if (pid_ < 0) {
+      ADD_FAILURE() << "cannot start " << argv[0] << ": fork failed";
       pid_ = -1;
     }
   }
