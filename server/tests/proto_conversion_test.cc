@@ -60,6 +60,55 @@ TEST(PrecheckFrame, RefusesAPngBombBeforeDecoding) {
   EXPECT_EQ(s.message(), "left image is 60000x60000, calibration expects 640x480");
 }
 
+TEST(PrecheckFrame, RefusesMislabelledAndMisdeclaredImagesNamingTheProblem) {
+  const cv::Size size(64, 48);
+  const std::string png = Encode(Gradient(size), ".png");
+  const std::string jpeg = Encode(Gradient(size), ".jpg");
+  v1::Frame good;
+  good.mutable_left()->set_encoding(v1::IMAGE_ENCODING_PNG);
+  good.mutable_left()->set_data(png);
+  *good.mutable_right() = good.left();
+  ASSERT_TRUE(PrecheckFrame(good, size).ok());
+
+  auto message = [&](const v1::Frame& frame) {
+    const absl::Status s = PrecheckFrame(frame, size);
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+    return std::string(s.message());
+  };
+  v1::Frame jpeg_as_png = good;
+  jpeg_as_png.mutable_right()->set_data(jpeg);
+  EXPECT_EQ(message(jpeg_as_png), "right image: not a PNG file (bad signature or IHDR)");
+  v1::Frame png_as_jpeg = good;
+  png_as_jpeg.mutable_left()->set_encoding(v1::IMAGE_ENCODING_JPEG);
+  EXPECT_EQ(message(png_as_jpeg), "left image: not a JPEG file (no SOI marker)");
+  v1::Frame unset = good;
+  unset.mutable_left()->clear_encoding();
+  EXPECT_EQ(message(unset), "left image has no encoding (expected GRAY8, PNG or JPEG)");
+  v1::Frame unknown = good;
+  unknown.mutable_left()->set_encoding(static_cast<v1::ImageEncoding>(42));
+  EXPECT_EQ(message(unknown), "left image has unknown encoding 42");
+
+  // A declared size that disagrees with the calibration, and a file whose
+  // header disagrees with it (nothing declared).
+  v1::Frame declared = good;
+  declared.mutable_left()->set_width(32);
+  declared.mutable_left()->set_height(24);
+  EXPECT_EQ(message(declared), "left image is 32x24, calibration expects 64x48");
+  v1::Frame other_file = good;
+  other_file.mutable_right()->set_data(Encode(Gradient(cv::Size(32, 24)), ".png"));
+  EXPECT_EQ(message(other_file), "right image is 32x24, calibration expects 64x48");
+
+  v1::Frame disparity = good;
+  disparity.mutable_disparity()->set_width(32);
+  disparity.mutable_disparity()->set_height(24);
+  disparity.mutable_disparity()->mutable_data()->resize(32 * 24 * 4);
+  EXPECT_EQ(message(disparity), "disparity map is 32x24, calibration expects 64x48");
+  disparity.mutable_disparity()->set_width(64);
+  disparity.mutable_disparity()->set_height(48);
+  EXPECT_EQ(message(disparity),
+            "disparity map has 3072 bytes, expected 12288 (float32 per pixel)");
+}
+
 TEST(DecodeFrame, DecodesEveryEncodingToTheSamePixels) {
   const cv::Size size(64, 48);
   const cv::Mat left = Gradient(size);

@@ -93,6 +93,12 @@ TEST(VoService, InvalidCreateSessionRequestsAreInvalidArgument) {
   EXPECT_EQ(no_calibration.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
   EXPECT_THAT(no_calibration.error_message(), HasSubstr("calibration is not set"));
 
+  v1::CreateSessionRequest long_label = SampleSessionRequest();
+  long_label.set_label(std::string(257, 'x'));
+  const grpc::Status label = create(long_label);
+  EXPECT_EQ(label.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_THAT(label.error_message(), HasSubstr("label has 257 bytes, at most 256 allowed"));
+
   v1::CreateSessionRequest bad_fx = SampleSessionRequest();
   bad_fx.mutable_calibration()->mutable_rectified()->set_fx(0.0);
   EXPECT_EQ(create(bad_fx).error_code(), grpc::StatusCode::INVALID_ARGUMENT);
