@@ -30,6 +30,8 @@ struct HarnessOptions {
   int max_sessions = 8;
   int max_frames_in_flight = 4;
   int64_t max_image_pixels = int64_t{1} << 22;
+  // The server's receive limit (vo_server --max_message_bytes).
+  int max_message_bytes = 64 << 20;
   int workers = 2;
   // Non-empty: auth on, with this tokens-file text (TokenTable::Parse).
   std::string tokens_text;
@@ -50,7 +52,7 @@ class ServiceHarness {
     VoServiceOptions service_options;
     service_options.limits.max_frames_in_flight = options.max_frames_in_flight;
     service_options.limits.max_image_pixels = options.max_image_pixels;
-    service_options.limits.max_message_bytes = 64 << 20;
+    service_options.limits.max_message_bytes = options.max_message_bytes;
     service_options.engine_defaults.num_threads = 1;
     service_options.max_stream_duration = options.max_stream_duration;
     absl::StatusOr<ReplicaMap> replicas =
@@ -66,6 +68,7 @@ class ServiceHarness {
     }
     service_ = std::make_unique<VoService>(service_options, &registry_, &pool_, &metrics_);
     grpc::ServerBuilder builder;
+    builder.SetMaxReceiveMessageSize(options.max_message_bytes);
     builder.RegisterService(service_.get());
     server_ = builder.BuildAndStart();
     channel_ = server_->InProcessChannel(grpc::ChannelArguments());

@@ -176,6 +176,43 @@ TEST(VoService, UnknownSessionIsNotFound) {
   }
 }
 
+TEST(VoService, OversizedMessageEndsTheStreamAndTheSessionResumes) {
+  testing::HarnessOptions options;
+  options.max_message_bytes = 8 << 20;
+  ServiceHarness harness(options);
+  const std::string id = CreateSampleSession(harness.stub());
+  {
+    SyncTrack track(harness.stub());
+    EXPECT_FALSE(track.Send(SampleFrame(id, 0)).has_error());
+    v1::Frame huge = SampleFrame(id, 1);
+    huge.mutable_left()->set_encoding(v1::IMAGE_ENCODING_GRAY8);
+    huge.mutable_left()->mutable_data()->assign(100 << 20, '\x7f');  // 100 MB
+    track.Write(huge);
+    const grpc::Status status = track.Finish();
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << status.error_message();
+    EXPECT_EQ(track.extra_answers(), 0);
+  }
+  // The session survived; a new stream continues it, and an empty frame on
+  // it is a per-frame error that does not end the stream.
+  SyncTrack track(harness.stub());
+  v1::Frame empty;
+  empty.set_session_id(id);
+  empty.set_frame_index(1);
+  empty.set_timestamp_ns(SampleFrame(id, 1).timestamp_ns());
+  const v1::PoseUpdate refused = track.Send(empty);
+  ASSERT_TRUE(refused.has_error());
+  EXPECT_EQ(refused.error().code(), static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT));
+  EXPECT_THAT(refused.error().message(), HasSubstr("frame 1 lacks the left image"));
+  const v1::PoseUpdate next = track.Send(SampleFrame(id, 2));
+  EXPECT_FALSE(next.has_error()) << next.error().message();
+  EXPECT_EQ(next.frame_index(), 2u);
+  EXPECT_EQ(next.state(), v1::TRACKING_STATE_TRACKING);
+  EXPECT_TRUE(track.Finish().ok());
+  const v1::SessionInfo info = SessionInfoOf(harness.stub(), id);
+  EXPECT_EQ(info.frames_processed(), 2u);
+  EXPECT_EQ(info.frames_rejected(), 1u);
+}
+
 TEST(VoService, FirstFrameWithoutSessionIdIsInvalidArgument) {
   ServiceHarness harness;
   SyncTrack track(harness.stub());
