@@ -609,9 +609,9 @@ absl::StatusOr<StreamResult> StreamFrames(VoServiceClient& client, const std::st
         std::chrono::duration<double>(state.last_answer - *state.first_send).count();
     // On the system clock, so runs in different processes can be lined up.
     const absl::Time now = absl::Now();
-    result.first_send_time =
-        now - absl::FromChrono(SteadyClock::now() - *state.first_send);
-    result.last_answer_time = now - absl::FromChrono(SteadyClock::now() - state.last_answer);
+    const SteadyClock::time_point steady_now = SteadyClock::now();
+    result.first_send_time = now - absl::FromChrono(steady_now - *state.first_send);
+    result.last_answer_time = now - absl::FromChrono(steady_now - state.last_answer);
   }
   result.fps = result.wall_time_s > 0.0 ? n / result.wall_time_s : 0.0;
   result.latency_p50_ms = Percentile(latencies, 50.0);

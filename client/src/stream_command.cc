@@ -223,8 +223,9 @@ int RunStreamCommand() {
     line.AddRounded("added_latency_p99_ms", result->added_latency_p99_ms, 3);
     line.AddInt("bytes_sent", result->bytes_sent);
     if (result->first_send_time != absl::InfinitePast()) {
-      line.AddRounded("first_send_unix_s", absl::ToDoubleSeconds(result->first_send_time - absl::UnixEpoch()), 3);
-      line.AddRounded("last_answer_unix_s", absl::ToDoubleSeconds(result->last_answer_time - absl::UnixEpoch()), 3);
+      const auto unix_s = [](absl::Time t) { return absl::ToDoubleSeconds(t - absl::UnixEpoch()); };
+      line.AddRounded("first_send_unix_s", unix_s(result->first_send_time), 3);
+      line.AddRounded("last_answer_unix_s", unix_s(result->last_answer_time), 3);
     }
     line.AddInt("reconnects", result->num_reconnects);
     line.AddInt("redirects", result->num_redirects);
