@@ -357,6 +357,43 @@ TEST(StereoOdometry, ClientDisparityReplacesOwnDepth) {
   EXPECT_NEAR(doubled_m / own_m, 0.5, 0.05);
 }
 
+TEST(StereoOdometry, NonFiniteNegativeOrHugeClientDisparityIsNoDepth) {
+  auto world = SyntheticWorld::Create(MixedDrive(20));
+  ASSERT_TRUE(world.ok());
+  StereoOdometryOptions sgbm;
+  sgbm.depth = DepthSource::kStereoSgbm;
+  auto own = StereoOdometry::Create(world->rig(), sgbm);
+  auto supplied = StereoOdometry::Create(world->rig(), {});
+  ASSERT_TRUE(own.ok() && supplied.ok());
+  double own_m = 0, supplied_m = 0;
+  int lost = 0;
+  for (int i = 0; i < 20; ++i) {
+    const StereoFrame f = world->RenderFrame(i);
+    auto a = (*own)->Track(f);
+    StereoFrame g = f;
+    g.disparity = internal::ComputeDenseDisparity(f.left, f.right, DepthSource::kStereoSgbm,
+                                                  sgbm.dense);
+    // The upper half of the map in four bands of garbage; the lower half is
+    // left as computed.
+    const int band = g.disparity.rows / 8;
+    const float garbage[4] = {std::numeric_limits<float>::quiet_NaN(),
+                              std::numeric_limits<float>::infinity(), -12.5f, 1e30f};
+    for (int b = 0; b < 4; ++b) {
+      g.disparity.rowRange(b * band, (b + 1) * band).setTo(cv::Scalar(garbage[b]));
+    }
+    auto c = (*supplied)->Track(g);
+    ASSERT_TRUE(a.ok() && c.ok()) << c.status();
+    ASSERT_TRUE(c->world_from_cam.IsFinite()) << i;
+    ASSERT_TRUE(c->prev_from_curr.IsFinite()) << i;
+    lost += c->state == TrackingState::kLost;
+    own_m += a->prev_from_curr.translation.norm();
+    supplied_m += c->prev_from_curr.translation.norm();
+  }
+  EXPECT_EQ(lost, 0);
+  ASSERT_GT(own_m, 1.0);
+  EXPECT_NEAR(supplied_m / own_m, 1.0, 0.05);
+}
+
 TEST(StereoOdometry, SharedKittiClipStaysAccurate) {
   const auto dir = testing::SharedDataDir("kitti_seq00_0000-0099");
   if (!dir) GTEST_SKIP() << "../shared/data/kitti_seq00_0000-0099 not found: skipping KITTI accuracy";
