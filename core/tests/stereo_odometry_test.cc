@@ -327,6 +327,15 @@ TEST(StereoOdometry, AlternativeFrontEndsTrackSyntheticDrive) {
   }
 }
 
+// `frame` with the disparity map the engine's own SGBM depth path computes
+// (default dense options), as a client with its own stereo would send it.
+StereoFrame WithSgbmDisparity(const StereoFrame& frame) {
+  StereoFrame with = frame;
+  with.disparity = internal::ComputeDenseDisparity(frame.left, frame.right,
+                                                   DepthSource::kStereoSgbm, DenseStereoOptions());
+  return with;
+}
+
 TEST(StereoOdometry, ClientDisparityReplacesOwnDepth) {
   auto world = SyntheticWorld::Create(MixedDrive(20));
   ASSERT_TRUE(world.ok());
@@ -340,9 +349,7 @@ TEST(StereoOdometry, ClientDisparityReplacesOwnDepth) {
   for (int i = 0; i < 20; ++i) {
     const StereoFrame f = world->RenderFrame(i);
     auto a = (*own)->Track(f);
-    StereoFrame g = f;
-    g.disparity = internal::ComputeDenseDisparity(f.left, f.right, DepthSource::kStereoSgbm,
-                                                  sgbm.dense);
+    StereoFrame g = WithSgbmDisparity(f);
     auto b = (*supplied)->Track(g);
     // Twice the disparity is half the depth, so half the translation.
     g.disparity = g.disparity * 2.0;
@@ -370,9 +377,7 @@ TEST(StereoOdometry, NonFiniteNegativeOrHugeClientDisparityIsNoDepth) {
   for (int i = 0; i < 20; ++i) {
     const StereoFrame f = world->RenderFrame(i);
     auto a = (*own)->Track(f);
-    StereoFrame g = f;
-    g.disparity = internal::ComputeDenseDisparity(f.left, f.right, DepthSource::kStereoSgbm,
-                                                  sgbm.dense);
+    StereoFrame g = WithSgbmDisparity(f);
     // The upper half of the map in four bands of garbage; the lower half is
     // left as computed.
     const int band = g.disparity.rows / 8;
