@@ -11,6 +11,8 @@
 #include <grpcpp/health_check_service_interface.h>
 #include <gtest/gtest.h>
 
+#include "absl/strings/match.h"
+#include "absl/time/time.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "service_harness.h"
 
@@ -248,6 +250,44 @@ TEST(VoService, TrackStreamOlderThanTheMaximumIsDeadlineExceededAndTheSessionRes
   EXPECT_TRUE(end.ok() || end.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED)
       << end.error_message();
   EXPECT_EQ(harness.registry().List().front()->trajectory().size(), 2u);
+}
+
+TEST(VoService, UnboundTrackStreamWithNoFrameIsDeadlineExceededAtTheMaximumAge) {
+  testing::HarnessOptions options;
+  options.max_stream_duration = absl::Seconds(1);
+  ServiceHarness harness(options);
+  v1::VisualOdometry::Stub& stub = harness.stub();
+  const std::string id = CreateSampleSession(stub);
+  const absl::Time start = absl::Now();
+  {
+    grpc::ClientContext context;
+    // Only so a server that never ends the stream fails the test instead of
+    // hanging it; the message below tells the two deadlines apart.
+    context.set_deadline(absl::ToChronoTime(start + absl::Seconds(30)));
+    auto stream = stub.Track(&context);
+    v1::PoseUpdate update;
+    EXPECT_FALSE(stream->Read(&update));  // the server ends it; nothing was sent
+    const grpc::Status status = stream->Finish();
+    const absl::Duration age = absl::Now() - start;
+    EXPECT_EQ(status.error_code(), grpc::StatusCode::DEADLINE_EXCEEDED);
+    EXPECT_THAT(status.error_message(), HasSubstr("--max_stream_duration_s"));
+    EXPECT_GE(age, absl::Seconds(1));
+    EXPECT_LT(age, absl::Seconds(10));
+  }
+  // The reactor is gone (a stream that was never bound counts nowhere else),
+  // and the server still tracks.
+  EXPECT_TRUE(testing::PollUntil([&] {
+    return absl::StrContains(harness.metrics().RenderPrometheus(),
+                             "vo_streams_active{method=\"Track\"} 0\n");
+  }));
+  SyncTrack track(stub);
+  const v1::PoseUpdate first = track.Send(SampleFrame(id, 0));
+  EXPECT_EQ(first.frame_index(), 0u);
+  EXPECT_FALSE(first.has_error());
+  const grpc::Status end = track.Finish();
+  EXPECT_TRUE(end.ok() || end.error_code() == grpc::StatusCode::DEADLINE_EXCEEDED)
+      << end.error_message();
+  EXPECT_EQ(harness.registry().List().front()->trajectory().size(), 1u);
 }
 
 }  // namespace

@@ -183,6 +183,19 @@ inline std::string JsonStringField(const std::string& json, const std::string& k
   return json.substr(start, json.find('"', start) - start);
 }
 
+// Resident memory of a running process in KiB (VmRSS of /proc/<pid>/status),
+// or -1 when it cannot be read.
+inline int64_t ResidentKib(pid_t pid) {
+  const std::string status = ReadWholeFile(absl::StrCat("/proc/", pid, "/status"));
+  for (absl::string_view line : absl::StrSplit(status, '\n')) {
+    if (!absl::ConsumePrefix(&line, "VmRSS:")) continue;
+    absl::ConsumeSuffix(&line, "kB");
+    int64_t kib = 0;
+    if (absl::SimpleAtoi(absl::StripAsciiWhitespace(line), &kib)) return kib;
+  }
+  return -1;
+}
+
 // A vo_server on 127.0.0.1 with an ephemeral port.
 class ServerProcess {
  public:
