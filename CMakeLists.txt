@@ -53,6 +53,8 @@ set(VO_SLOW_TESTS
   [[^core/stereo_odometry_test\.StereoOdometry\.AlternativeFrontEndsTrackSyntheticDrive$]]
   [[^core/stereo_odometry_test\.StereoOdometry\.RecoversTrajectoryOnSyntheticDriveWithTurnsAndStop$]]
   [[^core/stereo_odometry_test\.StereoOdometry\.ClientDisparityReplacesOwnDepth$]]
+  # 16 s: a 100-frame synthetic drive, twice per shift, with a miscalibrated right camera.
+  [[^core/self_calibration_test\.SelfCalibration\.MeasuresTheOffsetOfAShiftedRightCameraAndRemovesTheScaleError$]]
   # 5 s: accuracy on 100 real KITTI 00 frames (skipped when ../shared/data lacks them).
   [[^core/stereo_odometry_test\.StereoOdometry\.SharedKittiClipStaysAccurate$]]
   # 35 s: a batch over several servers, one killed mid-run.

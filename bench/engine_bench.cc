@@ -11,6 +11,7 @@
 #include <vector>
 
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
@@ -47,6 +48,13 @@ ABSL_FLAG(double, exposure_jitter, 0.0,
           "(auto-exposure), fixed seed");
 ABSL_FLAG(double, right_gain, 1.0, "robustness: scale every right image by this gain");
 ABSL_FLAG(double, noise_sigma, 0.0, "robustness: add Gaussian noise of this sigma (grey levels)");
+ABSL_FLAG(bool, self_calibration, true,
+          "estimate the rig's disparity offset online (self_calibration.estimate_disparity_offset)");
+ABSL_FLAG(double, initial_disparity_offset_px, 0.0,
+          "self_calibration.initial_disparity_offset_px (the offset used from the first frame)");
+ABSL_FLAG(double, right_shift_px, 0.0,
+          "robustness: shift every right image right by this many pixels (bilinear), which "
+          "lowers every disparity by as much: a rectification error of the rig");
 
 namespace {
 
@@ -84,6 +92,18 @@ void PerturbFrames(double exposure_jitter, double right_gain, double noise_sigma
   }
 }
 
+// A miscalibrated rig: the right image content moved by shift_px along the
+// rows (a small yaw between the cameras after rectification).
+void ShiftRightImages(double shift_px, std::vector<vo::StereoFrame>* frames) {
+  if (shift_px == 0.0) return;
+  const cv::Matx23d m(1.0, 0.0, shift_px, 0.0, 1.0, 0.0);
+  for (vo::StereoFrame& f : *frames) {
+    cv::Mat out;
+    cv::warpAffine(f.right, out, m, f.right.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+    f.right = out;
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -114,6 +134,9 @@ int main(int argc, char** argv) {
   if (absl::GetFlag(FLAGS_huber_px) > 0) options.refinement.huber_px = absl::GetFlag(FLAGS_huber_px);
   if (absl::GetFlag(FLAGS_klt_window) > 0) options.temporal.klt_window_px = absl::GetFlag(FLAGS_klt_window);
   if (absl::GetFlag(FLAGS_klt_levels) >= 0) options.temporal.klt_pyramid_levels = absl::GetFlag(FLAGS_klt_levels);
+  options.self_calibration.estimate_disparity_offset = absl::GetFlag(FLAGS_self_calibration);
+  options.self_calibration.initial_disparity_offset_px =
+      absl::GetFlag(FLAGS_initial_disparity_offset_px);
   if (absl::GetFlag(FLAGS_max_depth_baselines) > 0) options.max_depth_baselines = absl::GetFlag(FLAGS_max_depth_baselines);
   if (absl::GetFlag(FLAGS_circular_px) > 0) options.temporal.max_circular_error_px = absl::GetFlag(FLAGS_circular_px);
   if (absl::Status s = options.Validate(); !s.ok()) return Fail(s);
@@ -132,10 +155,12 @@ int main(int argc, char** argv) {
   n = static_cast<int>(frames.size());
   PerturbFrames(absl::GetFlag(FLAGS_exposure_jitter), absl::GetFlag(FLAGS_right_gain),
                 absl::GetFlag(FLAGS_noise_sigma), &frames);
+  ShiftRightImages(absl::GetFlag(FLAGS_right_shift_px), &frames);
 
   std::vector<double> total, pyr, det_ms, stereo, temporal_ms, motion;
   std::vector<vo::Rigid3d> poses;
   int lost = 0;
+  double last_offset = 0.0;
   for (int r = 0; r < absl::GetFlag(FLAGS_repeat); ++r) {
     auto odo = vo::StereoOdometry::Create(seq->rig(), options);
     if (!odo.ok()) return Fail(odo.status());
@@ -153,18 +178,21 @@ int main(int argc, char** argv) {
       stereo.push_back(res->timings.stereo_ms);
       temporal_ms.push_back(res->timings.temporal_ms);
       motion.push_back(res->timings.motion_ms);
+      last_offset = res->disparity_offset_px;
       if (absl::GetFlag(FLAGS_verbose) && r == 0) {
         const auto& t = res->prev_from_curr.translation;
         std::fprintf(stderr,
                      "%4d %-8s feat %4d stereo %4d temp %4d inl %4d rmse %.2f kf %d "
-                     "t=(%.3f %.3f %.3f) %.1f ms %s\n",
+                     "doff %.3f t=(%.3f %.3f %.3f) %.1f ms %s\n",
                      i, std::string(vo::ToString(res->state)).c_str(), res->num_features,
                      res->num_stereo_matches, res->num_temporal_matches, res->num_inliers,
-                     res->reprojection_rmse_px, res->is_keyframe, t.x(), t.y(), t.z(),
+                     res->reprojection_rmse_px, res->is_keyframe, res->disparity_offset_px,
+                     t.x(), t.y(), t.z(),
                      res->timings.total_ms, res->message.c_str());
       }
     }
   }
+  std::printf("disparity offset at the end: %.3f px\n", last_offset);
   std::printf("frames %d  lost %d  threads %d  median ms/frame: total %.2f | pyramid %.2f "
               "detect %.2f stereo %.2f temporal %.2f motion %.2f\n",
               n, lost, options.num_threads, Median(total), Median(pyr), Median(det_ms),

@@ -102,6 +102,30 @@ Key Uint64Key(std::string name, uint64_t* field) {
       {}};
 }
 
+// cv::FileStorage has no boolean type: `true` / `false` arrive as strings,
+// and 0 / 1 as integers; both are accepted.
+Key BoolKey(std::string name, bool* field) {
+  return {std::move(name),
+          [field](const cv::FileNode& node, const std::string& path) {
+            if (node.isInt()) {
+              const int value = static_cast<int>(node);
+              if (value != 0 && value != 1) return WrongType(path, "true, false, 0 or 1");
+              *field = value == 1;
+              return absl::OkStatus();
+            }
+            if (node.isString()) {
+              const std::string text = static_cast<std::string>(node);
+              if (text == "true" || text == "false") {
+                *field = text == "true";
+                return absl::OkStatus();
+              }
+            }
+            return WrongType(path, "true, false, 0 or 1");
+          },
+          [field] { return std::string(*field ? "true" : "false"); },
+          {}};
+}
+
 template <typename Enum>
 Key EnumKey(std::string name, Enum* field,
             absl::StatusOr<Enum> (*parse)(absl::string_view)) {
@@ -176,6 +200,13 @@ std::vector<Key> Schema(StereoOdometryOptions* o) {
   keys.push_back(Section("keyframe",
                          {DoubleKey("min_translation_m", &k.min_translation_m),
                           DoubleKey("min_rotation_deg", &k.min_rotation_deg)}));
+  SelfCalibrationOptions& c = o->self_calibration;
+  keys.push_back(Section(
+      "self_calibration",
+      {BoolKey("estimate_disparity_offset", &c.estimate_disparity_offset),
+       DoubleKey("initial_disparity_offset_px", &c.initial_disparity_offset_px),
+       DoubleKey("prior_information", &c.prior_information),
+       DoubleKey("max_disparity_offset_px", &c.max_disparity_offset_px)}));
   keys.push_back(IntKey("min_inliers", &o->min_inliers));
   keys.push_back(DoubleKey("max_depth_baselines", &o->max_depth_baselines));
   keys.push_back(IntKey("num_threads", &o->num_threads));

@@ -132,6 +132,7 @@ absl::StatusOr<TrackResult> TrackResultFromProto(const v1::PoseUpdate& update) {
   r.reprojection_rmse_px = s.reprojection_rmse_px();
   r.is_keyframe = s.is_keyframe();
   r.message = s.message();
+  r.disparity_offset_px = s.disparity_offset_px();
   const v1::StageTimings& t = update.timings();
   r.timings.pyramid_ms = t.pyramid_ms();
   r.timings.detect_ms = t.detect_ms();

@@ -123,19 +123,21 @@ std::string StatsCsvHeader() {
          "temporal_matches,"
          "num_inliers,reprojection_rmse_px,keyframe,decode_ms,track_ms,pyramid_"
          "ms,"
-         "detect_ms,stereo_ms,temporal_ms,motion_ms,total_ms\n";
+         "detect_ms,stereo_ms,temporal_ms,motion_ms,total_ms,disparity_offset_"
+         "px\n";
 }
 
 std::string StatsCsvRow(int frame_index, const TrackResult& r, double decode_ms,
                         double track_ms) {
   const StageTimings& t = r.timings;
   return absl::StrFormat(
-      "%d,%d,%s,%d,%d,%d,%d,%.4f,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f\n",
+      "%d,%d,%s,%d,%d,%d,%d,%.4f,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%."
+      "4f\n",
       frame_index, r.timestamp_ns, ToString(r.state), r.num_features,
       r.num_stereo_matches, r.num_temporal_matches, r.num_inliers,
       r.reprojection_rmse_px, r.is_keyframe ? 1 : 0, decode_ms, track_ms,
       t.pyramid_ms, t.detect_ms, t.stereo_ms, t.temporal_ms, t.motion_ms,
-      t.total_ms);
+      t.total_ms, r.disparity_offset_px);
 }
 
 absl::Status CreateParentFolder(const std::string& path) {

@@ -5,6 +5,8 @@
 
 #include <fstream>
 #include <string>
+#include <utility>
+#include <vector>
 
 #include "test_support.h"
 
@@ -43,6 +45,11 @@ temporal:
 ransac: {max_iterations: 300, inlier_threshold_px: 2, confidence: 0.99, seed: 7}
 refinement: {max_iterations: 10, huber_px: 1.5, final_inlier_threshold_px: 2.5}
 keyframe: {min_translation_m: 0.05, min_rotation_deg: 0.2}
+self_calibration:
+  estimate_disparity_offset: false
+  initial_disparity_offset_px: -0.25
+  prior_information: 40
+  max_disparity_offset_px: 0.75
 min_inliers: 20
 max_depth_baselines: 80.5
 num_threads: 1
@@ -86,6 +93,10 @@ TEST(ParseEngineOptionsYaml, ReadsEveryField) {
   EXPECT_EQ(o.refinement.final_inlier_threshold_px, 2.5);
   EXPECT_EQ(o.keyframe.min_translation_m, 0.05);
   EXPECT_EQ(o.keyframe.min_rotation_deg, 0.2);
+  EXPECT_FALSE(o.self_calibration.estimate_disparity_offset);
+  EXPECT_EQ(o.self_calibration.initial_disparity_offset_px, -0.25);
+  EXPECT_EQ(o.self_calibration.prior_information, 40.0);
+  EXPECT_EQ(o.self_calibration.max_disparity_offset_px, 0.75);
   EXPECT_EQ(o.min_inliers, 20);
   EXPECT_EQ(o.max_depth_baselines, 80.5);
   EXPECT_EQ(o.num_threads, 1);
@@ -145,7 +156,9 @@ TEST(ParseEngineOptionsYaml, WrongTypesAreInvalidArgument) {
   for (const char* text :
        {"num_threads: two\n", "num_threads: 2.5\n", "features: fast\n",
         "depth: 3\n", "ransac: {seed: -1}\n",
-        "stereo: {uniqueness_ratio: high}\n"}) {
+        "stereo: {uniqueness_ratio: high}\n",
+        "self_calibration: {estimate_disparity_offset: yes}\n",
+        "self_calibration: {estimate_disparity_offset: 2}\n"}) {
     absl::StatusOr<StereoOdometryOptions> parsed = ParseEngineOptionsYaml(text);
     ASSERT_FALSE(parsed.ok()) << text;
     EXPECT_EQ(parsed.status().code(), absl::StatusCode::kInvalidArgument)
@@ -155,6 +168,23 @@ TEST(ParseEngineOptionsYaml, WrongTypesAreInvalidArgument) {
       ParseEngineOptionsYaml("num_threads: two\n");
   EXPECT_THAT(parsed.status().message(),
               HasSubstr("num_threads: expected an integer"));
+}
+
+TEST(ParseEngineOptionsYaml, BooleansAreTrueFalseZeroOrOne) {
+  for (const auto& [text, expected] :
+       std::vector<std::pair<const char*, bool>>{
+           {"self_calibration: {estimate_disparity_offset: false}\n", false},
+           {"self_calibration: {estimate_disparity_offset: true}\n", true},
+           {"self_calibration: {estimate_disparity_offset: 0}\n", false},
+           {"self_calibration: {estimate_disparity_offset: 1}\n", true}}) {
+    absl::StatusOr<StereoOdometryOptions> parsed = ParseEngineOptionsYaml(text);
+    ASSERT_TRUE(parsed.ok()) << text << parsed.status();
+    EXPECT_EQ(parsed->self_calibration.estimate_disparity_offset, expected) << text;
+  }
+  absl::StatusOr<StereoOdometryOptions> parsed =
+      ParseEngineOptionsYaml("self_calibration: {estimate_disparity_offset: yes}\n");
+  EXPECT_THAT(parsed.status().message(),
+              HasSubstr("self_calibration.estimate_disparity_offset: expected true, false, 0 or 1"));
 }
 
 TEST(ParseEngineOptionsYaml, RepeatedKeyIsInvalidArgument) {

@@ -552,6 +552,56 @@ void StereoReprojectionResidual(const StereoObservation& obs,
   jacobian->rightCols<3>() = d_pixel_d_point * minus_p_hat;
 }
 
+DisparityOffsetEvidence EstimateDisparityOffsetEvidence(
+    const std::vector<StereoObservation>& observations, const std::vector<int>& inliers,
+    const StereoRig& rig, const Rigid3d& curr_from_ref, double huber_px) {
+  DisparityOffsetEvidence evidence;
+  const double fx_baseline = rig.fx * rig.baseline_m;
+  if (!(fx_baseline > 0.0) || !curr_from_ref.IsFinite()) return evidence;
+  const Eigen::Matrix3d rotation = curr_from_ref.rotation.toRotationMatrix();
+  using Matrix7d = Eigen::Matrix<double, 7, 7>;
+  using Vector7d = Eigen::Matrix<double, 7, 1>;
+  Matrix7d h = Matrix7d::Zero();
+  Vector7d g = Vector7d::Zero();
+  Eigen::Vector4d residual;
+  Eigen::Matrix<double, 4, 6> jacobian_pose;
+  Eigen::Matrix<double, 4, 7> jacobian;
+  for (const int i : inliers) {
+    const StereoObservation& o = observations[i];
+    if (!IsValidObservation(o)) continue;
+    StereoReprojectionResidual(o, rig, curr_from_ref, &residual, &jacobian_pose);
+    const Eigen::Vector3d p = curr_from_ref * o.point_in_ref;
+    if (!(p.z() > kMinDepthM) || !(o.point_in_ref.z() > 0.0)) continue;
+    // A point triangulated from disparity d + offset scales as 1 / (d + offset):
+    // d point / d offset = -point / (d + offset) = -point z / (fx b).
+    const Eigen::Vector3d d_point_ref = -o.point_in_ref * (o.point_in_ref.z() / fx_baseline);
+    const Eigen::Vector3d d_point = rotation * d_point_ref;
+    // Pixel gradients (the translation block of the pose Jacobian is d pixel / d p).
+    Eigen::Vector4d d_residual = jacobian_pose.leftCols<3>() * d_point;
+    // The observed right u was shifted by -offset, so its residual grows with it.
+    d_residual(2) += 1.0;
+    jacobian.leftCols<6>() = jacobian_pose;
+    jacobian.col(6) = d_residual;
+    const double norm = residual.norm();
+    const double w = o.weight * (norm <= huber_px ? 1.0 : huber_px / norm);
+    h.noalias() += w * jacobian.transpose() * jacobian;
+    g.noalias() += w * jacobian.transpose() * residual;
+  }
+  const Eigen::Matrix<double, 6, 6> h_pose = h.topLeftCorner<6, 6>();
+  const Eigen::LDLT<Eigen::Matrix<double, 6, 6>> ldlt(h_pose);
+  if (ldlt.info() != Eigen::Success) return evidence;
+  const Eigen::Matrix<double, 6, 1> h_pose_offset = h.block<6, 1>(0, 6);
+  const Eigen::Matrix<double, 6, 1> solved = ldlt.solve(h_pose_offset);
+  const double information = h(6, 6) - h_pose_offset.dot(solved);
+  const double gradient = g(6) - solved.dot(g.head<6>());
+  if (!std::isfinite(information) || !std::isfinite(gradient) || !(information > 0.0)) {
+    return evidence;
+  }
+  evidence.gradient = gradient;
+  evidence.information = information;
+  return evidence;
+}
+
 MotionEstimate EstimateMotion(
     const std::vector<StereoObservation>& observations, const StereoRig& rig,
     const RansacOptions& ransac, const RefinementOptions& refinement,

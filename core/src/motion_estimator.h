@@ -70,6 +70,23 @@ MotionEstimate EstimateMotion(
     const RansacOptions& ransac, const RefinementOptions& refinement,
     const Rigid3d& curr_from_ref_prior, int min_inliers);
 
+// What one frame says about a constant offset added to every measured
+// disparity (a small yaw between the rectified cameras: KITTI's factory
+// calibration is off by a few tenths of a pixel, differently for each
+// recording day). The offset scales near and far depths differently, so no
+// single rigid motion fits both once it is wrong; with the pose re-optimised
+// (Schur complement), the frame's Huber cost is, to second order,
+// cost(e) = cost(0) + gradient e + information e^2 / 2 for an extra offset e
+// on top of the one the observations were built with (their point_in_ref
+// triangulated and their right_px shifted with it).
+struct DisparityOffsetEvidence {
+  double gradient = 0.0;
+  double information = 0.0;
+};
+DisparityOffsetEvidence EstimateDisparityOffsetEvidence(
+    const std::vector<StereoObservation>& observations, const std::vector<int>& inliers,
+    const StereoRig& rig, const Rigid3d& curr_from_ref, double huber_px);
+
 // Points with a depth at or below this in the current left camera count as
 // behind the camera, metres.
 inline constexpr double kMinDepthM = 1e-3;

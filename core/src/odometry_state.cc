@@ -19,7 +19,10 @@ using internal::ByteReader;
 using internal::ByteWriter;
 
 constexpr uint32_t kMagic = 0x54534f56;  // "VOST"
-constexpr uint32_t kVersion = 1;
+// Version 2 added the disparity-offset estimate; version 1 states are still
+// read (the estimate then starts from the options' initial value).
+constexpr uint32_t kVersion = 2;
+constexpr uint32_t kOldestVersion = 1;
 // Bounds far beyond any real state, so that arithmetic on restored values
 // cannot overflow (a hostile file could otherwise hold 1e308 m poses or an
 // age of INT_MAX that the next frame increments).
@@ -112,6 +115,9 @@ void StereoOdometry::Impl::SaveState(std::string* out) const {
   w.Put(velocity_dt_s_);
   w.Put(last_timestamp_ns_);
   w.Put(num_frames_);
+  w.Put(disparity_offset_px_);
+  w.Put(offset_information_);
+  w.Put(offset_weighted_sum_);
   if (has_reference_) {
     const Reference& ref = reference_;
     w.Put(ref.timestamp_ns);
@@ -146,9 +152,10 @@ absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
   if (!r.Get(&magic) || magic != kMagic) {
     return absl::InvalidArgumentError("not an engine state (bad magic number)");
   }
-  if (!r.Get(&version) || version != kVersion) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("engine state has version ", version, ", this engine reads ", kVersion));
+  if (!r.Get(&version) || version < kOldestVersion || version > kVersion) {
+    return absl::InvalidArgumentError(absl::StrCat("engine state has version ", version,
+                                                   ", this engine reads ", kOldestVersion,
+                                                   " to ", kVersion));
   }
   Fingerprint saved;
   if (!r.Get(&saved)) return corrupt("truncated header");
@@ -170,6 +177,18 @@ absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
   if (!r.ok() || has_reference > 1 || has_velocity > 1 || !(velocity_dt_s > 0.0) ||
       !(velocity_dt_s < 1e9) || num_frames < 0 || num_frames > kMaxFrames) {
     return corrupt("counters");
+  }
+  double offset_px = options_.self_calibration.initial_disparity_offset_px;
+  double offset_information = 0.0, offset_weighted_sum = 0.0;
+  if (version >= 2) {
+    r.Get(&offset_px);
+    r.Get(&offset_information);
+    r.Get(&offset_weighted_sum);
+    if (!r.ok() || !(std::abs(offset_px) <= options_.self_calibration.max_disparity_offset_px) ||
+        !(offset_information >= 0.0 && offset_information < 1e300) ||
+        !std::isfinite(offset_weighted_sum)) {
+      return corrupt("disparity offset");
+    }
   }
 
   Reference ref;
@@ -239,6 +258,9 @@ absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
   world_from_cam_ = world_from_cam;
   last_timestamp_ns_ = last_timestamp_ns;
   num_frames_ = num_frames;
+  disparity_offset_px_ = offset_px;
+  offset_information_ = offset_information;
+  offset_weighted_sum_ = offset_weighted_sum;
   return absl::OkStatus();
 }
 

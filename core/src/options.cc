@@ -153,6 +153,17 @@ absl::Status KeyframeOptions::Validate() const {
   return absl::OkStatus();
 }
 
+absl::Status SelfCalibrationOptions::Validate() const {
+  VO_RETURN_IF_ERROR(CheckRange("self_calibration.max_disparity_offset_px",
+                                max_disparity_offset_px, 0, 10));
+  VO_RETURN_IF_ERROR(CheckRange("self_calibration.initial_disparity_offset_px",
+                                initial_disparity_offset_px, -max_disparity_offset_px,
+                                max_disparity_offset_px));
+  VO_RETURN_IF_ERROR(
+      CheckRange("self_calibration.prior_information", prior_information, 1e-3, 1e12));
+  return absl::OkStatus();
+}
+
 absl::Status StereoOdometryOptions::Validate() const {
   VO_RETURN_IF_ERROR(features.Validate());
   VO_RETURN_IF_ERROR(stereo.Validate());
@@ -161,6 +172,7 @@ absl::Status StereoOdometryOptions::Validate() const {
   VO_RETURN_IF_ERROR(ransac.Validate());
   VO_RETURN_IF_ERROR(refinement.Validate());
   VO_RETURN_IF_ERROR(keyframe.Validate());
+  VO_RETURN_IF_ERROR(self_calibration.Validate());
   VO_RETURN_IF_ERROR(CheckRange("min_inliers", min_inliers, 4, 100000));
   VO_RETURN_IF_ERROR(CheckRange("max_depth_baselines", max_depth_baselines, 1, 100000));
   VO_RETURN_IF_ERROR(CheckRange("num_threads", num_threads, 1, 64));

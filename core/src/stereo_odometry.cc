@@ -122,7 +122,7 @@ absl::Status StereoOdometry::Impl::ValidateFrame(const StereoFrame& frame) const
 
 bool StereoOdometry::Impl::Triangulate(cv::Point2f left, cv::Point2f right,
                                        Eigen::Vector3d* point) const {
-  const double disparity = left.x - right.x;
+  const double disparity = left.x - right.x + disparity_offset_px_;
   if (!(disparity > 0.0)) return false;
   const double z = rig_.fx * rig_.baseline_m / disparity;
   if (z < kMinFeatureDepthM || z > options_.max_depth_baselines * rig_.baseline_m) return false;
@@ -403,7 +403,7 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur,
     internal::StereoObservation o;
     o.point_in_ref = ref.features[i].point_in_cam;
     o.left_px = Eigen::Vector2d(guess_left[i].x, guess_left[i].y);
-    o.right_px = Eigen::Vector2d(guess_right[i].x, guess_right[i].y);
+    o.right_px = Eigen::Vector2d(guess_right[i].x - disparity_offset_px_, guess_right[i].y);
     obs->push_back(o);
     Feature f = ref.features[i];
     f.left = guess_left[i];
@@ -413,11 +413,34 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur,
   result->num_temporal_matches = static_cast<int>(obs->size());
 }
 
+void StereoOdometry::Impl::UpdateDisparityOffset(
+    const std::vector<internal::StereoObservation>& obs, const internal::MotionEstimate& motion) {
+  const SelfCalibrationOptions& sc = options_.self_calibration;
+  if (!sc.estimate_disparity_offset) return;
+  const internal::DisparityOffsetEvidence e = internal::EstimateDisparityOffsetEvidence(
+      obs, motion.inlier_indices, rig_, motion.curr_from_ref, options_.refinement.huber_px);
+  // The frame's own minimum is offset - gradient / information; weighting it by
+  // the information avoids the division, which a frame with almost no
+  // evidence (standing still) would blow up.
+  const double weighted = e.information * disparity_offset_px_ - e.gradient;
+  if (!(e.information > 0.0) || !std::isfinite(weighted)) return;
+  offset_information_ += e.information;
+  offset_weighted_sum_ += weighted;
+  const double prior = sc.prior_information;
+  const double estimate = (prior * sc.initial_disparity_offset_px + offset_weighted_sum_) /
+                          (prior + offset_information_);
+  if (std::isfinite(estimate)) {
+    disparity_offset_px_ =
+        std::clamp(estimate, -sc.max_disparity_offset_px, sc.max_disparity_offset_px);
+  }
+}
+
 absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame) {
   if (absl::Status s = ValidateFrame(frame); !s.ok()) return s;
   const auto start = std::chrono::steady_clock::now();
   TrackResult result;
   result.timestamp_ns = frame.timestamp_ns;
+  result.disparity_offset_px = disparity_offset_px_;
 
   try {
     CurrentFrame cur;
@@ -458,7 +481,8 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
           internal::StereoObservation o;
           o.point_in_ref = f.point_in_cam;
           o.left_px = Eigen::Vector2d(current.left_points[ci].x, current.left_points[ci].y);
-          o.right_px = Eigen::Vector2d(current.right_points[ci].x, current.right_points[ci].y);
+          o.right_px = Eigen::Vector2d(current.right_points[ci].x - disparity_offset_px_,
+                                       current.right_points[ci].y);
           obs.push_back(o);
         }
         result.num_temporal_matches = static_cast<int>(obs.size());
@@ -505,6 +529,7 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
       }
 
       if (motion.success) {
+        UpdateDisparityOffset(obs, motion);
         result.state = TrackingState::kTracking;
         result.num_inliers = static_cast<int>(motion.inlier_indices.size());
         result.reprojection_rmse_px = motion.rmse_px;

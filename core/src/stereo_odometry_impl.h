@@ -57,7 +57,8 @@ class StereoOdometry::Impl {
       : rig_(rig),
         options_(options),
         pool_(options.num_threads),
-        world_from_cam_(world_from_cam0) {}
+        world_from_cam_(world_from_cam0),
+        disparity_offset_px_(options.self_calibration.initial_disparity_offset_px) {}
 
   absl::StatusOr<TrackResult> Track(const StereoFrame& frame);
 
@@ -110,6 +111,9 @@ class StereoOdometry::Impl {
     return internal::EstimateMotion(obs, rig_, options_.ransac, options_.refinement,
                                     curr_from_ref_guess, options_.min_inliers);
   }
+  // Adds one tracked frame's evidence to the disparity-offset estimate.
+  void UpdateDisparityOffset(const std::vector<internal::StereoObservation>& obs,
+                             const internal::MotionEstimate& motion);
   // Associates reference features with the current frame (KLT or dense).
   void AssociateKlt(const CurrentFrame& cur, const Rigid3d& curr_from_ref_guess,
                     std::vector<internal::StereoObservation>* obs,
@@ -127,6 +131,12 @@ class StereoOdometry::Impl {
   double velocity_dt_s_ = 0.1;
   int64_t last_timestamp_ns_ = 0;
   int64_t num_frames_ = 0;
+  // Disparity offset in use (added to every measured disparity), and the
+  // evidence behind it: the sum of the frames' information and of their
+  // information-weighted measurements (SelfCalibrationOptions).
+  double disparity_offset_px_ = 0.0;
+  double offset_information_ = 0.0;
+  double offset_weighted_sum_ = 0.0;
 };
 
 }  // namespace vo

@@ -1,6 +1,7 @@
 // SaveState / RestoreState: a restored engine continues bit for bit like the
 // original, and a bad snapshot is refused without touching the engine.
 #include <algorithm>
+#include <cstdint>
 #include <cstring>
 #include <limits>
 #include <string>
@@ -169,6 +170,43 @@ TEST_F(OdometryStateTest, TruncatedOrCorruptStateIsRefusedAndChangesNothing) {
   std::memcpy(&nan_pose[4 + 4 + 7 * 4 + 2], &nan, sizeof(nan));
   EXPECT_EQ(target->RestoreState(nan_pose).code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(FirstDifference(target->SaveState(), before), -1);
+}
+
+// Byte offset of the disparity-offset estimate in a state: magic, version,
+// the 7-field fingerprint, two flags, two poses (4 + 3 doubles each), the
+// velocity's dt, the last timestamp and the frame count.
+constexpr size_t kOffsetAt = 4 + 4 + 7 * 4 + 2 + 2 * 7 * 8 + 3 * 8;
+
+TEST_F(OdometryStateTest, DisparityOffsetIsSavedAndVersionOneStatesStillLoad) {
+  auto source = NewEngine();
+  TrackRange(source.get(), 0, kSplit);
+  const std::string state = source->SaveState();
+  double saved_offset = 0.0;
+  std::memcpy(&saved_offset, &state[kOffsetAt], sizeof(saved_offset));
+  auto next = source->Track((*frames_)[kSplit]);
+  ASSERT_TRUE(next.ok()) << next.status();
+  EXPECT_EQ(next->disparity_offset_px, saved_offset);
+  EXPECT_NE(saved_offset, 0.0) << "seven real frames should have moved the estimate";
+
+  // A version 1 state (no estimate: three doubles fewer) loads and starts
+  // from the options' initial offset.
+  std::string v1 = state;
+  v1.erase(kOffsetAt, 3 * sizeof(double));
+  const uint32_t one = 1;
+  std::memcpy(&v1[4], &one, sizeof(one));
+  auto old = NewEngine();
+  ASSERT_TRUE(old->RestoreState(v1).ok());
+  auto first = old->Track((*frames_)[kSplit]);
+  ASSERT_TRUE(first.ok()) << first.status();
+  EXPECT_EQ(first->disparity_offset_px, 0.0);
+
+  // An estimate that is not finite, or beyond the clamp, is corrupt.
+  auto target = NewEngine();
+  for (const double bad : {std::numeric_limits<double>::quiet_NaN(), 2.0}) {
+    std::string damaged = state;
+    std::memcpy(&damaged[kOffsetAt], &bad, sizeof(bad));
+    EXPECT_EQ(target->RestoreState(damaged).code(), absl::StatusCode::kInvalidArgument) << bad;
+  }
 }
 
 TEST_F(OdometryStateTest, StateOfAnotherPipelineIsRefused) {

@@ -275,6 +275,12 @@ absl::Status ApplyOptionsProto(const v1::OdometryOptions& proto, StereoOdometryO
   VO_APPLY(k, min_translation_m, options->keyframe);
   VO_APPLY(k, min_rotation_deg, options->keyframe);
 
+  const v1::SelfCalibrationOptions& c = proto.self_calibration();
+  VO_APPLY(c, estimate_disparity_offset, options->self_calibration);
+  VO_APPLY(c, initial_disparity_offset_px, options->self_calibration);
+  VO_APPLY(c, prior_information, options->self_calibration);
+  VO_APPLY(c, max_disparity_offset_px, options->self_calibration);
+
   VO_APPLY(proto, min_inliers, *options);
   VO_APPLY(proto, max_depth_baselines, *options);
   return absl::OkStatus();
@@ -329,6 +335,12 @@ void OptionsToProto(const StereoOdometryOptions& o, v1::OdometryOptions* proto) 
   v1::KeyframeOptions* k = proto->mutable_keyframe();
   k->set_min_translation_m(o.keyframe.min_translation_m);
   k->set_min_rotation_deg(o.keyframe.min_rotation_deg);
+
+  v1::SelfCalibrationOptions* c = proto->mutable_self_calibration();
+  c->set_estimate_disparity_offset(o.self_calibration.estimate_disparity_offset);
+  c->set_initial_disparity_offset_px(o.self_calibration.initial_disparity_offset_px);
+  c->set_prior_information(o.self_calibration.prior_information);
+  c->set_max_disparity_offset_px(o.self_calibration.max_disparity_offset_px);
 
   proto->set_min_inliers(o.min_inliers);
   proto->set_max_depth_baselines(o.max_depth_baselines);

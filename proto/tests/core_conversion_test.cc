@@ -24,6 +24,8 @@ TEST(OptionsProto, ResolvedOptionsReadBackToTheSameOptions) {
   options.ransac.seed = 12345678901ull;
   options.keyframe.min_rotation_deg = 0.25;
   options.min_inliers = 20;
+  options.self_calibration.estimate_disparity_offset = false;
+  options.self_calibration.initial_disparity_offset_px = 0.4;
   v1::OdometryOptions proto;
   OptionsToProto(options, &proto);
 
@@ -35,6 +37,8 @@ TEST(OptionsProto, ResolvedOptionsReadBackToTheSameOptions) {
   EXPECT_EQ(back.features.detector, DetectorType::kOrb);
   EXPECT_EQ(back.ransac.seed, 12345678901ull);
   EXPECT_EQ(back.depth, DepthSource::kStereoBm);
+  EXPECT_FALSE(back.self_calibration.estimate_disparity_offset);
+  EXPECT_EQ(back.self_calibration.initial_disparity_offset_px, 0.4);
 }
 
 TEST(OptionsProto, UnsetFieldsKeepDefaultsAndUnknownEnumsAreRefused) {
@@ -45,6 +49,8 @@ TEST(OptionsProto, UnsetFieldsKeepDefaultsAndUnknownEnumsAreRefused) {
   EXPECT_EQ(options.stereo.max_disparity_px, 96);
   EXPECT_EQ(options.stereo.patch_radius_px, StereoMatchOptions().patch_radius_px);
   EXPECT_EQ(options.features.detector, FeatureOptions().detector);
+  // Old clients send no self_calibration: the engine still estimates.
+  EXPECT_TRUE(options.self_calibration.estimate_disparity_offset);
 
   proto.set_depth(static_cast<v1::DepthSource>(42));
   const absl::Status s = ApplyOptionsProto(proto, &options);

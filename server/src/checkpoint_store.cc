@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <cerrno>
+#include <cmath>
 #include <cstring>
 #include <optional>
 #include <type_traits>
@@ -169,6 +170,7 @@ std::string EncodeTrajectoryEntry(const TrajectoryEntry& e) {
                    t.total_ms, e.timings.queue_ms, e.timings.decode_ms, e.timings.total_ms}) {
     Put(&payload, v);
   }
+  Put(&payload, r.disparity_offset_px);
   std::string record;
   Put(&record, kRecordMagic);
   Put(&record, static_cast<uint32_t>(payload.size()));
@@ -221,7 +223,10 @@ bool DecodeTrajectoryEntry(absl::string_view* data, TrajectoryEntry* e) {
                     &e->timings.total_ms}) {
     if (!Get(&payload, v)) return false;
   }
-  if (!payload.empty()) return false;
+  // Records written before the self-calibration end here (offset 0).
+  r.disparity_offset_px = 0.0;
+  if (!payload.empty() && !Get(&payload, &r.disparity_offset_px)) return false;
+  if (!payload.empty() || !std::isfinite(r.disparity_offset_px)) return false;
   *data = in;
   return true;
 }

@@ -32,6 +32,7 @@ TrajectoryEntry MakeEntry(uint64_t index) {
   e.result.num_temporal_matches = 1000;
   e.result.num_inliers = 900;
   e.result.reprojection_rmse_px = 0.31;
+  e.result.disparity_offset_px = -0.125;
   e.result.is_keyframe = index % 2 == 0;
   e.result.message = index == 3 ? "only 4 temporal matches (need 12)" : "";
   e.result.timings.total_ms = 8.5;
@@ -49,6 +50,7 @@ void ExpectSameEntry(const TrajectoryEntry& a, const TrajectoryEntry& b) {
   EXPECT_EQ(a.result.num_features, b.result.num_features);
   EXPECT_EQ(a.result.num_inliers, b.result.num_inliers);
   EXPECT_EQ(a.result.reprojection_rmse_px, b.result.reprojection_rmse_px);
+  EXPECT_EQ(a.result.disparity_offset_px, b.result.disparity_offset_px);
   EXPECT_EQ(a.result.is_keyframe, b.result.is_keyframe);
   EXPECT_EQ(a.result.message, b.result.message);
   EXPECT_EQ(a.result.timings.total_ms, b.result.timings.total_ms);

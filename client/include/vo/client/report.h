@@ -70,7 +70,8 @@ std::string FormatLengths(const std::vector<double>& lengths_m);
 // Columns: frame, timestamp_ns, state, num_features, num_stereo_matches,
 // num_temporal_matches, num_inliers, reprojection_rmse_px, keyframe,
 // decode_ms, track_ms, then the engine's stage timings pyramid_ms, detect_ms,
-// stereo_ms, temporal_ms, motion_ms, total_ms.
+// stereo_ms, temporal_ms, motion_ms, total_ms, and the disparity offset the
+// frame was measured with (SelfCalibrationOptions), disparity_offset_px.
 std::string StatsCsvHeader();  // with '\n'
 std::string StatsCsvRow(int frame_index, const TrackResult& result,
                         double decode_ms,

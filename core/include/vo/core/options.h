@@ -117,6 +117,33 @@ struct KeyframeOptions {
   absl::Status Validate() const;
 };
 
+// Online self-calibration of the rig.
+//
+// A small yaw between the rectified cameras adds the same offset to every
+// measured disparity. Depth is z = f b / d, so the offset stretches far
+// depths more than near ones and shows up as a scale error that depends on
+// the scene (KITTI's factory calibrations are off by a few tenths of a pixel,
+// differently for each recording day: seq 00 and seq 05 want offsets of
+// opposite sign). No single rigid motion fits near and far points once the
+// offset is wrong, so every tracked frame measures it; the engine keeps the
+// information-weighted mean of those measurements and triangulates with it.
+struct SelfCalibrationOptions {
+  bool estimate_disparity_offset = true;
+  // Where the estimate starts (e.g. the value a previous run of the same rig
+  // ended with, TrackResult::disparity_offset_px), pixels.
+  double initial_disparity_offset_px = 0.0;
+  // The start value counts as this much evidence, in the units of one frame's
+  // (Huber-weighted px^2 per px^2 of offset; a moving KITTI frame brings
+  // 10-70): small, so a few dozen frames decide, large enough that the first
+  // frames alone do not.
+  double prior_information = 150.0;
+  // The estimate is clamped to +-this: a larger error is not a small yaw and
+  // calls for a new calibration.
+  double max_disparity_offset_px = 1.5;
+
+  absl::Status Validate() const;
+};
+
 struct StereoOdometryOptions {
   FeatureOptions features;
   DepthSource depth = DepthSource::kSparse;
@@ -126,6 +153,7 @@ struct StereoOdometryOptions {
   RansacOptions ransac;
   RefinementOptions refinement;
   KeyframeOptions keyframe;
+  SelfCalibrationOptions self_calibration;
   // Fewer inliers than this: the frame is kLost and the pose follows the
   // constant-velocity prediction.
   int min_inliers = 12;

@@ -57,6 +57,9 @@ struct TrackResult {
   int num_temporal_matches = 0;  // associations with the reference frame.
   int num_inliers = 0;           // of those, consistent with the motion.
   double reprojection_rmse_px = 0.0;  // over the inliers, left and right.
+  // Disparity offset this frame was measured with, pixels (the self-calibration
+  // estimate before this frame's evidence; SelfCalibrationOptions).
+  double disparity_offset_px = 0.0;
   // True when this frame became the new reference frame.
   bool is_keyframe = false;
   // Why a frame is kLost (empty otherwise).

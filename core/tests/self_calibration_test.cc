@@ -1,0 +1,138 @@
+// Online estimation of the rig's disparity offset (SelfCalibrationOptions) on
+// a rendered drive whose right camera is slightly off.
+#include <cmath>
+#include <iostream>
+#include <vector>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgproc.hpp>
+
+#include "vo/core/evaluation.h"
+#include "vo/core/stereo_odometry.h"
+#include "vo/core/synthetic_sequence.h"
+
+namespace vo {
+namespace {
+
+constexpr int kFrames = 100;
+
+// Shifting the right image's content right by `shift_px` lowers every
+// disparity by as much: what a small yaw of the right camera after
+// rectification does, and what the engine should measure as an offset of
+// +shift_px.
+std::vector<StereoFrame> RenderWithRightShift(const SyntheticWorld& world, double shift_px) {
+  const cv::Matx23d shift(1.0, 0.0, shift_px, 0.0, 1.0, 0.0);
+  std::vector<StereoFrame> frames;
+  for (int i = 0; i < kFrames; ++i) {
+    StereoFrame f = world.RenderFrame(i);
+    if (shift_px != 0.0) {
+      cv::Mat shifted;
+      cv::warpAffine(f.right, shifted, shift, f.right.size(), cv::INTER_LINEAR,
+                     cv::BORDER_REPLICATE);
+      f.right = shifted;
+    }
+    frames.push_back(f);
+  }
+  return frames;
+}
+
+struct RunResult {
+  double t_err_pct = 0.0;
+  double final_offset_px = 0.0;
+  int lost = 0;
+};
+
+RunResult Track(const SyntheticWorld& world, const std::vector<StereoFrame>& frames,
+          const StereoOdometryOptions& options) {
+  RunResult run;
+  auto odo = StereoOdometry::Create(world.rig(), options);
+  EXPECT_TRUE(odo.ok()) << odo.status();
+  if (!odo.ok()) return run;
+  std::vector<Rigid3d> poses;
+  for (const StereoFrame& frame : frames) {
+    auto r = (*odo)->Track(frame);
+    EXPECT_TRUE(r.ok()) << r.status();
+    if (!r.ok()) return run;
+    EXPECT_TRUE(std::isfinite(r->disparity_offset_px));
+    run.lost += r->state == TrackingState::kLost;
+    run.final_offset_px = r->disparity_offset_px;
+    poses.push_back(r->world_from_cam);
+  }
+  EvaluationOptions eval_options;
+  eval_options.segment_lengths_m = {10, 20, 30, 40};
+  const auto& gt = world.world_from_cam();
+  auto eval = EvaluateTrajectory({gt.begin(), gt.begin() + kFrames}, poses, eval_options);
+  EXPECT_TRUE(eval.ok()) << eval.status();
+  if (eval.ok() && eval->num_segments > 0) run.t_err_pct = *eval->t_err_pct;
+  return run;
+}
+
+SyntheticSequenceOptions Drive() {
+  SyntheticSequenceOptions o;
+  o.num_frames = kFrames;
+  o.seed = 5;
+  o.trajectory = SyntheticTrajectory::kStraight;
+  return o;
+}
+
+TEST(SelfCalibration, MeasuresTheOffsetOfAShiftedRightCameraAndRemovesTheScaleError) {
+  auto world = SyntheticWorld::Create(Drive());
+  ASSERT_TRUE(world.ok()) << world.status();
+  for (const double shift : {0.3, -0.3}) {
+    const std::vector<StereoFrame> frames = RenderWithRightShift(*world, shift);
+    StereoOdometryOptions fixed;
+    fixed.self_calibration.estimate_disparity_offset = false;
+    const RunResult without = Track(*world, frames, fixed);
+    const RunResult with = Track(*world, frames, StereoOdometryOptions());
+    std::cerr << "[ measured ] right image shifted by " << shift << " px: offset estimate "
+              << with.final_offset_px << " px, t_err " << with.t_err_pct << " % (without "
+              << without.t_err_pct << " %)\n";
+    EXPECT_EQ(without.lost, 0);
+    EXPECT_EQ(with.lost, 0);
+    EXPECT_EQ(without.final_offset_px, 0.0);
+    EXPECT_NEAR(with.final_offset_px, shift, 0.06);
+    // 0.3 px on disparities of 5-60 px is a scale error of several percent.
+    EXPECT_GT(without.t_err_pct, 0.5);
+    EXPECT_LT(with.t_err_pct, 0.5 * without.t_err_pct);
+  }
+}
+
+TEST(SelfCalibration, StaysNearZeroOnAPerfectRigAndStartsFromTheGivenValue) {
+  auto world = SyntheticWorld::Create(Drive());
+  ASSERT_TRUE(world.ok()) << world.status();
+  const std::vector<StereoFrame> frames = RenderWithRightShift(*world, 0.0);
+  const RunResult run = Track(*world, frames, StereoOdometryOptions());
+  EXPECT_EQ(run.lost, 0);
+  EXPECT_LT(std::abs(run.final_offset_px), 0.05);
+
+  // A known offset, not re-estimated: used as given from the first frame.
+  StereoOdometryOptions known;
+  known.self_calibration.estimate_disparity_offset = false;
+  known.self_calibration.initial_disparity_offset_px = 0.25;
+  auto odo = StereoOdometry::Create(world->rig(), known);
+  ASSERT_TRUE(odo.ok()) << odo.status();
+  for (int i = 0; i < 3; ++i) {
+    auto r = (*odo)->Track(frames[i]);
+    ASSERT_TRUE(r.ok()) << r.status();
+    EXPECT_EQ(r->disparity_offset_px, 0.25);
+  }
+}
+
+TEST(SelfCalibration, OptionsOutsideTheirRangeAreRefused) {
+  StereoOdometryOptions o;
+  o.self_calibration.max_disparity_offset_px = -1.0;
+  EXPECT_EQ(o.Validate().code(), absl::StatusCode::kInvalidArgument);
+  o = StereoOdometryOptions();
+  o.self_calibration.initial_disparity_offset_px = 2.0;  // beyond the default 1.5 clamp.
+  EXPECT_EQ(o.Validate().code(), absl::StatusCode::kInvalidArgument);
+  o = StereoOdometryOptions();
+  o.self_calibration.prior_information = std::nan("");
+  EXPECT_EQ(o.Validate().code(), absl::StatusCode::kInvalidArgument);
+  o = StereoOdometryOptions();
+  o.self_calibration.prior_information = 0.0;
+  EXPECT_EQ(o.Validate().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_TRUE(StereoOdometryOptions().Validate().ok());
+}
+
+}  // namespace
+}  // namespace vo
