@@ -7,11 +7,10 @@
 //                   [--temporal=klt] [--frames=N] [--output=poses.txt]
 #include <algorithm>
 #include <cstdio>
-#include <string>
-#include <vector>
-
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
+#include <string>
+#include <vector>
 
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"
@@ -48,8 +47,9 @@ ABSL_FLAG(double, exposure_jitter, 0.0,
           "(auto-exposure), fixed seed");
 ABSL_FLAG(double, right_gain, 1.0, "robustness: scale every right image by this gain");
 ABSL_FLAG(double, noise_sigma, 0.0, "robustness: add Gaussian noise of this sigma (grey levels)");
-ABSL_FLAG(bool, self_calibration, true,
-          "estimate the rig's disparity offset online (self_calibration.estimate_disparity_offset)");
+ABSL_FLAG(
+    bool, self_calibration, true,
+    "estimate the rig's disparity offset online (self_calibration.estimate_disparity_offset)");
 ABSL_FLAG(double, initial_disparity_offset_px, 0.0,
           "self_calibration.initial_disparity_offset_px (the offset used from the first frame)");
 ABSL_FLAG(double, right_shift_px, 0.0,
@@ -122,23 +122,33 @@ int main(int argc, char** argv) {
   options.features.detector = *det;
   options.depth = *depth;
   options.temporal.matcher = *temporal;
-  if (absl::GetFlag(FLAGS_bucket_w) > 0) options.features.bucket_width_px = absl::GetFlag(FLAGS_bucket_w);
-  if (absl::GetFlag(FLAGS_bucket_h) > 0) options.features.bucket_height_px = absl::GetFlag(FLAGS_bucket_h);
-  if (absl::GetFlag(FLAGS_per_bucket) > 0) options.features.max_features_per_bucket = absl::GetFlag(FLAGS_per_bucket);
-  if (absl::GetFlag(FLAGS_fast_threshold) > 0) options.features.fast_threshold = absl::GetFlag(FLAGS_fast_threshold);
-  if (absl::GetFlag(FLAGS_kf_translation) >= 0) options.keyframe.min_translation_m = absl::GetFlag(FLAGS_kf_translation);
+  if (absl::GetFlag(FLAGS_bucket_w) > 0)
+    options.features.bucket_width_px = absl::GetFlag(FLAGS_bucket_w);
+  if (absl::GetFlag(FLAGS_bucket_h) > 0)
+    options.features.bucket_height_px = absl::GetFlag(FLAGS_bucket_h);
+  if (absl::GetFlag(FLAGS_per_bucket) > 0)
+    options.features.max_features_per_bucket = absl::GetFlag(FLAGS_per_bucket);
+  if (absl::GetFlag(FLAGS_fast_threshold) > 0)
+    options.features.fast_threshold = absl::GetFlag(FLAGS_fast_threshold);
+  if (absl::GetFlag(FLAGS_kf_translation) >= 0)
+    options.keyframe.min_translation_m = absl::GetFlag(FLAGS_kf_translation);
   if (absl::GetFlag(FLAGS_inlier_px) > 0) {
     options.ransac.inlier_threshold_px = absl::GetFlag(FLAGS_inlier_px);
     options.refinement.final_inlier_threshold_px = absl::GetFlag(FLAGS_inlier_px);
   }
-  if (absl::GetFlag(FLAGS_huber_px) > 0) options.refinement.huber_px = absl::GetFlag(FLAGS_huber_px);
-  if (absl::GetFlag(FLAGS_klt_window) > 0) options.temporal.klt_window_px = absl::GetFlag(FLAGS_klt_window);
-  if (absl::GetFlag(FLAGS_klt_levels) >= 0) options.temporal.klt_pyramid_levels = absl::GetFlag(FLAGS_klt_levels);
+  if (absl::GetFlag(FLAGS_huber_px) > 0)
+    options.refinement.huber_px = absl::GetFlag(FLAGS_huber_px);
+  if (absl::GetFlag(FLAGS_klt_window) > 0)
+    options.temporal.klt_window_px = absl::GetFlag(FLAGS_klt_window);
+  if (absl::GetFlag(FLAGS_klt_levels) >= 0)
+    options.temporal.klt_pyramid_levels = absl::GetFlag(FLAGS_klt_levels);
   options.self_calibration.estimate_disparity_offset = absl::GetFlag(FLAGS_self_calibration);
   options.self_calibration.initial_disparity_offset_px =
       absl::GetFlag(FLAGS_initial_disparity_offset_px);
-  if (absl::GetFlag(FLAGS_max_depth_baselines) > 0) options.max_depth_baselines = absl::GetFlag(FLAGS_max_depth_baselines);
-  if (absl::GetFlag(FLAGS_circular_px) > 0) options.temporal.max_circular_error_px = absl::GetFlag(FLAGS_circular_px);
+  if (absl::GetFlag(FLAGS_max_depth_baselines) > 0)
+    options.max_depth_baselines = absl::GetFlag(FLAGS_max_depth_baselines);
+  if (absl::GetFlag(FLAGS_circular_px) > 0)
+    options.temporal.max_circular_error_px = absl::GetFlag(FLAGS_circular_px);
   if (absl::Status s = options.Validate(); !s.ok()) return Fail(s);
 
   int n = seq->num_frames();
@@ -186,23 +196,23 @@ int main(int argc, char** argv) {
                      "doff %.3f t=(%.3f %.3f %.3f) %.1f ms %s\n",
                      i, std::string(vo::ToString(res->state)).c_str(), res->num_features,
                      res->num_stereo_matches, res->num_temporal_matches, res->num_inliers,
-                     res->reprojection_rmse_px, res->is_keyframe, res->disparity_offset_px,
-                     t.x(), t.y(), t.z(),
-                     res->timings.total_ms, res->message.c_str());
+                     res->reprojection_rmse_px, res->is_keyframe, res->disparity_offset_px, t.x(),
+                     t.y(), t.z(), res->timings.total_ms, res->message.c_str());
       }
     }
   }
   std::printf("disparity offset at the end: %.3f px\n", last_offset);
-  std::printf("frames %d  lost %d  threads %d  median ms/frame: total %.2f | pyramid %.2f "
-              "detect %.2f stereo %.2f temporal %.2f motion %.2f\n",
-              n, lost, options.num_threads, Median(total), Median(pyr), Median(det_ms),
-              Median(stereo), Median(temporal_ms), Median(motion));
+  std::printf(
+      "frames %d  lost %d  threads %d  median ms/frame: total %.2f | pyramid %.2f "
+      "detect %.2f stereo %.2f temporal %.2f motion %.2f\n",
+      n, lost, options.num_threads, Median(total), Median(pyr), Median(det_ms), Median(stereo),
+      Median(temporal_ms), Median(motion));
 
   if (!absl::GetFlag(FLAGS_output).empty()) {
     vo::Trajectory traj;
     for (const auto& p : poses) traj.push_back({0.0, p});
-    if (auto s = vo::WriteTrajectory(absl::GetFlag(FLAGS_output), traj,
-                                     vo::TrajectoryFormat::kKitti);
+    if (auto s =
+            vo::WriteTrajectory(absl::GetFlag(FLAGS_output), traj, vo::TrajectoryFormat::kKitti);
         !s.ok()) {
       return Fail(s);
     }
@@ -223,10 +233,11 @@ int main(int argc, char** argv) {
     gt_poses.resize(std::min(gt_poses.size(), poses.size()));
     auto ev = vo::EvaluateTrajectory(gt_poses, poses, eo);
     if (!ev.ok()) return Fail(ev.status());
-    std::printf("segments %d  t_err %.4f %%  r_err %.5f deg/m  ATE %.3f m  ATE(aligned) %.3f m  "
-                "final %.3f m\n",
-                ev->num_segments, ev->t_err_pct.value_or(-1), ev->r_err_deg_per_m.value_or(-1),
-                ev->ate_rmse_m, ev->ate_aligned_rmse_m, ev->final_err_m);
+    std::printf(
+        "segments %d  t_err %.4f %%  r_err %.5f deg/m  ATE %.3f m  ATE(aligned) %.3f m  "
+        "final %.3f m\n",
+        ev->num_segments, ev->t_err_pct.value_or(-1), ev->r_err_deg_per_m.value_or(-1),
+        ev->ate_rmse_m, ev->ate_aligned_rmse_m, ev->final_err_m);
   }
   return 0;
 }

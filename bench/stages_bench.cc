@@ -1,11 +1,11 @@
 // Google Benchmark of the engine's stages in isolation, on synthetic data:
 //   build/bin/vo_bench_stages [--benchmark_repetitions=5]
-#include <random>
-#include <vector>
-
 #include <benchmark/benchmark.h>
+
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
+#include <random>
+#include <vector>
 
 #include "feature_detector.h"
 #include "motion_estimator.h"

@@ -39,8 +39,8 @@ std::string OrDash(const std::optional<double>& value, const char* format) {
 
 }  // namespace
 
-absl::StatusOr<std::vector<BatchSequence>> FindBatchSequences(
-    const std::vector<std::string>& dirs, const std::string& root) {
+absl::StatusOr<std::vector<BatchSequence>> FindBatchSequences(const std::vector<std::string>& dirs,
+                                                              const std::string& root) {
   if (dirs.empty() == root.empty()) {
     return absl::InvalidArgumentError("give either --sequences or --root");
   }
@@ -48,54 +48,46 @@ absl::StatusOr<std::vector<BatchSequence>> FindBatchSequences(
   if (!dirs.empty()) {
     for (const std::string& dir : dirs) {
       if (!IsSequenceDir(dir)) {
-        return absl::NotFoundError(absl::StrCat(
-            "'", dir, "' is not a KITTI-layout sequence (no times.txt)"));
+        return absl::NotFoundError(
+            absl::StrCat("'", dir, "' is not a KITTI-layout sequence (no times.txt)"));
       }
       sequences.push_back(BatchSequence{FolderName(dir), dir});
     }
   } else {
     std::error_code ec;
     if (!fs::is_directory(root, ec)) {
-      return absl::NotFoundError(
-          absl::StrCat("--root '", root, "' is not a folder"));
+      return absl::NotFoundError(absl::StrCat("--root '", root, "' is not a folder"));
     }
     for (const fs::directory_entry& entry : fs::directory_iterator(root, ec)) {
       if (entry.is_directory(ec) && IsSequenceDir(entry.path())) {
-        sequences.push_back(BatchSequence{entry.path().filename().string(),
-                                          entry.path().string()});
+        sequences.push_back(BatchSequence{entry.path().filename().string(), entry.path().string()});
       }
     }
-    if (ec)
-      return absl::NotFoundError(
-          absl::StrCat("cannot list '", root, "': ", ec.message()));
+    if (ec) return absl::NotFoundError(absl::StrCat("cannot list '", root, "': ", ec.message()));
     std::sort(sequences.begin(), sequences.end(),
-              [](const BatchSequence& a, const BatchSequence& b) {
-                return a.name < b.name;
-              });
+              [](const BatchSequence& a, const BatchSequence& b) { return a.name < b.name; });
     if (sequences.empty()) {
-      return absl::NotFoundError(absl::StrCat(
-          "no sequences under '", root, "' (subfolders holding times.txt)"));
+      return absl::NotFoundError(
+          absl::StrCat("no sequences under '", root, "' (subfolders holding times.txt)"));
     }
   }
   std::map<std::string, std::string> seen;
   for (const BatchSequence& sequence : sequences) {
     auto [it, inserted] = seen.emplace(sequence.name, sequence.dir);
     if (!inserted) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "'", it->second, "' and '", sequence.dir, "' are both named '",
-          sequence.name, "': their pose files would collide"));
+      return absl::InvalidArgumentError(absl::StrCat("'", it->second, "' and '", sequence.dir,
+                                                     "' are both named '", sequence.name,
+                                                     "': their pose files would collide"));
     }
   }
   return sequences;
 }
 
-std::string BatchOutputPath(const std::string& output_dir,
-                            const std::string& name) {
+std::string BatchOutputPath(const std::string& output_dir, const std::string& name) {
   return (fs::path(output_dir) / (name + ".txt")).string();
 }
 
-BatchTotals SumBatch(const std::vector<BatchSequenceReport>& reports,
-                     double wall_time_s) {
+BatchTotals SumBatch(const std::vector<BatchSequenceReport>& reports, double wall_time_s) {
   BatchTotals totals;
   totals.sequences = static_cast<int>(reports.size());
   totals.wall_time_s = wall_time_s;
@@ -121,10 +113,9 @@ std::string FormatBatchTable(const std::vector<BatchSequenceReport>& reports,
   }
   const int nw = static_cast<int>(name_width);
   const int sw = static_cast<int>(server_width);
-  std::string out =
-      absl::StrFormat("%-*s  %6s  %5s  %7s  %-*s  %7s  %7s  %9s  %8s  %s\n", nw,
-                      "sequence", "frames", "lost", "fps", sw, "server",
-                      "retries", "t_err%", "r_deg/m", "ate_m", "status");
+  std::string out = absl::StrFormat("%-*s  %6s  %5s  %7s  %-*s  %7s  %7s  %9s  %8s  %s\n", nw,
+                                    "sequence", "frames", "lost", "fps", sw, "server", "retries",
+                                    "t_err%", "r_deg/m", "ate_m", "status");
   for (const BatchSequenceReport& r : reports) {
     std::optional<double> t_err, r_err, ate;
     if (r.evaluation.has_value() && r.evaluation->num_segments > 0) {
@@ -133,24 +124,20 @@ std::string FormatBatchTable(const std::vector<BatchSequenceReport>& reports,
     }
     if (r.evaluation.has_value()) ate = r.evaluation->ate_rmse_m;
     absl::StrAppendFormat(
-        &out, "%-*s  %6d  %5d  %7.1f  %-*s  %7d  %7s  %9s  %8s  %s\n", nw,
-        r.name, r.frames, r.lost_frames, r.fps, sw,
-        r.server.empty() ? "-" : r.server, r.retries, OrDash(t_err, "%.2f"),
-        OrDash(r_err, "%.5f"), OrDash(ate, "%.3f"),
-        r.status.ok() ? std::string("ok")
-                      : absl::StrCat("FAILED: ", r.status.ToString()));
+        &out, "%-*s  %6d  %5d  %7.1f  %-*s  %7d  %7s  %9s  %8s  %s\n", nw, r.name, r.frames,
+        r.lost_frames, r.fps, sw, r.server.empty() ? "-" : r.server, r.retries,
+        OrDash(t_err, "%.2f"), OrDash(r_err, "%.5f"), OrDash(ate, "%.3f"),
+        r.status.ok() ? std::string("ok") : absl::StrCat("FAILED: ", r.status.ToString()));
   }
-  absl::StrAppendFormat(
-      &out,
-      "%d sequences, %d failed, %d frames, %d retries; %.1f s, %.1f fps "
-      "aggregate\n",
-      totals.sequences, totals.failed, totals.frames, totals.retries,
-      totals.wall_time_s, totals.fps);
+  absl::StrAppendFormat(&out,
+                        "%d sequences, %d failed, %d frames, %d retries; %.1f s, %.1f fps "
+                        "aggregate\n",
+                        totals.sequences, totals.failed, totals.frames, totals.retries,
+                        totals.wall_time_s, totals.fps);
   return out;
 }
 
-std::string BatchJson(const std::vector<BatchSequenceReport>& reports,
-                      const BatchTotals& totals) {
+std::string BatchJson(const std::vector<BatchSequenceReport>& reports, const BatchTotals& totals) {
   std::vector<std::string> items;
   items.reserve(reports.size());
   for (const BatchSequenceReport& r : reports) {

@@ -34,8 +34,8 @@ struct Server {
 // probe, and report back under the lock.
 class Batch {
  public:
-  Batch(int num_jobs, const BatchSchedulerOptions& options,
-        const RunAttemptFn& run, const ProbeServerFn& probe)
+  Batch(int num_jobs, const BatchSchedulerOptions& options, const RunAttemptFn& run,
+        const ProbeServerFn& probe)
       : options_(options),
         run_(run),
         probe_(probe),
@@ -46,13 +46,10 @@ class Batch {
   }
 
   std::vector<JobRecord> Run() {
-    const int parallel =
-        options_.parallel > 0 ? options_.parallel : options_.num_servers;
-    const int num_workers =
-        std::max(1, std::min<int>(parallel, records_.size()));
+    const int parallel = options_.parallel > 0 ? options_.parallel : options_.num_servers;
+    const int num_workers = std::max(1, std::min<int>(parallel, records_.size()));
     std::vector<std::thread> workers;
-    for (int i = 0; i < num_workers; ++i)
-      workers.emplace_back([this] { Work(); });
+    for (int i = 0; i < num_workers; ++i) workers.emplace_back([this] { Work(); });
     for (std::thread& worker : workers) worker.join();
     return std::move(records_);
   }
@@ -87,16 +84,13 @@ class Batch {
       // No server can take work now.
       const auto now = Clock::now();
       if (running_ == 0 && !AnyProbing() &&
-          now - last_usable_ >=
-              absl::ToChronoNanoseconds(options_.no_server_timeout)) {
-        FailPending(absl::UnavailableError(
-            absl::StrCat("no server was usable for ",
-                         absl::FormatDuration(options_.no_server_timeout))));
+          now - last_usable_ >= absl::ToChronoNanoseconds(options_.no_server_timeout)) {
+        FailPending(absl::UnavailableError(absl::StrCat(
+            "no server was usable for ", absl::FormatDuration(options_.no_server_timeout))));
         continue;
       }
       std::optional<Clock::time_point> wake = NextRetry();
-      const auto timeout_at =
-          last_usable_ + absl::ToChronoNanoseconds(options_.no_server_timeout);
+      const auto timeout_at = last_usable_ + absl::ToChronoNanoseconds(options_.no_server_timeout);
       if (!wake.has_value() || *wake > timeout_at) wake = timeout_at;
       cv_.wait_until(lock, *wake);
     }
@@ -108,8 +102,7 @@ class Batch {
     const std::vector<int>& failed = records_[job].failed_servers;
     std::optional<int> best;
     auto key = [&](int s) {
-      const bool failed_here =
-          std::find(failed.begin(), failed.end(), s) != failed.end();
+      const bool failed_here = std::find(failed.begin(), failed.end(), s) != failed.end();
       return std::make_pair(failed_here ? 1 : 0, servers_[s].running);
     };
     for (int s = 0; s < static_cast<int>(servers_.size()); ++s) {
@@ -144,8 +137,7 @@ class Batch {
   }
 
   bool AnyProbing() const {
-    return std::any_of(servers_.begin(), servers_.end(),
-                       [](const Server& s) { return s.probing; });
+    return std::any_of(servers_.begin(), servers_.end(), [](const Server& s) { return s.probing; });
   }
 
   void Probe(int s, std::unique_lock<std::mutex>& lock) {
@@ -166,8 +158,7 @@ class Batch {
 
   void Rest(int s) {
     servers_[s].state = ServerState::kResting;
-    servers_[s].retry_at =
-        Clock::now() + absl::ToChronoNanoseconds(options_.server_retry_delay);
+    servers_[s].retry_at = Clock::now() + absl::ToChronoNanoseconds(options_.server_retry_delay);
   }
 
   void RunAttempt(int job, int s, std::unique_lock<std::mutex>& lock) {
@@ -187,8 +178,7 @@ class Batch {
         last_usable_ = Clock::now();
         break;
       case AttemptOutcome::kJobFailed:
-        record.status = result.status.ok() ? absl::UnknownError("job failed")
-                                           : result.status;
+        record.status = result.status.ok() ? absl::UnknownError("job failed") : result.status;
         break;
       case AttemptOutcome::kServerFailed:
         record.failed_servers.push_back(s);
@@ -197,8 +187,7 @@ class Batch {
         if (servers_[s].state == ServerState::kUsable) Rest(s);
         if (attempt >= options_.max_attempts) {
           record.status = absl::Status(
-              result.status.ok() ? absl::StatusCode::kUnavailable
-                                 : result.status.code(),
+              result.status.ok() ? absl::StatusCode::kUnavailable : result.status.code(),
               absl::StrCat("gave up after ", attempt,
                            " attempts; last: ", result.status.message()));
         } else {
@@ -236,25 +225,20 @@ absl::Status BatchSchedulerOptions::Validate() const {
         absl::StrCat("num_servers is ", num_servers, ", expected >= 1"));
   }
   if (parallel < 0) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("parallel is ", parallel, ", expected >= 0"));
+    return absl::InvalidArgumentError(absl::StrCat("parallel is ", parallel, ", expected >= 0"));
   }
   if (max_attempts < 1) {
     return absl::InvalidArgumentError(
         absl::StrCat("max_attempts is ", max_attempts, ", expected >= 1"));
   }
-  if (server_retry_delay < absl::ZeroDuration() ||
-      no_server_timeout < absl::ZeroDuration()) {
-    return absl::InvalidArgumentError(
-        "server_retry_delay and no_server_timeout must be >= 0");
+  if (server_retry_delay < absl::ZeroDuration() || no_server_timeout < absl::ZeroDuration()) {
+    return absl::InvalidArgumentError("server_retry_delay and no_server_timeout must be >= 0");
   }
   return absl::OkStatus();
 }
 
-std::vector<JobRecord> RunBatch(int num_jobs,
-                                const BatchSchedulerOptions& options,
-                                const RunAttemptFn& run,
-                                const ProbeServerFn& probe) {
+std::vector<JobRecord> RunBatch(int num_jobs, const BatchSchedulerOptions& options,
+                                const RunAttemptFn& run, const ProbeServerFn& probe) {
   if (num_jobs <= 0) return {};
   if (absl::Status s = options.Validate(); !s.ok()) {
     std::vector<JobRecord> records(num_jobs);

@@ -7,10 +7,9 @@
 #include "absl/strings/str_cat.h"
 #include "vo/core/synthetic_sequence.h"
 
-ABSL_FLAG(
-    std::string, sequence, "",
-    "sequence folder in KITTI odometry layout (image_0/, image_1/, times.txt, "
-    "calib.txt, optional poses.txt)");
+ABSL_FLAG(std::string, sequence, "",
+          "sequence folder in KITTI odometry layout (image_0/, image_1/, times.txt, "
+          "calib.txt, optional poses.txt)");
 ABSL_FLAG(std::string, calib, "",
           "OpenCV YAML calibration of a raw (unrectified) stereo pair: K1, D1, "
           "K2, D2, R, "
@@ -25,14 +24,11 @@ ABSL_FLAG(std::string, config, "",
           "--print_config)");
 ABSL_FLAG(std::string, detector, "",
           "feature detector: fast, gftt, orb or sift (overrides --config)");
-ABSL_FLAG(std::string, depth, "",
-          "depth source: sparse, bm or sgbm (overrides --config)");
-ABSL_FLAG(std::string, temporal, "",
-          "temporal matcher: klt or descriptor (overrides --config)");
-ABSL_FLAG(
-    int32_t, num_threads, 0,
-    "engine worker threads per Track() call, >= 1; results do not depend on it "
-    "(0: from --config or the engine default)");
+ABSL_FLAG(std::string, depth, "", "depth source: sparse, bm or sgbm (overrides --config)");
+ABSL_FLAG(std::string, temporal, "", "temporal matcher: klt or descriptor (overrides --config)");
+ABSL_FLAG(int32_t, num_threads, 0,
+          "engine worker threads per Track() call, >= 1; results do not depend on it "
+          "(0: from --config or the engine default)");
 ABSL_FLAG(int32_t, max_features_per_bucket, 0,
           "features kept per bucketing cell, >= 1 (0: from --config or the "
           "engine default)");
@@ -44,8 +40,7 @@ ABSL_FLAG(std::string, gt, "",
           "ground-truth trajectory, KITTI or TUM format (run: default "
           "DIR/poses.txt, or "
           "dataset/poses/NN.txt for dataset/sequences/NN)");
-ABSL_FLAG(std::string, estimate, "",
-          "estimated trajectory, KITTI or TUM format");
+ABSL_FLAG(std::string, estimate, "", "estimated trajectory, KITTI or TUM format");
 ABSL_FLAG(std::string, lengths, "",
           "segment lengths in metres for t_err/r_err, comma-separated "
           "(default: the KITTI "
@@ -53,20 +48,16 @@ ABSL_FLAG(std::string, lengths, "",
 ABSL_FLAG(std::string, output, "",
           "output path (run/stream: trajectory file; plot: PNG; synth: "
           "sequence folder)");
-ABSL_FLAG(
-    std::string, format, "kitti",
-    "trajectory file format for --output: kitti (12 numbers per line) or tum "
-    "(t tx ty tz qx qy qz qw)");
+ABSL_FLAG(std::string, format, "kitti",
+          "trajectory file format for --output: kitti (12 numbers per line) or tum "
+          "(t tx ty tz qx qy qz qw)");
 ABSL_FLAG(std::string, stats, "",
           "per-frame CSV: state, counts, reprojection RMSE, per-stage ms "
           "(header row first)");
-ABSL_FLAG(std::string, plot, "",
-          "trajectory plot PNG (top view, with ground truth if any)");
-ABSL_FLAG(bool, json, false,
-          "print the summary as one JSON object, the last line of stdout");
+ABSL_FLAG(std::string, plot, "", "trajectory plot PNG (top view, with ground truth if any)");
+ABSL_FLAG(bool, json, false, "print the summary as one JSON object, the last line of stdout");
 
-ABSL_FLAG(int32_t, frames, vo::SyntheticSequenceOptions().num_frames,
-          "number of frames to render");
+ABSL_FLAG(int32_t, frames, vo::SyntheticSequenceOptions().num_frames, "number of frames to render");
 ABSL_FLAG(uint64_t, seed, vo::SyntheticSequenceOptions().seed,
           "random seed of the synthetic world and sensor noise");
 ABSL_FLAG(std::string, trajectory,
@@ -100,8 +91,7 @@ absl::Status RequireFlag(absl::string_view name, const std::string& value) {
 namespace {
 
 absl::Status FlagError(absl::string_view name, const absl::Status& status) {
-  return absl::InvalidArgumentError(
-      absl::StrCat("--", name, ": ", status.message()));
+  return absl::InvalidArgumentError(absl::StrCat("--", name, ": ", status.message()));
 }
 
 }  // namespace
@@ -110,13 +100,12 @@ absl::StatusOr<CameraPair> CameraFromFlags() {
   const std::string camera = absl::GetFlag(FLAGS_camera);
   if (camera == "gray" || camera == "grey") return CameraPair::kGray;
   if (camera == "color" || camera == "colour") return CameraPair::kColor;
-  return absl::InvalidArgumentError(absl::StrCat(
-      "--camera: unknown camera pair '", camera, "' (choose gray or color)"));
+  return absl::InvalidArgumentError(
+      absl::StrCat("--camera: unknown camera pair '", camera, "' (choose gray or color)"));
 }
 
 absl::StatusOr<TrajectoryFormat> FormatFromFlags() {
-  absl::StatusOr<TrajectoryFormat> format =
-      ParseTrajectoryFormat(absl::GetFlag(FLAGS_format));
+  absl::StatusOr<TrajectoryFormat> format = ParseTrajectoryFormat(absl::GetFlag(FLAGS_format));
   if (!format.ok()) return FlagError("format", format.status());
   return format;
 }
@@ -156,9 +145,7 @@ absl::StatusOr<EngineOptionOverrides> EngineOverridesFromFlags() {
     overrides.num_threads = v;
   }
   if (const int32_t v = absl::GetFlag(FLAGS_max_features_per_bucket); v != 0) {
-    if (v < 0)
-      return absl::InvalidArgumentError(
-          "--max_features_per_bucket must be >= 1");
+    if (v < 0) return absl::InvalidArgumentError("--max_features_per_bucket must be >= 1");
     overrides.max_features_per_bucket = v;
   }
   return overrides;

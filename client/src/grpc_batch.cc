@@ -39,9 +39,8 @@
 #include "vo/core/evaluation.h"
 #include "vo/core/trajectory_io.h"
 
-ABSL_FLAG(
-    std::string, servers, "",
-    "batch: vo_server addresses, HOST:PORT[,HOST:PORT...] (default: --server)");
+ABSL_FLAG(std::string, servers, "",
+          "batch: vo_server addresses, HOST:PORT[,HOST:PORT...] (default: --server)");
 ABSL_FLAG(std::string, sequences, "",
           "batch: sequence folders, DIR[,DIR...] (or --root); outputs are "
           "named after the "
@@ -52,9 +51,8 @@ ABSL_FLAG(std::string, root, "",
 ABSL_FLAG(std::string, output_dir, "",
           "batch: folder for the pose files, one OUTPUT_DIR/<sequence folder "
           "name>.txt each");
-ABSL_FLAG(
-    int32_t, parallel, 0,
-    "batch: sequences streamed at once over all servers; 0 = one per server");
+ABSL_FLAG(int32_t, parallel, 0,
+          "batch: sequences streamed at once over all servers; 0 = one per server");
 ABSL_FLAG(int32_t, max_attempts, 3,
           "batch: attempts of one sequence (each on the least busy healthy "
           "server) before it "
@@ -71,8 +69,7 @@ constexpr absl::string_view kCommand = "batch";
 
 std::vector<std::string> SplitList(const std::string& text) {
   std::vector<std::string> items;
-  for (absl::string_view item :
-       absl::StrSplit(text, ',', absl::SkipWhitespace())) {
+  for (absl::string_view item : absl::StrSplit(text, ',', absl::SkipWhitespace())) {
     items.emplace_back(absl::StripAsciiWhitespace(item));
   }
   return items;
@@ -99,11 +96,9 @@ bool IsServerFailure(absl::StatusCode code) {
 
 AttemptResult Classify(const absl::Status& status, absl::string_view what) {
   AttemptResult result;
-  result.outcome = IsServerFailure(status.code())
-                       ? AttemptOutcome::kServerFailed
-                       : AttemptOutcome::kJobFailed;
-  result.status =
-      absl::Status(status.code(), absl::StrCat(what, ": ", status.message()));
+  result.outcome =
+      IsServerFailure(status.code()) ? AttemptOutcome::kServerFailed : AttemptOutcome::kJobFailed;
+  result.status = absl::Status(status.code(), absl::StrCat(what, ": ", status.message()));
   return result;
 }
 
@@ -122,14 +117,12 @@ class BatchProgress {
     std::lock_guard<std::mutex> lock(mu_);
     total_ += answered - answered_[job];
     answered_[job] = answered;
-    bar_.Update(total_, absl::StrFormat("%d/%zu sequences done", done_,
-                                        answered_.size()));
+    bar_.Update(total_, absl::StrFormat("%d/%zu sequences done", done_, answered_.size()));
   }
   void Done() {
     std::lock_guard<std::mutex> lock(mu_);
     ++done_;
-    bar_.Update(total_, absl::StrFormat("%d/%zu sequences done", done_,
-                                        answered_.size()));
+    bar_.Update(total_, absl::StrFormat("%d/%zu sequences done", done_, answered_.size()));
   }
   void Finish() {
     std::lock_guard<std::mutex> lock(mu_);
@@ -146,22 +139,18 @@ class BatchProgress {
 
 // Writes `trajectory` to `path` through a temporary file in the same folder
 // and rename(2), so a pose file either is complete or does not exist.
-absl::Status WriteTrajectoryAtomically(const std::string& path,
-                                       const Trajectory& trajectory,
+absl::Status WriteTrajectoryAtomically(const std::string& path, const Trajectory& trajectory,
                                        TrajectoryFormat format) {
   namespace fs = std::filesystem;
   const fs::path final_path(path);
-  const fs::path tmp = final_path.parent_path() /
-                       ("." + final_path.filename().string() + ".partial");
-  if (absl::Status s = WriteTrajectory(tmp.string(), trajectory, format);
-      !s.ok())
-    return s;
+  const fs::path tmp =
+      final_path.parent_path() / ("." + final_path.filename().string() + ".partial");
+  if (absl::Status s = WriteTrajectory(tmp.string(), trajectory, format); !s.ok()) return s;
   std::error_code ec;
   fs::rename(tmp, final_path, ec);
   if (ec) {
     fs::remove(tmp, ec);
-    return absl::InternalError(
-        absl::StrCat("cannot rename to '", path, "': ", ec.message()));
+    return absl::InternalError(absl::StrCat("cannot rename to '", path, "': ", ec.message()));
   }
   return absl::OkStatus();
 }
@@ -171,8 +160,7 @@ absl::Status WriteTrajectoryAtomically(const std::string& path,
 int RunBatchCommand() {
   // --- flags -----------------------------------------------------------------
   absl::StatusOr<EngineOptionOverrides> overrides = EngineOverridesFromFlags();
-  if (!overrides.ok())
-    return UsageError(kCommand, overrides.status().message());
+  if (!overrides.ok()) return UsageError(kCommand, overrides.status().message());
   std::vector<std::string> servers = SplitList(absl::GetFlag(FLAGS_servers));
   if (servers.empty()) servers = SplitList(absl::GetFlag(FLAGS_server));
   if (servers.empty()) return UsageError(kCommand, "--servers is required");
@@ -180,28 +168,23 @@ int RunBatchCommand() {
   if (absl::Status s = RequireFlag("output_dir", output_dir); !s.ok()) {
     return UsageError(kCommand, s.message());
   }
-  if (!absl::GetFlag(FLAGS_output).empty() ||
-      !absl::GetFlag(FLAGS_sequence).empty() ||
+  if (!absl::GetFlag(FLAGS_output).empty() || !absl::GetFlag(FLAGS_sequence).empty() ||
       !absl::GetFlag(FLAGS_gt).empty() || !absl::GetFlag(FLAGS_plot).empty()) {
-    return UsageError(
-        kCommand,
-        "--sequence, --output, --gt and --plot are per-sequence flags; batch "
-        "takes "
-        "--sequences or --root, writes --output_dir/<name>.txt and scores each "
-        "sequence against its own poses.txt");
+    return UsageError(kCommand,
+                      "--sequence, --output, --gt and --plot are per-sequence flags; batch "
+                      "takes "
+                      "--sequences or --root, writes --output_dir/<name>.txt and scores each "
+                      "sequence against its own poses.txt");
   }
   absl::StatusOr<CameraPair> camera = CameraFromFlags();
   if (!camera.ok()) return UsageError(kCommand, camera.status().message());
   absl::StatusOr<TrajectoryFormat> format = FormatFromFlags();
   if (!format.ok()) return UsageError(kCommand, format.status().message());
   absl::StatusOr<EvaluationOptions> evaluation = EvaluationFromFlags();
-  if (!evaluation.ok())
-    return UsageError(kCommand, evaluation.status().message());
-  absl::StatusOr<FrameEncoding> encoding =
-      ParseFrameEncoding(absl::GetFlag(FLAGS_encoding));
+  if (!evaluation.ok()) return UsageError(kCommand, evaluation.status().message());
+  absl::StatusOr<FrameEncoding> encoding = ParseFrameEncoding(absl::GetFlag(FLAGS_encoding));
   if (!encoding.ok()) {
-    return UsageError(
-        kCommand, absl::StrCat("--encoding: ", encoding.status().message()));
+    return UsageError(kCommand, absl::StrCat("--encoding: ", encoding.status().message()));
   }
   const int jpeg_quality = absl::GetFlag(FLAGS_jpeg_quality);
   if (jpeg_quality < 1 || jpeg_quality > 100) {
@@ -211,8 +194,7 @@ int RunBatchCommand() {
   stream_template.rate_hz = absl::GetFlag(FLAGS_rate_hz);
   stream_template.window = absl::GetFlag(FLAGS_window);
   stream_template.max_reconnects = absl::GetFlag(FLAGS_max_reconnects);
-  if (!(stream_template.rate_hz >= 0.0))
-    return UsageError(kCommand, "--rate_hz must be >= 0");
+  if (!(stream_template.rate_hz >= 0.0)) return UsageError(kCommand, "--rate_hz must be >= 0");
   if (stream_template.window < 1 || stream_template.window > 1024) {
     return UsageError(kCommand, "--window must be in 1..1024");
   }
@@ -224,25 +206,22 @@ int RunBatchCommand() {
   scheduling.parallel = absl::GetFlag(FLAGS_parallel);
   scheduling.max_attempts = absl::GetFlag(FLAGS_max_attempts);
   const double server_wait_s = absl::GetFlag(FLAGS_server_wait_s);
-  if (!(server_wait_s >= 0.0))
-    return UsageError(kCommand, "--server_wait_s must be >= 0");
+  if (!(server_wait_s >= 0.0)) return UsageError(kCommand, "--server_wait_s must be >= 0");
   scheduling.no_server_timeout = absl::Seconds(server_wait_s);
   if (absl::Status s = scheduling.Validate(); !s.ok()) {
-    return UsageError(
-        kCommand, absl::StrCat("--parallel / --max_attempts: ", s.message()));
+    return UsageError(kCommand, absl::StrCat("--parallel / --max_attempts: ", s.message()));
   }
 
   // --- inputs, checked before any server is contacted ------------------------
-  absl::StatusOr<std::vector<BatchSequence>> sequences = FindBatchSequences(
-      SplitList(absl::GetFlag(FLAGS_sequences)), absl::GetFlag(FLAGS_root));
+  absl::StatusOr<std::vector<BatchSequence>> sequences =
+      FindBatchSequences(SplitList(absl::GetFlag(FLAGS_sequences)), absl::GetFlag(FLAGS_root));
   if (!sequences.ok()) {
     if (sequences.status().code() == absl::StatusCode::kInvalidArgument) {
       return UsageError(kCommand, sequences.status().message());
     }
     return Failure(kCommand, sequences.status());
   }
-  absl::StatusOr<StereoOdometryOptions> engine =
-      EngineOptionsFromFlags(*overrides);
+  absl::StatusOr<StereoOdometryOptions> engine = EngineOptionsFromFlags(*overrides);
   if (!engine.ok()) return Failure(kCommand, engine.status());
   const int n = static_cast<int>(sequences->size());
   std::vector<std::optional<SequenceInput>> inputs(n);
@@ -266,9 +245,9 @@ int RunBatchCommand() {
     std::error_code ec;
     std::filesystem::create_directories(output_dir, ec);
     if (ec) {
-      return Failure(kCommand, absl::PermissionDeniedError(absl::StrCat(
-                                   "cannot create --output_dir '", output_dir,
-                                   "': ", ec.message())));
+      return Failure(kCommand,
+                     absl::PermissionDeniedError(absl::StrCat("cannot create --output_dir '",
+                                                              output_dir, "': ", ec.message())));
     }
   }
 
@@ -282,10 +261,9 @@ int RunBatchCommand() {
     clients.push_back(VoServiceClient::Connect(channel));
   }
   const absl::Duration rpc_timeout = RpcTimeoutFromFlags();
-  LOG(INFO) << "batch: " << n << " sequences (" << total_frames
-            << " frames) over " << servers.size() << " server(s), "
-            << (scheduling.parallel > 0 ? scheduling.parallel
-                                        : scheduling.num_servers)
+  LOG(INFO) << "batch: " << n << " sequences (" << total_frames << " frames) over "
+            << servers.size() << " server(s), "
+            << (scheduling.parallel > 0 ? scheduling.parallel : scheduling.num_servers)
             << " at once";
 
   // --- the attempts ----------------------------------------------------------
@@ -297,46 +275,35 @@ int RunBatchCommand() {
   }
   BatchProgress progress(n, total_frames);
 
-  const RunAttemptFn run = [&](int job, int server,
-                               int attempt) -> AttemptResult {
+  const RunAttemptFn run = [&](int job, int server, int attempt) -> AttemptResult {
     const SequenceInput& input = *inputs[job];
-    BatchSequenceReport& report =
-        reports[job];  // this job's slot: one attempt at a time
+    BatchSequenceReport& report = reports[job];  // this job's slot: one attempt at a time
     report.server = servers[server];
     report.retries = attempt - 1;
     VoServiceClient& client = *clients[server];
     progress.Set(job, 0);
     absl::StatusOr<CreatedSession> session = client.CreateSession(
-        SessionSpecForSequence(input, *engine,
-                               absl::StrCat("vo_client batch ", report.name)),
+        SessionSpecForSequence(input, *engine, absl::StrCat("vo_client batch ", report.name)),
         rpc_timeout);
     if (!session.ok()) {
-      return Classify(session.status(),
-                      absl::StrCat("CreateSession on ", servers[server]));
+      return Classify(session.status(), absl::StrCat("CreateSession on ", servers[server]));
     }
     StreamOptions stream = stream_template;
     std::atomic<int> answered{0};
     stream.on_pose = [&progress, &answered, job](const PoseRecord&) {
       progress.Set(job, ++answered);
     };
-    std::unique_ptr<FrameSource> source =
-        MakeSequenceFrameSource(&input, *encoding, jpeg_quality);
-    absl::StatusOr<StreamResult> result =
-        StreamFrames(client, session->id, *source, stream);
-    if (absl::StatusOr<vo::v1::SessionInfo> closed =
-            client.CloseSession(session->id, rpc_timeout);
+    std::unique_ptr<FrameSource> source = MakeSequenceFrameSource(&input, *encoding, jpeg_quality);
+    absl::StatusOr<StreamResult> result = StreamFrames(client, session->id, *source, stream);
+    if (absl::StatusOr<vo::v1::SessionInfo> closed = client.CloseSession(session->id, rpc_timeout);
         !closed.ok() && result.ok()) {
-      LOG(WARNING) << "batch: CloseSession on " << servers[server] << ": "
-                   << closed.status();
+      LOG(WARNING) << "batch: CloseSession on " << servers[server] << ": " << closed.status();
     }
     if (!result.ok()) {
-      AttemptResult failed = Classify(
-          result.status(), absl::StrCat("stream to ", servers[server]));
-      LOG(WARNING) << "batch: " << report.name << " attempt " << attempt
-                   << " on " << servers[server] << " failed: " << failed.status
-                   << (failed.outcome == AttemptOutcome::kServerFailed
-                           ? " (will move)"
-                           : "");
+      AttemptResult failed = Classify(result.status(), absl::StrCat("stream to ", servers[server]));
+      LOG(WARNING) << "batch: " << report.name << " attempt " << attempt << " on "
+                   << servers[server] << " failed: " << failed.status
+                   << (failed.outcome == AttemptOutcome::kServerFailed ? " (will move)" : "");
       progress.Set(job, 0);
       return failed;
     }
@@ -349,26 +316,22 @@ int RunBatchCommand() {
         // sequence, on any server.
         return JobFailed(absl::Status(
             pose.error.code(),
-            absl::StrCat(result->num_frame_errors,
-                         " frame(s) rejected; first: frame ", pose.frame_index,
-                         " ('", input.LeftImagePath(pose.source_index),
+            absl::StrCat(result->num_frame_errors, " frame(s) rejected; first: frame ",
+                         pose.frame_index, " ('", input.LeftImagePath(pose.source_index),
                          "'): ", pose.error.message())));
       }
       if (pose.result.state == TrackingState::kLost) ++lost;
-      trajectory.push_back(
-          StampedPose{static_cast<double>(pose.result.timestamp_ns) * 1e-9,
-                      pose.result.world_from_cam});
+      trajectory.push_back(StampedPose{static_cast<double>(pose.result.timestamp_ns) * 1e-9,
+                                       pose.result.world_from_cam});
     }
     std::optional<EvaluationResult> score;
     if (ground_truths[job].has_value()) {
-      absl::StatusOr<EvaluationResult> evaluated = EvaluateTrajectory(
-          ground_truths[job]->world_from_cam, PosesOf(trajectory), *evaluation);
+      absl::StatusOr<EvaluationResult> evaluated =
+          EvaluateTrajectory(ground_truths[job]->world_from_cam, PosesOf(trajectory), *evaluation);
       if (!evaluated.ok()) return JobFailed(evaluated.status());
       score = *std::move(evaluated);
     }
-    if (absl::Status s =
-            WriteTrajectoryAtomically(report.output, trajectory, *format);
-        !s.ok()) {
+    if (absl::Status s = WriteTrajectoryAtomically(report.output, trajectory, *format); !s.ok()) {
       return JobFailed(s);
     }
     report.frames = static_cast<int>(trajectory.size());
@@ -377,18 +340,14 @@ int RunBatchCommand() {
     report.wall_time_s = result->wall_time_s;
     report.evaluation = std::move(score);
     progress.Done();
-    LOG(INFO) << "batch: " << report.name << " done on " << servers[server]
-              << " (" << report.frames << " frames, "
-              << absl::StrFormat("%.1f", report.fps) << " fps"
-              << (attempt > 1 ? absl::StrCat(", attempt ", attempt)
-                              : std::string())
-              << ")";
+    LOG(INFO) << "batch: " << report.name << " done on " << servers[server] << " (" << report.frames
+              << " frames, " << absl::StrFormat("%.1f", report.fps) << " fps"
+              << (attempt > 1 ? absl::StrCat(", attempt ", attempt) : std::string()) << ")";
     return AttemptResult{AttemptOutcome::kDone, absl::OkStatus()};
   };
 
   const ProbeServerFn probe = [&](int server) {
-    absl::StatusOr<std::string> health =
-        clients[server]->CheckHealth("", absl::Seconds(3));
+    absl::StatusOr<std::string> health = clients[server]->CheckHealth("", absl::Seconds(3));
     const bool ok = health.ok() && *health == "SERVING";
     if (!ok) {
       LOG(WARNING) << "batch: " << servers[server] << " is not usable ("

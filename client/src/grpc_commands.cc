@@ -23,10 +23,14 @@ namespace {
 
 std::string StateName(vo::v1::TrackingState state) {
   switch (state) {
-    case vo::v1::TRACKING_STATE_INITIALIZING: return "initializing";
-    case vo::v1::TRACKING_STATE_TRACKING: return "tracking";
-    case vo::v1::TRACKING_STATE_LOST: return "lost";
-    default: break;
+    case vo::v1::TRACKING_STATE_INITIALIZING:
+      return "initializing";
+    case vo::v1::TRACKING_STATE_TRACKING:
+      return "tracking";
+    case vo::v1::TRACKING_STATE_LOST:
+      return "lost";
+    default:
+      break;
   }
   return "none";
 }
@@ -78,8 +82,8 @@ int RunWatchCommand() {
                                        t.y(), t.z(), update.replayed() ? "  (history)" : "");
         }
         std::cout.flush();
-        absl::StatusOr<Rigid3d> pose = wire::Rigid3FromProto(update.world_from_cam(), "world_from_cam",
-                                                       wire::Quaternion::kAsSent);
+        absl::StatusOr<Rigid3d> pose = wire::Rigid3FromProto(
+            update.world_from_cam(), "world_from_cam", wire::Quaternion::kAsSent);
         if (pose.ok()) {
           trajectory.push_back(
               StampedPose{static_cast<double>(update.timestamp_ns()) * 1e-9, *pose});
@@ -124,9 +128,9 @@ int RunSessionsCommand() {
   if (!sessions.ok()) return Failure(kCommand, sessions.status());
   const bool json = absl::GetFlag(FLAGS_json);
   if (!json) {
-    std::cout << absl::StrFormat("%-32s  %9s  %8s  %8s  %10s  %-12s  %7s  %8s  %s\n",
-                                 "session", "processed", "replayed", "rejected", "last_frame",
-                                 "state", "streams", "watchers", "label");
+    std::cout << absl::StrFormat("%-32s  %9s  %8s  %8s  %10s  %-12s  %7s  %8s  %s\n", "session",
+                                 "processed", "replayed", "rejected", "last_frame", "state",
+                                 "streams", "watchers", "label");
   }
   for (const vo::v1::SessionInfo& s : *sessions) {
     const std::string last =

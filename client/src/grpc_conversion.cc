@@ -1,10 +1,9 @@
 #include "vo/client/grpc_conversion.h"
 
 #include <cstring>
+#include <opencv2/imgcodecs.hpp>
 #include <utility>
 #include <vector>
-
-#include <opencv2/imgcodecs.hpp>
 
 #include "absl/strings/str_cat.h"
 
@@ -15,9 +14,12 @@ namespace v1 = ::vo::v1;
 
 v1::ImageEncoding EncodingToProto(FrameEncoding encoding) {
   switch (encoding) {
-    case FrameEncoding::kPng: return v1::IMAGE_ENCODING_PNG;
-    case FrameEncoding::kRaw: return v1::IMAGE_ENCODING_GRAY8;
-    case FrameEncoding::kJpeg: return v1::IMAGE_ENCODING_JPEG;
+    case FrameEncoding::kPng:
+      return v1::IMAGE_ENCODING_PNG;
+    case FrameEncoding::kRaw:
+      return v1::IMAGE_ENCODING_GRAY8;
+    case FrameEncoding::kJpeg:
+      return v1::IMAGE_ENCODING_JPEG;
   }
   return v1::IMAGE_ENCODING_UNSPECIFIED;
 }
@@ -34,17 +36,19 @@ absl::StatusOr<FrameEncoding> ParseFrameEncoding(absl::string_view name) {
 
 absl::string_view ToString(FrameEncoding encoding) {
   switch (encoding) {
-    case FrameEncoding::kPng: return "png";
-    case FrameEncoding::kRaw: return "raw";
-    case FrameEncoding::kJpeg: return "jpeg";
+    case FrameEncoding::kPng:
+      return "png";
+    case FrameEncoding::kRaw:
+      return "raw";
+    case FrameEncoding::kJpeg:
+      return "jpeg";
   }
   return "unknown";
 }
 
 absl::Status FromGrpcStatus(const grpc::Status& status) {
   if (status.ok()) return absl::OkStatus();
-  return absl::Status(static_cast<absl::StatusCode>(status.error_code()),
-                      status.error_message());
+  return absl::Status(static_cast<absl::StatusCode>(status.error_code()), status.error_message());
 }
 
 absl::StatusOr<v1::Image> EncodeImage(const cv::Mat& gray, FrameEncoding encoding,
@@ -100,13 +104,13 @@ absl::StatusOr<v1::Frame> FrameToProto(const StereoFrame& frame, FrameEncoding e
     }
     static_assert(__BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__,
                   "disparity maps are little-endian float32 on the wire");
-    const cv::Mat packed = frame.disparity.isContinuous() ? frame.disparity
-                                                          : frame.disparity.clone();
+    const cv::Mat packed =
+        frame.disparity.isContinuous() ? frame.disparity : frame.disparity.clone();
     v1::DisparityMap* d = proto.mutable_disparity();
     d->set_width(static_cast<uint32_t>(packed.cols));
     d->set_height(static_cast<uint32_t>(packed.rows));
-    d->set_data(std::string(reinterpret_cast<const char*>(packed.data),
-                            packed.total() * sizeof(float)));
+    d->set_data(
+        std::string(reinterpret_cast<const char*>(packed.data), packed.total() * sizeof(float)));
   }
   return proto;
 }
@@ -116,11 +120,11 @@ absl::StatusOr<TrackResult> TrackResultFromProto(const v1::PoseUpdate& update) {
   TrackResult r;
   r.timestamp_ns = update.timestamp_ns();
   r.state = wire::TrackingStateFromProto(update.state());
-  absl::StatusOr<Rigid3d> prev_from_curr = wire::Rigid3FromProto(
-      update.prev_from_curr(), "prev_from_curr", wire::Quaternion::kAsSent);
+  absl::StatusOr<Rigid3d> prev_from_curr =
+      wire::Rigid3FromProto(update.prev_from_curr(), "prev_from_curr", wire::Quaternion::kAsSent);
   if (!prev_from_curr.ok()) return prev_from_curr.status();
-  absl::StatusOr<Rigid3d> world_from_cam = wire::Rigid3FromProto(
-      update.world_from_cam(), "world_from_cam", wire::Quaternion::kAsSent);
+  absl::StatusOr<Rigid3d> world_from_cam =
+      wire::Rigid3FromProto(update.world_from_cam(), "world_from_cam", wire::Quaternion::kAsSent);
   if (!world_from_cam.ok()) return world_from_cam.status();
   r.prev_from_curr = *prev_from_curr;
   r.world_from_cam = *world_from_cam;

@@ -1,9 +1,9 @@
 #include "grpc_flags.h"
 
+#include <grpcpp/security/credentials.h>
+
 #include <fstream>
 #include <sstream>
-
-#include <grpcpp/security/credentials.h>
 
 #include "absl/flags/flag.h"
 #include "absl/status/status.h"
@@ -123,9 +123,9 @@ absl::StatusOr<ChannelOptions> ChannelOptionsFromFlags() {
     }
     for (char c : trimmed) {
       if (c < 0x21 || c > 0x7e) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            "--auth_token_file: '", token_file,
-            "' must hold one token of printable ASCII without spaces"));
+        return absl::InvalidArgumentError(
+            absl::StrCat("--auth_token_file: '", token_file,
+                         "' must hold one token of printable ASCII without spaces"));
       }
     }
     options.bearer_token = std::string(trimmed);

@@ -1,13 +1,13 @@
+#include <glog/logging.h>
+#include <grpcpp/grpcpp.h>
+#include <grpcpp/support/client_interceptor.h>
+
 #include <memory>
 #include <mutex>
 #include <optional>
 #include <string>
 #include <utility>
 #include <vector>
-
-#include <glog/logging.h>
-#include <grpcpp/grpcpp.h>
-#include <grpcpp/support/client_interceptor.h>
 
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
@@ -144,8 +144,8 @@ std::shared_ptr<grpc::Channel> MakeVoChannel(const ChannelOptions& options) {
   }
   std::vector<std::unique_ptr<grpc::experimental::ClientInterceptorFactoryInterface>> factories;
   factories.push_back(std::make_unique<BearerTokenInterceptorFactory>(options.bearer_token));
-  return grpc::experimental::CreateCustomChannelWithInterceptors(
-      options.target, credentials, args, std::move(factories));
+  return grpc::experimental::CreateCustomChannelWithInterceptors(options.target, credentials, args,
+                                                                 std::move(factories));
 }
 
 VoServiceClient::VoServiceClient(std::shared_ptr<grpc::Channel> channel)
@@ -262,13 +262,12 @@ absl::StatusOr<v1::SessionInfo> VoServiceClient::CloseSession(const std::string&
   return response.session();
 }
 
-absl::StatusOr<std::vector<v1::SessionInfo>> VoServiceClient::ListSessions(
-    absl::Duration timeout) {
+absl::StatusOr<std::vector<v1::SessionInfo>> VoServiceClient::ListSessions(absl::Duration timeout) {
   grpc::ClientContext context;
   SetDeadline(&context, timeout);
   v1::ListSessionsResponse response;
-  if (absl::Status s = FromGrpcStatus(
-          stub_->ListSessions(&context, v1::ListSessionsRequest(), &response));
+  if (absl::Status s =
+          FromGrpcStatus(stub_->ListSessions(&context, v1::ListSessionsRequest(), &response));
       !s.ok()) {
     return s;
   }
@@ -304,9 +303,9 @@ absl::StatusOr<std::string> VoServiceClient::CheckHealth(const std::string& serv
   return grpc::health::v1::HealthCheckResponse::ServingStatus_Name(response.status());
 }
 
-absl::Status VoServiceClient::Watch(
-    const std::string& session_id, std::optional<uint64_t> from_frame,
-    const std::function<bool(const v1::PoseUpdate&)>& on_pose) {
+absl::Status VoServiceClient::Watch(const std::string& session_id,
+                                    std::optional<uint64_t> from_frame,
+                                    const std::function<bool(const v1::PoseUpdate&)>& on_pose) {
   v1::WatchSessionRequest request;
   request.set_session_id(session_id);
   if (from_frame.has_value()) request.set_from_frame(*from_frame);
@@ -344,11 +343,10 @@ absl::StatusOr<Trajectory> TrajectoryFromProto(const v1::GetTrajectoryResponse& 
   Trajectory trajectory;
   trajectory.reserve(response.poses_size());
   for (const v1::PoseUpdate& update : response.poses()) {
-    absl::StatusOr<Rigid3d> pose = wire::Rigid3FromProto(update.world_from_cam(), "world_from_cam",
-                                                       wire::Quaternion::kAsSent);
+    absl::StatusOr<Rigid3d> pose =
+        wire::Rigid3FromProto(update.world_from_cam(), "world_from_cam", wire::Quaternion::kAsSent);
     if (!pose.ok()) return pose.status();
-    trajectory.push_back(
-        StampedPose{static_cast<double>(update.timestamp_ns()) * 1e-9, *pose});
+    trajectory.push_back(StampedPose{static_cast<double>(update.timestamp_ns()) * 1e-9, *pose});
   }
   return trajectory;
 }

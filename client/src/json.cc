@@ -77,8 +77,7 @@ JsonObject& JsonObject::AddDouble(absl::string_view key, double value) {
   return *this;
 }
 
-JsonObject& JsonObject::AddRounded(absl::string_view key, double value,
-                                   int decimals) {
+JsonObject& JsonObject::AddRounded(absl::string_view key, double value, int decimals) {
   if (std::isfinite(value)) {
     const double scale = std::pow(10.0, decimals);
     value = std::round(value * scale) / scale;
@@ -93,8 +92,7 @@ JsonObject& JsonObject::AddOptionalDouble(absl::string_view key,
   return *this;
 }
 
-JsonObject& JsonObject::AddString(absl::string_view key,
-                                  absl::string_view value) {
+JsonObject& JsonObject::AddString(absl::string_view key, absl::string_view value) {
   AddRaw(key, JsonQuote(value));
   return *this;
 }
@@ -109,8 +107,6 @@ JsonObject& JsonObject::AddNull(absl::string_view key) {
   return *this;
 }
 
-std::string JsonObject::ToString() const {
-  return absl::StrCat("{", body_, "}");
-}
+std::string JsonObject::ToString() const { return absl::StrCat("{", body_, "}"); }
 
 }  // namespace vo::client

@@ -57,14 +57,13 @@ struct Command {
 };
 
 const std::vector<FlagUse>& EngineFlags() {
-  static const auto* flags = new std::vector<FlagUse>{
-      {"config"},   {"detector"},    {"depth"},
-      {"temporal"}, {"num_threads"}, {"max_features_per_bucket"}};
+  static const auto* flags =
+      new std::vector<FlagUse>{{"config"},   {"detector"},    {"depth"},
+                               {"temporal"}, {"num_threads"}, {"max_features_per_bucket"}};
   return *flags;
 }
 
-std::vector<FlagUse> Concat(std::vector<FlagUse> a,
-                            const std::vector<FlagUse>& b) {
+std::vector<FlagUse> Concat(std::vector<FlagUse> a, const std::vector<FlagUse>& b) {
   a.insert(a.end(), b.begin(), b.end());
   return a;
 }
@@ -75,29 +74,27 @@ const std::vector<Command>& Commands() {
        "run the engine in process on a sequence; score it when ground truth "
        "exists",
        &RunRunCommand,
-       Concat(
-           {{"sequence", true},
-            {"calib"},
-            {"camera"},
-            {"gt", false,
-             "ground-truth trajectory (KITTI or TUM); default DIR/poses.txt, "
-             "or "
-             "dataset/poses/NN.txt for dataset/sequences/NN"},
-            {"lengths"},
-            {"output", false,
-             "write the estimated trajectory here (see --format)"},
-            {"format"},
-            {"stats"},
-            {"plot"},
-            {"json", false,
-             "print one JSON object as the last stdout line: frames, "
-             "lost_frames, "
-             "median_ms_per_frame, median_decode_ms, fps, and with ground "
-             "truth "
-             "segments, t_err_pct, r_err_deg_per_m (null when segments == 0), "
-             "ate_rmse_m, ate_aligned_rmse_m, final_err_m"},
-            {"print_config"}},
-           EngineFlags()),
+       Concat({{"sequence", true},
+               {"calib"},
+               {"camera"},
+               {"gt", false,
+                "ground-truth trajectory (KITTI or TUM); default DIR/poses.txt, "
+                "or "
+                "dataset/poses/NN.txt for dataset/sequences/NN"},
+               {"lengths"},
+               {"output", false, "write the estimated trajectory here (see --format)"},
+               {"format"},
+               {"stats"},
+               {"plot"},
+               {"json", false,
+                "print one JSON object as the last stdout line: frames, "
+                "lost_frames, "
+                "median_ms_per_frame, median_decode_ms, fps, and with ground "
+                "truth "
+                "segments, t_err_pct, r_err_deg_per_m (null when segments == 0), "
+                "ate_rmse_m, ate_aligned_rmse_m, final_err_m"},
+               {"print_config"}},
+              EngineFlags()),
        false,
        "A frame that cannot be used (corrupt or missing image, wrong size) "
        "stops the run "
@@ -124,8 +121,7 @@ const std::vector<Command>& Commands() {
        "axes",
        &RunPlotCommand,
        {{"estimate", true},
-        {"gt", false,
-         "ground-truth trajectory to draw beside it (adds an error panel)"},
+        {"gt", false, "ground-truth trajectory to draw beside it (adds an error panel)"},
         {"output", true, "PNG file to write"}}},
       {"synth",
        "--output=DIR [flags]",
@@ -137,8 +133,7 @@ const std::vector<Command>& Commands() {
         {"seed"},
         {"trajectory", false, nullptr}}},
       {"stream", "--server=HOST:PORT --sequence=DIR [flags]",
-       "stream a sequence to vo_server over gRPC and get poses back",
-       &RunStreamCommand,
+       "stream a sequence to vo_server over gRPC and get poses back", &RunStreamCommand,
        Concat({{"sequence"},
                {"calib"},
                {"camera"},
@@ -163,11 +158,8 @@ const std::vector<Command>& Commands() {
        {{"json"}},
        true},
       {"batch", "--servers=HOST:PORT,... --sequences=DIR,... --output_dir=DIR",
-       "run many sequences over several vo_server instances, with failover",
-       &RunBatchCommand,
-       Concat(
-           {{"camera"}, {"calib"}, {"gt"}, {"lengths"}, {"format"}, {"json"}},
-           EngineFlags()),
+       "run many sequences over several vo_server instances, with failover", &RunBatchCommand,
+       Concat({{"camera"}, {"calib"}, {"gt"}, {"lengths"}, {"format"}, {"json"}}, EngineFlags()),
        true},
       {"health",
        "--server=HOST:PORT",
@@ -213,30 +205,29 @@ bool Applies(const Command& command, const absl::CommandLineFlag& flag) {
 // What the value of a flag looks like in the help ("--sequence=DIR").
 std::string ValueName(const absl::CommandLineFlag& flag) {
   static const auto* names =
-      new std::vector<std::pair<std::string, std::string>>{
-          {"sequence", "DIR"},
-          {"calib", "STEREO.yaml"},
-          {"camera", "gray|color"},
-          {"config", "OPTIONS.yaml"},
-          {"detector", "fast|gftt|orb|sift"},
-          {"depth", "sparse|bm|sgbm"},
-          {"temporal", "klt|descriptor"},
-          {"num_threads", "N"},
-          {"max_features_per_bucket", "N"},
-          {"gt", "FILE"},
-          {"estimate", "FILE"},
-          {"lengths", "M,M,..."},
-          {"output", "PATH"},
-          {"format", "kitti|tum"},
-          {"stats", "FILE.csv"},
-          {"plot", "FILE.png"},
-          {"frames", "N"},
-          {"seed", "S"},
-          {"trajectory", "NAME"},
-          {"tls_ca", "CA.pem"},
-          {"tls_cert", "CERT.pem"},
-          {"tls_key", "KEY.pem"},
-          {"auth_token_file", "FILE"}};
+      new std::vector<std::pair<std::string, std::string>>{{"sequence", "DIR"},
+                                                           {"calib", "STEREO.yaml"},
+                                                           {"camera", "gray|color"},
+                                                           {"config", "OPTIONS.yaml"},
+                                                           {"detector", "fast|gftt|orb|sift"},
+                                                           {"depth", "sparse|bm|sgbm"},
+                                                           {"temporal", "klt|descriptor"},
+                                                           {"num_threads", "N"},
+                                                           {"max_features_per_bucket", "N"},
+                                                           {"gt", "FILE"},
+                                                           {"estimate", "FILE"},
+                                                           {"lengths", "M,M,..."},
+                                                           {"output", "PATH"},
+                                                           {"format", "kitti|tum"},
+                                                           {"stats", "FILE.csv"},
+                                                           {"plot", "FILE.png"},
+                                                           {"frames", "N"},
+                                                           {"seed", "S"},
+                                                           {"trajectory", "NAME"},
+                                                           {"tls_ca", "CA.pem"},
+                                                           {"tls_cert", "CERT.pem"},
+                                                           {"tls_key", "KEY.pem"},
+                                                           {"auth_token_file", "FILE"}};
   if (flag.IsOfType<bool>()) return "";
   for (const auto& [name, value] : *names) {
     if (flag.Name() == name) return "=" + value;
@@ -250,8 +241,7 @@ std::string Wrap(absl::string_view text, int indent) {
   std::string out;
   int column = 0;
   for (absl::string_view word : absl::StrSplit(text, ' ', absl::SkipEmpty())) {
-    if (column > indent &&
-        column + 1 + static_cast<int>(word.size()) > kWidth) {
+    if (column > indent && column + 1 + static_cast<int>(word.size()) > kWidth) {
       out += "\n";
       column = 0;
     }
@@ -269,20 +259,17 @@ std::string Wrap(absl::string_view text, int indent) {
 }
 
 std::string FlagLine(const absl::CommandLineFlag& flag, const FlagUse* use) {
-  std::string help =
-      use != nullptr && use->help != nullptr ? use->help : flag.Help();
+  std::string help = use != nullptr && use->help != nullptr ? use->help : flag.Help();
   if (flag.Name() == "trajectory") {
     absl::StrAppend(&help, ": ", SyntheticTrajectoryNames());
   }
   const std::string default_value = flag.DefaultValue();
   if (use != nullptr && use->required) {
     absl::StrAppend(&help, " (required)");
-  } else if (!default_value.empty() && default_value != "false" &&
-             default_value != "0") {
+  } else if (!default_value.empty() && default_value != "false" && default_value != "0") {
     absl::StrAppend(&help, " (default: ", default_value, ")");
   }
-  return absl::StrCat("  --", flag.Name(), ValueName(flag), "\n",
-                      Wrap(help, 6));
+  return absl::StrCat("  --", flag.Name(), ValueName(flag), "\n", Wrap(help, 6));
 }
 
 std::vector<absl::CommandLineFlag*> SortedClientFlags() {
@@ -306,16 +293,15 @@ std::string ExitCodesText() {
 }
 
 std::string GeneralHelp() {
-  std::string text = absl::StrCat(
-      "vo_client ", VO_VERSION,
-      ": stereo visual odometry on KITTI-layout sequences (stereo-vo)\n\n"
-      "Usage: vo_client <command> [--flag=value ...]\n"
-      "       vo_client <command> --help    the flags of one command\n"
-      "       vo_client --version\n\nCommands:\n");
+  std::string text =
+      absl::StrCat("vo_client ", VO_VERSION,
+                   ": stereo visual odometry on KITTI-layout sequences (stereo-vo)\n\n"
+                   "Usage: vo_client <command> [--flag=value ...]\n"
+                   "       vo_client <command> --help    the flags of one command\n"
+                   "       vo_client --version\n\nCommands:\n");
   for (const Command& command : Commands()) {
-    absl::StrAppendFormat(
-        &text, "  %-9s %s%s\n", command.name, command.summary,
-        command.grpc && !VO_CLIENT_HAS_GRPC ? " (not in this build)" : "");
+    absl::StrAppendFormat(&text, "  %-9s %s%s\n", command.name, command.summary,
+                          command.grpc && !VO_CLIENT_HAS_GRPC ? " (not in this build)" : "");
   }
   absl::StrAppend(&text, "\nFlags:\n");
   for (const absl::CommandLineFlag* flag : SortedClientFlags()) {
@@ -326,12 +312,10 @@ std::string GeneralHelp() {
 }
 
 std::string CommandHelp(const Command& command) {
-  std::string text = absl::StrCat("vo_client ", command.name, ": ",
-                                  command.summary, "\n\n", "Usage: vo_client ",
-                                  command.name, " ", command.synopsis, "\n");
+  std::string text = absl::StrCat("vo_client ", command.name, ": ", command.summary, "\n\n",
+                                  "Usage: vo_client ", command.name, " ", command.synopsis, "\n");
   if (command.grpc && !VO_CLIENT_HAS_GRPC) {
-    absl::StrAppend(&text,
-                    "\nThis vo_client was built without the gRPC service.\n");
+    absl::StrAppend(&text, "\nThis vo_client was built without the gRPC service.\n");
   }
   absl::StrAppend(&text, "\nFlags:\n");
   std::vector<std::string> listed;
@@ -343,25 +327,22 @@ std::string CommandHelp(const Command& command) {
   }
   if (command.grpc) {
     for (const absl::CommandLineFlag* flag : SortedClientFlags()) {
-      if (IsGrpcFileFlag(*flag) && std::find(listed.begin(), listed.end(),
-                                             flag->Name()) == listed.end()) {
+      if (IsGrpcFileFlag(*flag) &&
+          std::find(listed.begin(), listed.end(), flag->Name()) == listed.end()) {
         absl::StrAppend(&text, FlagLine(*flag, nullptr));
       }
     }
   }
   if (command.name == std::string("synth")) {
-    absl::StrAppend(&text, "\nTrajectories: ", SyntheticTrajectoryNames(),
-                    "\n");
+    absl::StrAppend(&text, "\nTrajectories: ", SyntheticTrajectoryNames(), "\n");
   }
-  if (command.notes != nullptr)
-    absl::StrAppend(&text, "\n", Wrap(command.notes, 0));
+  if (command.notes != nullptr) absl::StrAppend(&text, "\n", Wrap(command.notes, 0));
   absl::StrAppend(&text, "\n", ExitCodesText());
   return text;
 }
 
 std::string VersionText() {
-  return absl::StrCat("vo_client ", VO_VERSION, " (OpenCV ", CV_VERSION,
-                      ", gRPC commands ",
+  return absl::StrCat("vo_client ", VO_VERSION, " (OpenCV ", CV_VERSION, ", gRPC commands ",
                       VO_CLIENT_HAS_GRPC ? "built" : "not built", ")\n");
 }
 
@@ -370,29 +351,26 @@ enum class ArgsAction { kRun, kHelp, kVersion };
 // Checks the arguments after the command word without setting anything that
 // absl::ParseCommandLine would not set the same way. InvalidArgument is a
 // usage error.
-absl::StatusOr<ArgsAction> CheckArgs(const Command& command,
-                                     const std::vector<std::string>& args) {
+absl::StatusOr<ArgsAction> CheckArgs(const Command& command, const std::vector<std::string>& args) {
   ArgsAction action = ArgsAction::kRun;
   for (size_t i = 0; i < args.size(); ++i) {
     const std::string& arg = args[i];
     if (arg == "--") {
       if (i + 1 < args.size()) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("unexpected argument '", args[i + 1], "'"));
+        return absl::InvalidArgumentError(absl::StrCat("unexpected argument '", args[i + 1], "'"));
       }
       break;
     }
     if (arg.size() < 2 || arg[0] != '-') {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "unexpected argument '", arg, "' (flags are written --name=value)"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("unexpected argument '", arg, "' (flags are written --name=value)"));
     }
     absl::string_view body(arg);
     body.remove_prefix(absl::StartsWith(body, "--") ? 2 : 1);
     const size_t eq = body.find('=');
     const absl::string_view name = body.substr(0, eq);
     const bool has_value = eq != absl::string_view::npos;
-    const std::string value =
-        has_value ? std::string(body.substr(eq + 1)) : std::string();
+    const std::string value = has_value ? std::string(body.substr(eq + 1)) : std::string();
 
     if (name == "help" || name == "h" || name == "helpfull" || name == "?") {
       action = ArgsAction::kHelp;
@@ -404,10 +382,8 @@ absl::StatusOr<ArgsAction> CheckArgs(const Command& command,
     }
     absl::CommandLineFlag* flag = absl::FindCommandLineFlag(name);
     bool negated = false;
-    if ((flag == nullptr || !IsClientFlag(*flag)) &&
-        absl::StartsWith(name, "no") && !has_value) {
-      absl::CommandLineFlag* positive =
-          absl::FindCommandLineFlag(name.substr(2));
+    if ((flag == nullptr || !IsClientFlag(*flag)) && absl::StartsWith(name, "no") && !has_value) {
+      absl::CommandLineFlag* positive = absl::FindCommandLineFlag(name.substr(2));
       if (positive != nullptr && positive->IsOfType<bool>()) {
         flag = positive;
         negated = true;
@@ -417,8 +393,8 @@ absl::StatusOr<ArgsAction> CheckArgs(const Command& command,
       return absl::InvalidArgumentError(absl::StrCat("unknown flag --", name));
     }
     if (!Applies(command, *flag)) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "--", flag->Name(), " does not apply to '", command.name, "'"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("--", flag->Name(), " does not apply to '", command.name, "'"));
     }
     std::string flag_value = value;
     if (flag->IsOfType<bool>()) {
@@ -432,8 +408,8 @@ absl::StatusOr<ArgsAction> CheckArgs(const Command& command,
     }
     std::string error;
     if (!flag->ParseFrom(flag_value, &error)) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "--", flag->Name(), ": bad value '", flag_value, "': ", error));
+      return absl::InvalidArgumentError(
+          absl::StrCat("--", flag->Name(), ": bad value '", flag_value, "': ", error));
     }
   }
   return action;
@@ -446,16 +422,14 @@ int Main(int argc, char** argv) {
   FLAGS_logtostderr = true;
   google::InitGoogleLogging(argv[0]);
   google::InstallFailureSignalHandler();
-  absl::SetProgramUsageMessage(
-      "vo_client <command> [--flag=value ...]; see vo_client --help");
+  absl::SetProgramUsageMessage("vo_client <command> [--flag=value ...]; see vo_client --help");
 
   if (argc < 2) {
     std::cerr << GeneralHelp();
     return kExitUsage;
   }
   const std::string first = argv[1];
-  if (first == "--help" || first == "-h" || first == "--helpfull" ||
-      first == "help") {
+  if (first == "--help" || first == "-h" || first == "--helpfull" || first == "help") {
     if (first == "help" && argc >= 3) {
       if (const Command* command = FindCommand(argv[2])) {
         std::cout << CommandHelp(*command);

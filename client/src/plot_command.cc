@@ -33,10 +33,8 @@ int RunPlotCommand() {
     if (!loaded.ok()) return Failure(kCommand, loaded.status());
     gt = PosesOf(*loaded);
   }
-  if (absl::Status s = CreateParentFolder(output); !s.ok())
-    return Failure(kCommand, s);
-  if (absl::Status s = WriteTrajectoryPlot(output, PosesOf(*estimate), gt);
-      !s.ok()) {
+  if (absl::Status s = CreateParentFolder(output); !s.ok()) return Failure(kCommand, s);
+  if (absl::Status s = WriteTrajectoryPlot(output, PosesOf(*estimate), gt); !s.ok()) {
     return Failure(kCommand, s);
   }
   std::cout << "wrote " << output << "\n";

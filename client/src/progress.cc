@@ -18,8 +18,7 @@ std::string FormatDuration(double seconds) {
   if (!std::isfinite(seconds) || seconds < 0) return "--:--";
   const long total = std::lround(seconds);
   if (total >= 3600) {
-    return absl::StrFormat("%d:%02d:%02d", total / 3600, (total / 60) % 60,
-                           total % 60);
+    return absl::StrFormat("%d:%02d:%02d", total / 3600, (total / 60) % 60, total % 60);
   }
   return absl::StrFormat("%d:%02d", total / 60, total % 60);
 }
@@ -28,36 +27,30 @@ std::string FormatDuration(double seconds) {
 
 bool StderrIsTerminal() { return ::isatty(STDERR_FILENO) == 1; }
 
-ProgressBar::ProgressBar(int total, bool interactive, std::FILE* out,
-                         double elapsed_s)
+ProgressBar::ProgressBar(int total, bool interactive, std::FILE* out, double elapsed_s)
     : total_(std::max(total, 0)),
       interactive_(interactive),
       out_(out),
-      start_(Clock::now() -
-             std::chrono::duration_cast<Clock::duration>(
-                 std::chrono::duration<double>(std::max(elapsed_s, 0.0)))),
+      start_(Clock::now() - std::chrono::duration_cast<Clock::duration>(
+                                std::chrono::duration<double>(std::max(elapsed_s, 0.0)))),
       last_draw_(Clock::now() - kRedrawInterval) {}
 
 ProgressBar::~ProgressBar() { Finish(); }
 
-std::string ProgressBar::Format(int done, int total, double fps,
-                                absl::string_view extra) {
-  const double fraction =
-      total > 0 ? std::clamp(double(done) / total, 0.0, 1.0) : 1.0;
+std::string ProgressBar::Format(int done, int total, double fps, absl::string_view extra) {
+  const double fraction = total > 0 ? std::clamp(double(done) / total, 0.0, 1.0) : 1.0;
   const int filled = static_cast<int>(std::floor(fraction * kBarWidth));
   const double eta_s = fps > 0 ? (total - done) / fps : -1.0;
-  std::string text = absl::StrFormat(
-      "[%s%s] %*d/%d frames %6.1f fps  ETA %s", std::string(filled, '#'),
-      std::string(kBarWidth - filled, '.'),
-      static_cast<int>(absl::StrCat(total).size()), done, total, fps,
-      FormatDuration(eta_s));
+  std::string text = absl::StrFormat("[%s%s] %*d/%d frames %6.1f fps  ETA %s",
+                                     std::string(filled, '#'), std::string(kBarWidth - filled, '.'),
+                                     static_cast<int>(absl::StrCat(total).size()), done, total, fps,
+                                     FormatDuration(eta_s));
   if (!extra.empty()) absl::StrAppend(&text, "  ", extra);
   return text;
 }
 
 void ProgressBar::Draw(int done, absl::string_view extra) {
-  const double elapsed_s =
-      std::chrono::duration<double>(Clock::now() - start_).count();
+  const double elapsed_s = std::chrono::duration<double>(Clock::now() - start_).count();
   const double fps = elapsed_s > 0 ? done / elapsed_s : 0.0;
   // "\r" returns to the line start and "\033[K" clears what a longer previous
   // line left behind.
@@ -84,11 +77,9 @@ void ProgressBar::Update(int done, absl::string_view extra) {
     crossed = true;
   }
   if (crossed) {
-    const double elapsed_s =
-        std::chrono::duration<double>(Clock::now() - start_).count();
+    const double elapsed_s = std::chrono::duration<double>(Clock::now() - start_).count();
     const double fps = elapsed_s > 0 ? done / elapsed_s : 0.0;
-    std::string line =
-        absl::StrFormat("%d/%d frames, %.1f fps", done, total_, fps);
+    std::string line = absl::StrFormat("%d/%d frames, %.1f fps", done, total_, fps);
     if (!extra.empty()) absl::StrAppend(&line, ", ", extra);
     std::fprintf(out_, "%s\n", line.c_str());
     std::fflush(out_);

@@ -11,17 +11,17 @@
 namespace vo::client {
 
 absl::StatusOr<std::optional<GroundTruth>> LoadGroundTruth(
-    const std::string& explicit_path,
-    const std::optional<std::string>& sequence_path, int num_frames) {
+    const std::string& explicit_path, const std::optional<std::string>& sequence_path,
+    int num_frames) {
   std::string path = explicit_path;
   if (path.empty() && sequence_path.has_value()) path = *sequence_path;
   if (path.empty()) return std::optional<GroundTruth>();
   absl::StatusOr<Trajectory> trajectory = ReadTrajectory(path);
   if (!trajectory.ok()) return trajectory.status();
   if (static_cast<int>(trajectory->size()) < num_frames) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "ground truth '", path, "' has ", trajectory->size(),
-        " poses, fewer than the ", num_frames, " frames to score"));
+    return absl::InvalidArgumentError(absl::StrCat("ground truth '", path, "' has ",
+                                                   trajectory->size(), " poses, fewer than the ",
+                                                   num_frames, " frames to score"));
   }
   GroundTruth gt;
   gt.path = path;
@@ -34,10 +34,8 @@ void AddEvaluationJson(const EvaluationResult& result, JsonObject* json) {
   // The optionals are empty exactly when there are no segments; the check on
   // num_segments also keeps a stray value out of a zero-segment report.
   const bool has_segments = result.num_segments > 0;
-  json->AddOptionalDouble("t_err_pct",
-                          has_segments ? result.t_err_pct : std::nullopt);
-  json->AddOptionalDouble("r_err_deg_per_m",
-                          has_segments ? result.r_err_deg_per_m : std::nullopt);
+  json->AddOptionalDouble("t_err_pct", has_segments ? result.t_err_pct : std::nullopt);
+  json->AddOptionalDouble("r_err_deg_per_m", has_segments ? result.r_err_deg_per_m : std::nullopt);
   json->AddDouble("ate_rmse_m", result.ate_rmse_m);
   json->AddDouble("ate_aligned_rmse_m", result.ate_aligned_rmse_m);
   json->AddDouble("final_err_m", result.final_err_m);
@@ -50,8 +48,7 @@ JsonObject RunReportJson(const RunReport& report) {
   json.AddRounded("median_ms_per_frame", report.median_track_ms, 3);
   json.AddRounded("median_decode_ms", report.median_decode_ms, 3);
   json.AddRounded("fps", report.fps, 3);
-  if (report.evaluation.has_value())
-    AddEvaluationJson(*report.evaluation, &json);
+  if (report.evaluation.has_value()) AddEvaluationJson(*report.evaluation, &json);
   return json;
 }
 
@@ -76,8 +73,8 @@ std::string FormatEvaluation(const EvaluationResult& result,
   std::string out;
   Line(&out, "frames scored", absl::StrCat(result.num_frames));
   Line(&out, "segments",
-       absl::StrFormat("%d (lengths %s m, one start every 10 frames)",
-                       result.num_segments, FormatLengths(segment_lengths_m)));
+       absl::StrFormat("%d (lengths %s m, one start every 10 frames)", result.num_segments,
+                       FormatLengths(segment_lengths_m)));
   if (result.num_segments > 0 && result.t_err_pct && result.r_err_deg_per_m) {
     Line(&out, "t_err", absl::StrFormat("%.4f %%", *result.t_err_pct));
     Line(&out, "r_err", absl::StrFormat("%.6f deg/m", *result.r_err_deg_per_m));
@@ -95,23 +92,16 @@ std::string FormatEvaluation(const EvaluationResult& result,
 
 std::string FormatRunReport(const RunReport& report) {
   std::string out;
-  Line(&out, "frames",
-       absl::StrFormat("%d (%d lost)", report.num_frames,
-                       report.num_lost_frames));
+  Line(&out, "frames", absl::StrFormat("%d (%d lost)", report.num_frames, report.num_lost_frames));
   Line(&out, "engine",
-       absl::StrFormat("%.2f ms/frame (median Track() time)",
-                       report.median_track_ms));
+       absl::StrFormat("%.2f ms/frame (median Track() time)", report.median_track_ms));
   Line(&out, "decode",
-       absl::StrFormat("%.2f ms/frame (median, both images)",
-                       report.median_decode_ms));
+       absl::StrFormat("%.2f ms/frame (median, both images)", report.median_decode_ms));
   Line(&out, "throughput",
-       absl::StrFormat("%.1f fps (%.2f s, decoding included)", report.fps,
-                       report.wall_time_s));
-  if (report.ground_truth.has_value())
-    Line(&out, "ground truth", report.ground_truth->path);
+       absl::StrFormat("%.1f fps (%.2f s, decoding included)", report.fps, report.wall_time_s));
+  if (report.ground_truth.has_value()) Line(&out, "ground truth", report.ground_truth->path);
   if (report.evaluation.has_value()) {
-    absl::StrAppend(
-        &out, FormatEvaluation(*report.evaluation, report.segment_lengths_m));
+    absl::StrAppend(&out, FormatEvaluation(*report.evaluation, report.segment_lengths_m));
   } else {
     Line(&out, "score", "none (no ground truth: pass --gt or add poses.txt)");
   }
@@ -127,44 +117,37 @@ std::string StatsCsvHeader() {
          "px\n";
 }
 
-std::string StatsCsvRow(int frame_index, const TrackResult& r, double decode_ms,
-                        double track_ms) {
+std::string StatsCsvRow(int frame_index, const TrackResult& r, double decode_ms, double track_ms) {
   const StageTimings& t = r.timings;
   return absl::StrFormat(
       "%d,%d,%s,%d,%d,%d,%d,%.4f,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%."
       "4f\n",
-      frame_index, r.timestamp_ns, ToString(r.state), r.num_features,
-      r.num_stereo_matches, r.num_temporal_matches, r.num_inliers,
-      r.reprojection_rmse_px, r.is_keyframe ? 1 : 0, decode_ms, track_ms,
-      t.pyramid_ms, t.detect_ms, t.stereo_ms, t.temporal_ms, t.motion_ms,
+      frame_index, r.timestamp_ns, ToString(r.state), r.num_features, r.num_stereo_matches,
+      r.num_temporal_matches, r.num_inliers, r.reprojection_rmse_px, r.is_keyframe ? 1 : 0,
+      decode_ms, track_ms, t.pyramid_ms, t.detect_ms, t.stereo_ms, t.temporal_ms, t.motion_ms,
       t.total_ms, r.disparity_offset_px);
 }
 
 absl::Status CreateParentFolder(const std::string& path) {
-  const std::filesystem::path parent =
-      std::filesystem::path(path).parent_path();
+  const std::filesystem::path parent = std::filesystem::path(path).parent_path();
   if (parent.empty()) return absl::OkStatus();
   std::error_code ec;
   if (std::filesystem::is_directory(parent, ec)) return absl::OkStatus();
   std::filesystem::create_directories(parent, ec);
   if (ec) {
-    return absl::PermissionDeniedError(absl::StrCat(
-        "could not create folder '", parent.string(), "': ", ec.message()));
+    return absl::PermissionDeniedError(
+        absl::StrCat("could not create folder '", parent.string(), "': ", ec.message()));
   }
   return absl::OkStatus();
 }
 
 absl::StatusOr<std::vector<std::string>> WriteRunOutputs(
-    const Trajectory& trajectory,
-    const std::optional<GroundTruth>& ground_truth,
-    const std::string& output_path, TrajectoryFormat format,
-    const std::string& plot_path) {
+    const Trajectory& trajectory, const std::optional<GroundTruth>& ground_truth,
+    const std::string& output_path, TrajectoryFormat format, const std::string& plot_path) {
   std::vector<std::string> written;
   if (!output_path.empty()) {
     if (absl::Status s = CreateParentFolder(output_path); !s.ok()) return s;
-    if (absl::Status s = WriteTrajectory(output_path, trajectory, format);
-        !s.ok())
-      return s;
+    if (absl::Status s = WriteTrajectory(output_path, trajectory, format); !s.ok()) return s;
     written.push_back(output_path);
   }
   if (!plot_path.empty()) {
@@ -172,14 +155,11 @@ absl::StatusOr<std::vector<std::string>> WriteRunOutputs(
     std::vector<Rigid3d> gt;
     if (ground_truth.has_value()) {
       // Plot the part of the ground truth the estimate covers.
-      gt.assign(
-          ground_truth->world_from_cam.begin(),
-          ground_truth->world_from_cam.begin() +
-              std::min(ground_truth->world_from_cam.size(), trajectory.size()));
+      gt.assign(ground_truth->world_from_cam.begin(),
+                ground_truth->world_from_cam.begin() +
+                    std::min(ground_truth->world_from_cam.size(), trajectory.size()));
     }
-    if (absl::Status s =
-            WriteTrajectoryPlot(plot_path, PosesOf(trajectory), gt);
-        !s.ok()) {
+    if (absl::Status s = WriteTrajectoryPlot(plot_path, PosesOf(trajectory), gt); !s.ok()) {
       return s;
     }
     written.push_back(plot_path);

@@ -21,8 +21,7 @@ int RunRunCommand() {
   constexpr absl::string_view kCommand = "run";
   // Flag values first: every usage error is reported before any work.
   absl::StatusOr<EngineOptionOverrides> overrides = EngineOverridesFromFlags();
-  if (!overrides.ok())
-    return UsageError(kCommand, overrides.status().message());
+  if (!overrides.ok()) return UsageError(kCommand, overrides.status().message());
   const bool print_config = absl::GetFlag(FLAGS_print_config);
   const std::string sequence = absl::GetFlag(FLAGS_sequence);
   if (!print_config) {
@@ -35,11 +34,9 @@ int RunRunCommand() {
   absl::StatusOr<TrajectoryFormat> format = FormatFromFlags();
   if (!format.ok()) return UsageError(kCommand, format.status().message());
   absl::StatusOr<EvaluationOptions> evaluation = EvaluationFromFlags();
-  if (!evaluation.ok())
-    return UsageError(kCommand, evaluation.status().message());
+  if (!evaluation.ok()) return UsageError(kCommand, evaluation.status().message());
 
-  absl::StatusOr<StereoOdometryOptions> engine =
-      EngineOptionsFromFlags(*overrides);
+  absl::StatusOr<StereoOdometryOptions> engine = EngineOptionsFromFlags(*overrides);
   if (!engine.ok()) return Failure(kCommand, engine.status());
   if (print_config) {
     std::cout << FormatEngineOptionsYaml(*engine);
@@ -56,26 +53,23 @@ int RunRunCommand() {
   std::optional<ProgressBar> progress;
   options.on_frame = [&progress](const FrameProgress& frame) {
     if (!progress) {
-      progress.emplace(frame.num_frames, StderrIsTerminal(), stderr,
-                       frame.elapsed_s);
+      progress.emplace(frame.num_frames, StderrIsTerminal(), stderr, frame.elapsed_s);
     }
-    progress->Update(
-        frame.index + 1,
-        absl::StrFormat("%s, %d inliers", ToString(frame.result->state),
-                        frame.result->num_inliers));
+    progress->Update(frame.index + 1,
+                     absl::StrFormat("%s, %d inliers", ToString(frame.result->state),
+                                     frame.result->num_inliers));
   };
   LOG(INFO) << "run: sequence " << sequence
             << (options.input.calib_path.empty()
                     ? ""
-                    : " (raw, rectified with " + options.input.calib_path +
-                          ")");
+                    : " (raw, rectified with " + options.input.calib_path + ")");
   absl::StatusOr<RunReport> report = RunSequence(options);
   if (progress) progress->Finish();
   if (!report.ok()) return Failure(kCommand, report.status());
 
-  absl::StatusOr<std::vector<std::string>> written = WriteRunOutputs(
-      report->trajectory, report->ground_truth, absl::GetFlag(FLAGS_output),
-      *format, absl::GetFlag(FLAGS_plot));
+  absl::StatusOr<std::vector<std::string>> written =
+      WriteRunOutputs(report->trajectory, report->ground_truth, absl::GetFlag(FLAGS_output),
+                      *format, absl::GetFlag(FLAGS_plot));
   if (!written.ok()) return Failure(kCommand, written.status());
 
   const bool json = absl::GetFlag(FLAGS_json);
@@ -83,8 +77,7 @@ int RunRunCommand() {
   std::ostream& summary = json ? std::cerr : std::cout;
   summary << FormatRunReport(*report);
   if (!options.stats_csv_path.empty()) {
-    summary << absl::StrFormat("%-18s %s\n", "wrote stats",
-                               options.stats_csv_path);
+    summary << absl::StrFormat("%-18s %s\n", "wrote stats", options.stats_csv_path);
   }
   for (const std::string& path : *written) {
     summary << absl::StrFormat("%-18s %s\n", "wrote", path);

@@ -16,20 +16,17 @@ namespace {
 using Clock = std::chrono::steady_clock;
 
 double MsSince(Clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(Clock::now() - start)
-      .count();
+  return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
 }
 
 // The stats CSV, flushed after every row.
 class StatsFile {
  public:
-  static absl::StatusOr<std::unique_ptr<StatsFile>> Open(
-      const std::string& path) {
+  static absl::StatusOr<std::unique_ptr<StatsFile>> Open(const std::string& path) {
     if (absl::Status s = CreateParentFolder(path); !s.ok()) return s;
     std::FILE* file = std::fopen(path.c_str(), "w");
     if (file == nullptr) {
-      return absl::ErrnoToStatus(errno,
-                                 absl::StrCat("could not create '", path, "'"));
+      return absl::ErrnoToStatus(errno, absl::StrCat("could not create '", path, "'"));
     }
     auto stats = std::unique_ptr<StatsFile>(new StatsFile(path, file));
     if (absl::Status s = stats->Write(StatsCsvHeader()); !s.ok()) return s;
@@ -42,10 +39,8 @@ class StatsFile {
   StatsFile& operator=(const StatsFile&) = delete;
 
   absl::Status Write(const std::string& text) {
-    if (std::fwrite(text.data(), 1, text.size(), file_) != text.size() ||
-        std::fflush(file_) != 0) {
-      return absl::ErrnoToStatus(errno,
-                                 absl::StrCat("could not write '", path_, "'"));
+    if (std::fwrite(text.data(), 1, text.size(), file_) != text.size() || std::fflush(file_) != 0) {
+      return absl::ErrnoToStatus(errno, absl::StrCat("could not write '", path_, "'"));
     }
     return absl::OkStatus();
   }
@@ -53,15 +48,13 @@ class StatsFile {
     std::FILE* file = file_;
     file_ = nullptr;
     if (std::fclose(file) != 0) {
-      return absl::ErrnoToStatus(errno,
-                                 absl::StrCat("could not close '", path_, "'"));
+      return absl::ErrnoToStatus(errno, absl::StrCat("could not close '", path_, "'"));
     }
     return absl::OkStatus();
   }
 
  private:
-  StatsFile(std::string path, std::FILE* file)
-      : path_(std::move(path)), file_(file) {}
+  StatsFile(std::string path, std::FILE* file) : path_(std::move(path)), file_(file) {}
   std::string path_;
   std::FILE* file_;
 };
@@ -75,8 +68,8 @@ absl::StatusOr<RunReport> RunSequence(const RunSequenceOptions& options) {
 
   RunReport report;
   report.segment_lengths_m = options.evaluation.segment_lengths_m;
-  absl::StatusOr<std::optional<GroundTruth>> gt = LoadGroundTruth(
-      options.ground_truth_path, input->ground_truth_path(), num_frames);
+  absl::StatusOr<std::optional<GroundTruth>> gt =
+      LoadGroundTruth(options.ground_truth_path, input->ground_truth_path(), num_frames);
   if (!gt.ok()) return gt.status();
   report.ground_truth = *std::move(gt);
 
@@ -86,8 +79,7 @@ absl::StatusOr<RunReport> RunSequence(const RunSequenceOptions& options) {
 
   std::unique_ptr<StatsFile> stats;
   if (!options.stats_csv_path.empty()) {
-    absl::StatusOr<std::unique_ptr<StatsFile>> opened =
-        StatsFile::Open(options.stats_csv_path);
+    absl::StatusOr<std::unique_ptr<StatsFile>> opened = StatsFile::Open(options.stats_csv_path);
     if (!opened.ok()) return opened.status();
     stats = *std::move(opened);
   }
@@ -101,19 +93,17 @@ absl::StatusOr<RunReport> RunSequence(const RunSequenceOptions& options) {
     absl::StatusOr<StereoFrame> frame = input->LoadFrame(i);
     decode_ms[i] = MsSince(decode_start);
     if (!frame.ok()) {
-      return absl::Status(
-          frame.status().code(),
-          absl::StrCat("frame ", i, ": ", frame.status().message()));
+      return absl::Status(frame.status().code(),
+                          absl::StrCat("frame ", i, ": ", frame.status().message()));
     }
 
     const Clock::time_point track_start = Clock::now();
     absl::StatusOr<TrackResult> result = (*engine)->Track(*frame);
     track_ms[i] = MsSince(track_start);
     if (!result.ok()) {
-      return absl::Status(
-          result.status().code(),
-          absl::StrCat("frame ", i, " ('", input->LeftImagePath(i),
-                       "'): ", result.status().message()));
+      return absl::Status(result.status().code(),
+                          absl::StrCat("frame ", i, " ('", input->LeftImagePath(i),
+                                       "'): ", result.status().message()));
     }
     if (result->state == TrackingState::kLost) ++report.num_lost_frames;
     StampedPose pose;
@@ -122,8 +112,7 @@ absl::StatusOr<RunReport> RunSequence(const RunSequenceOptions& options) {
     report.trajectory.push_back(pose);
 
     if (stats != nullptr) {
-      if (absl::Status s =
-              stats->Write(StatsCsvRow(i, *result, decode_ms[i], track_ms[i]));
+      if (absl::Status s = stats->Write(StatsCsvRow(i, *result, decode_ms[i], track_ms[i]));
           !s.ok()) {
         return s;
       }
@@ -151,14 +140,12 @@ absl::StatusOr<RunReport> RunSequence(const RunSequenceOptions& options) {
 
   // The evaluator needs two poses; a one-frame run has no score.
   if (report.ground_truth.has_value() && num_frames >= 2) {
-    absl::StatusOr<EvaluationResult> evaluation =
-        EvaluateTrajectory(report.ground_truth->world_from_cam,
-                           PosesOf(report.trajectory), options.evaluation);
+    absl::StatusOr<EvaluationResult> evaluation = EvaluateTrajectory(
+        report.ground_truth->world_from_cam, PosesOf(report.trajectory), options.evaluation);
     if (!evaluation.ok()) {
-      return absl::Status(
-          evaluation.status().code(),
-          absl::StrCat("scoring against '", report.ground_truth->path,
-                       "': ", evaluation.status().message()));
+      return absl::Status(evaluation.status().code(),
+                          absl::StrCat("scoring against '", report.ground_truth->path,
+                                       "': ", evaluation.status().message()));
     }
     report.evaluation = *std::move(evaluation);
   }

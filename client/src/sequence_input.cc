@@ -31,8 +31,7 @@ absl::StatusOr<std::vector<int64_t>> ReadTimes(const std::string& path) {
   if (!text.ok()) return text.status();
   const absl::string_view body = absl::StripTrailingAsciiWhitespace(*text);
   if (body.empty()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("'", path, "' has no timestamps"));
+    return absl::InvalidArgumentError(absl::StrCat("'", path, "' has no timestamps"));
   }
   std::vector<int64_t> times_ns;
   int line_number = 0;
@@ -40,16 +39,14 @@ absl::StatusOr<std::vector<int64_t>> ReadTimes(const std::string& path) {
     ++line_number;
     line = absl::StripAsciiWhitespace(line);
     double t_s = 0.0;
-    if (!absl::SimpleAtod(line, &t_s) || !std::isfinite(t_s) ||
-        std::abs(t_s) > 9e9) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("'", path, "' line ", line_number, ": '", line,
-                       "' is not a timestamp in seconds"));
+    if (!absl::SimpleAtod(line, &t_s) || !std::isfinite(t_s) || std::abs(t_s) > 9e9) {
+      return absl::InvalidArgumentError(absl::StrCat("'", path, "' line ", line_number, ": '", line,
+                                                     "' is not a timestamp in seconds"));
     }
     const int64_t t_ns = std::llround(t_s * 1e9);
     if (!times_ns.empty() && t_ns <= times_ns.back()) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "'", path, "' line ", line_number, ": timestamp does not increase"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("'", path, "' line ", line_number, ": timestamp does not increase"));
     }
     times_ns.push_back(t_ns);
   }
@@ -64,21 +61,17 @@ absl::StatusOr<cv::Mat> LoadGray(const std::string& path) {
 
 }  // namespace
 
-absl::StatusOr<SequenceInput> SequenceInput::Open(
-    const SequenceInputOptions& options) {
+absl::StatusOr<SequenceInput> SequenceInput::Open(const SequenceInputOptions& options) {
   std::error_code ec;
-  if (options.dir.empty())
-    return absl::InvalidArgumentError("no sequence folder given");
+  if (options.dir.empty()) return absl::InvalidArgumentError("no sequence folder given");
   if (!fs::is_directory(options.dir, ec)) {
-    return absl::NotFoundError(
-        absl::StrCat("sequence folder '", options.dir, "' not found"));
+    return absl::NotFoundError(absl::StrCat("sequence folder '", options.dir, "' not found"));
   }
   SequenceInput input;
   input.options_ = options;
 
   if (options.calib_path.empty()) {
-    absl::StatusOr<KittiSequence> kitti =
-        KittiSequence::Open(options.dir, options.camera);
+    absl::StatusOr<KittiSequence> kitti = KittiSequence::Open(options.dir, options.camera);
     if (!kitti.ok()) return kitti.status();
     input.timestamps_ns_ = kitti->timestamps_ns();
     input.rig_ = kitti->rig();
@@ -87,21 +80,17 @@ absl::StatusOr<SequenceInput> SequenceInput::Open(
     return input;
   }
 
-  absl::StatusOr<RawStereoCalibration> calib =
-      LoadStereoCalibrationYaml(options.calib_path);
+  absl::StatusOr<RawStereoCalibration> calib = LoadStereoCalibrationYaml(options.calib_path);
   if (!calib.ok()) return calib.status();
   absl::StatusOr<StereoRectifier> rectifier = StereoRectifier::Create(*calib);
   if (!rectifier.ok()) {
     return absl::Status(rectifier.status().code(),
-                        absl::StrCat("'", options.calib_path,
-                                     "': ", rectifier.status().message()));
+                        absl::StrCat("'", options.calib_path, "': ", rectifier.status().message()));
   }
-  for (const char* folder :
-       {LeftFolder(options.camera), RightFolder(options.camera)}) {
+  for (const char* folder : {LeftFolder(options.camera), RightFolder(options.camera)}) {
     const fs::path image_dir = fs::path(options.dir) / folder;
     if (!fs::is_directory(image_dir, ec)) {
-      return absl::NotFoundError(
-          absl::StrCat("image folder '", image_dir.string(), "' not found"));
+      return absl::NotFoundError(absl::StrCat("image folder '", image_dir.string(), "' not found"));
     }
   }
   absl::StatusOr<std::vector<int64_t>> times =
@@ -113,12 +102,11 @@ absl::StatusOr<SequenceInput> SequenceInput::Open(
   input.rectifier_ = *std::move(rectifier);
   // Existence only (a stat per file); decoding errors surface in LoadFrame.
   for (int i = 0; i < input.num_frames(); ++i) {
-    for (const std::string& path :
-         {input.LeftImagePath(i), input.RightImagePath(i)}) {
+    for (const std::string& path : {input.LeftImagePath(i), input.RightImagePath(i)}) {
       if (!fs::is_regular_file(path, ec)) {
-        return absl::NotFoundError(absl::StrCat(
-            "image '", path, "' of frame ", i, " not found (times.txt lists ",
-            input.num_frames(), " frames)"));
+        return absl::NotFoundError(absl::StrCat("image '", path, "' of frame ", i,
+                                                " not found (times.txt lists ", input.num_frames(),
+                                                " frames)"));
       }
     }
   }
@@ -129,8 +117,7 @@ absl::StatusOr<SequenceInput> SequenceInput::Open(
 
 std::string SequenceInput::LeftImagePath(int index) const {
   if (kitti_) return kitti_->LeftImagePath(index);
-  return (fs::path(options_.dir) / LeftFolder(options_.camera) /
-          absl::StrFormat("%06d.png", index))
+  return (fs::path(options_.dir) / LeftFolder(options_.camera) / absl::StrFormat("%06d.png", index))
       .string();
 }
 
@@ -144,8 +131,8 @@ std::string SequenceInput::RightImagePath(int index) const {
 absl::StatusOr<StereoFrame> SequenceInput::LoadFrame(int index) const {
   if (kitti_) return kitti_->LoadFrame(index);
   if (index < 0 || index >= num_frames()) {
-    return absl::OutOfRangeError(absl::StrCat(
-        "frame ", index, " is out of range [0, ", num_frames(), ")"));
+    return absl::OutOfRangeError(
+        absl::StrCat("frame ", index, " is out of range [0, ", num_frames(), ")"));
   }
   const std::string left_path = LeftImagePath(index);
   const std::string right_path = RightImagePath(index);
@@ -156,20 +143,17 @@ absl::StatusOr<StereoFrame> SequenceInput::LoadFrame(int index) const {
   const cv::Size expected = raw_->image_size;
   const auto check_size = [&](const std::string& path, const cv::Mat& image) {
     if (image.size() == expected) return absl::OkStatus();
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "image '%s' is %dx%d, the calibration '%s' expects %dx%d", path,
-        image.cols, image.rows, options_.calib_path, expected.width,
-        expected.height));
+    return absl::InvalidArgumentError(
+        absl::StrFormat("image '%s' is %dx%d, the calibration '%s' expects %dx%d", path, image.cols,
+                        image.rows, options_.calib_path, expected.width, expected.height));
   };
   if (absl::Status s = check_size(left_path, *left); !s.ok()) return s;
   if (absl::Status s = check_size(right_path, *right); !s.ok()) return s;
   StereoFrame frame;
   frame.timestamp_ns = timestamps_ns_[index];
-  if (absl::Status s =
-          rectifier_->Rectify(*left, *right, &frame.left, &frame.right);
-      !s.ok()) {
-    return absl::Status(s.code(), absl::StrCat("frame ", index, " ('",
-                                               left_path, "'): ", s.message()));
+  if (absl::Status s = rectifier_->Rectify(*left, *right, &frame.left, &frame.right); !s.ok()) {
+    return absl::Status(s.code(),
+                        absl::StrCat("frame ", index, " ('", left_path, "'): ", s.message()));
   }
   return frame;
 }

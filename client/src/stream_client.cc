@@ -1,5 +1,8 @@
 #include "vo/client/stream_client.h"
 
+#include <glog/logging.h>
+#include <grpcpp/grpcpp.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -12,9 +15,6 @@
 #include <thread>
 #include <utility>
 #include <vector>
-
-#include <glog/logging.h>
-#include <grpcpp/grpcpp.h>
 
 #include "absl/strings/str_cat.h"
 #include "absl/time/clock.h"
@@ -118,10 +118,10 @@ class PreloadedFrameSource final : public FrameSource {
 
 bool IsRetryable(grpc::StatusCode code) {
   switch (code) {
-    case grpc::StatusCode::UNAVAILABLE:        // link down, server restarting or draining
-    case grpc::StatusCode::CANCELLED:          // the server (or a proxy) dropped the stream
+    case grpc::StatusCode::UNAVAILABLE:  // link down, server restarting or draining
+    case grpc::StatusCode::CANCELLED:    // the server (or a proxy) dropped the stream
     case grpc::StatusCode::ABORTED:
-    case grpc::StatusCode::INTERNAL:           // e.g. RST_STREAM mid-message
+    case grpc::StatusCode::INTERNAL:  // e.g. RST_STREAM mid-message
     case grpc::StatusCode::UNKNOWN:
     case grpc::StatusCode::DEADLINE_EXCEEDED:  // this attempt stalled
       return true;
@@ -207,9 +207,7 @@ class TrackCall final : public grpc::ClientBidiReactor<v1::Frame, v1::PoseUpdate
   }
 
   // After Await(): where the server redirected this stream to, if it did.
-  std::optional<std::string> redirect_owner() const {
-    return RedirectOwner(context_, status_);
-  }
+  std::optional<std::string> redirect_owner() const { return RedirectOwner(context_, status_); }
 
   // Under s_->mu.
   int new_answers() const { return new_answers_; }
@@ -276,13 +274,13 @@ class TrackCall final : public grpc::ClientBidiReactor<v1::Frame, v1::PoseUpdate
     int num_answered = 0;
     {
       std::lock_guard<std::mutex> lock(s_->mu);
-      if (s_->unacked.empty() || response_.frame_index() !=
-                                     static_cast<uint64_t>(s_->unacked.front().source_index)) {
-        s_->fatal = absl::InternalError(absl::StrCat(
-            "server answered frame ", response_.frame_index(), " but frame ",
-            s_->unacked.empty() ? std::string("(none)")
-                                : std::to_string(s_->unacked.front().source_index),
-            " was expected next"));
+      if (s_->unacked.empty() ||
+          response_.frame_index() != static_cast<uint64_t>(s_->unacked.front().source_index)) {
+        s_->fatal = absl::InternalError(
+            absl::StrCat("server answered frame ", response_.frame_index(), " but frame ",
+                         s_->unacked.empty() ? std::string("(none)")
+                                             : std::to_string(s_->unacked.front().source_index),
+                         " was expected next"));
         cancel = true;
       } else {
         record = RecordLocked(s_->unacked.front());
@@ -384,7 +382,7 @@ class TrackCall final : public grpc::ClientBidiReactor<v1::Frame, v1::PoseUpdate
 
   StreamState* const s_;
   grpc::ClientContext context_;
-  v1::PoseUpdate response_;                 // gRPC's between StartRead and OnReadDone
+  v1::PoseUpdate response_;                   // gRPC's between StartRead and OnReadDone
   std::shared_ptr<const v1::Frame> writing_;  // gRPC's between StartWrite and OnWriteDone
   // Under s_->mu:
   bool write_in_flight_ = false;
@@ -451,8 +449,7 @@ std::unique_ptr<FrameSource> MakeSequenceFrameSource(const SequenceInput* input,
   return std::make_unique<SequenceFrameSource>(input, encoding, jpeg_quality);
 }
 
-SessionSpec SessionSpecForSequence(const SequenceInput& input,
-                                   const StereoOdometryOptions& options,
+SessionSpec SessionSpecForSequence(const SequenceInput& input, const StereoOdometryOptions& options,
                                    const std::string& label) {
   SessionSpec spec;
   if (input.raw_calibration().has_value()) {
@@ -474,9 +471,9 @@ absl::StatusOr<std::unique_ptr<FrameSource>> PreloadFrames(const FrameSource& in
     frames.push_back(inner.Load(i));
     if (frames.back().ok()) total += static_cast<int64_t>(frames.back()->ByteSizeLong());
     if (total > max_bytes) {
-      return absl::ResourceExhaustedError(
-          absl::StrCat("preloading: the first ", i + 1, " frames already take ", total,
-                       " bytes, over the limit of ", max_bytes));
+      return absl::ResourceExhaustedError(absl::StrCat("preloading: the first ", i + 1,
+                                                       " frames already take ", total,
+                                                       " bytes, over the limit of ", max_bytes));
     }
   }
   return std::make_unique<PreloadedFrameSource>(std::move(frames));
@@ -492,8 +489,7 @@ double Percentile(std::vector<double> values, double percent) {
 }
 
 absl::StatusOr<StreamResult> StreamFrames(VoServiceClient& client, const std::string& session_id,
-                                          const FrameSource& source,
-                                          const StreamOptions& options) {
+                                          const FrameSource& source, const StreamOptions& options) {
   const int n = source.num_frames();
   StreamResult result;
   if (n == 0) return result;
@@ -522,9 +518,10 @@ absl::StatusOr<StreamResult> StreamFrames(VoServiceClient& client, const std::st
       remaining = n - state.num_answered;
     }
     absl::Duration per_frame = options.per_frame_deadline;
-    if (options.rate_hz > 0.0) per_frame = std::max(per_frame, absl::Seconds(2.0 / options.rate_hz));
-    auto call = std::make_unique<TrackCall>(&state, absl::Now() + options.base_deadline +
-                                                        remaining * per_frame);
+    if (options.rate_hz > 0.0)
+      per_frame = std::max(per_frame, absl::Seconds(2.0 / options.rate_hz));
+    auto call = std::make_unique<TrackCall>(
+        &state, absl::Now() + options.base_deadline + remaining * per_frame);
     // Held for the call: a redirect replaces the client's route, not the stub.
     const std::shared_ptr<v1::VisualOdometry::Stub> stub = client.StubForSession(session_id);
     call->Start(stub.get());
@@ -542,8 +539,10 @@ absl::StatusOr<StreamResult> StreamFrames(VoServiceClient& client, const std::st
           state.unacked.empty()) {
         break;
       }
-      if (!state.unacked.empty()) first_unanswered = state.unacked.front().source_index;
-      else if (!state.unsent.empty()) first_unanswered = state.unsent.front().source_index;
+      if (!state.unacked.empty())
+        first_unanswered = state.unacked.front().source_index;
+      else if (!state.unsent.empty())
+        first_unanswered = state.unsent.front().source_index;
     }
     call.reset();
     if (status.ok() && !simulated) {
@@ -565,9 +564,9 @@ absl::StatusOr<StreamResult> StreamFrames(VoServiceClient& client, const std::st
       failures = 0;
       backoff = options.initial_backoff;
     } else if (++failures > options.max_reconnects) {
-      error = absl::UnavailableError(absl::StrCat(
-          "gave up after ", options.max_reconnects, " failed reconnect attempts; last error: ",
-          status.error_message()));
+      error = absl::UnavailableError(
+          absl::StrCat("gave up after ", options.max_reconnects,
+                       " failed reconnect attempts; last error: ", status.error_message()));
       break;
     }
     ++result.num_reconnects;

@@ -1,12 +1,12 @@
 // vo_client stream: a sequence through vo_server over gRPC, with the same
 // inputs, outputs and score as `vo_client run`.
 
+#include <glog/logging.h>
+
 #include <iostream>
 #include <optional>
 #include <string>
 #include <vector>
-
-#include <glog/logging.h>
 
 #include "absl/flags/flag.h"
 #include "absl/strings/str_cat.h"
@@ -69,8 +69,8 @@ int RunStreamCommand() {
   if (!engine.ok()) return Failure(kCommand, engine.status());
   absl::StatusOr<SequenceInput> input = SequenceInput::Open(SequenceInputFromFlags(*camera));
   if (!input.ok()) return Failure(kCommand, input.status());
-  absl::StatusOr<std::optional<GroundTruth>> ground_truth = LoadGroundTruth(
-      absl::GetFlag(FLAGS_gt), input->ground_truth_path(), input->num_frames());
+  absl::StatusOr<std::optional<GroundTruth>> ground_truth =
+      LoadGroundTruth(absl::GetFlag(FLAGS_gt), input->ground_truth_path(), input->num_frames());
   if (!ground_truth.ok()) return Failure(kCommand, ground_truth.status());
 
   std::unique_ptr<FrameSource> source = MakeSequenceFrameSource(&*input, *encoding, jpeg_quality);
@@ -92,15 +92,15 @@ int RunStreamCommand() {
   std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(*channel);
   std::string label = absl::GetFlag(FLAGS_label);
   if (label.empty()) label = absl::StrCat("vo_client stream ", sequence);
-  absl::StatusOr<CreatedSession> session = client->CreateSession(
-      SessionSpecForSequence(*input, *engine, label), RpcTimeoutFromFlags());
+  absl::StatusOr<CreatedSession> session =
+      client->CreateSession(SessionSpecForSequence(*input, *engine, label), RpcTimeoutFromFlags());
   if (!session.ok()) {
     return Failure(kCommand, absl::Status(session.status().code(),
                                           absl::StrCat("CreateSession on ", server, ": ",
                                                        session.status().message())));
   }
-  LOG(INFO) << "stream: session " << session->id << " on " << server << ", "
-            << input->num_frames() << " frames as " << ToString(*encoding)
+  LOG(INFO) << "stream: session " << session->id << " on " << server << ", " << input->num_frames()
+            << " frames as " << ToString(*encoding)
             << (stream.rate_hz > 0 ? absl::StrFormat(" at %.1f Hz", stream.rate_hz)
                                    : std::string(", as fast as possible"));
 
@@ -116,10 +116,10 @@ int RunStreamCommand() {
       answered_poses.push_back(StampedPose{static_cast<double>(pose.result.timestamp_ns) * 1e-9,
                                            pose.result.world_from_cam});
     }
-    progress->Update(answered, pose.error.ok()
-                                   ? absl::StrFormat("%s, %.1f ms", ToString(pose.result.state),
-                                                     pose.latency_ms)
-                                   : std::string("frame error"));
+    progress->Update(
+        answered, pose.error.ok()
+                      ? absl::StrFormat("%s, %.1f ms", ToString(pose.result.state), pose.latency_ms)
+                      : std::string("frame error"));
   };
   if (const double start = absl::GetFlag(FLAGS_start_at_unix_s); start > 0.0) {
     const absl::Duration wait = absl::UnixEpoch() + absl::Seconds(start) - absl::Now();
@@ -138,13 +138,13 @@ int RunStreamCommand() {
   if (!result.ok()) {
     std::string kept;
     if (!absl::GetFlag(FLAGS_output).empty() && !answered_poses.empty()) {
-      absl::StatusOr<std::vector<std::string>> written = WriteRunOutputs(
-          answered_poses, std::nullopt, absl::GetFlag(FLAGS_output), *format, "");
-      kept = written.ok() ? absl::StrCat("; the ", answered_poses.size(), " of ",
-                                         input->num_frames(), " frames answered before are in ",
-                                         absl::GetFlag(FLAGS_output))
-                          : absl::StrCat("; writing the answered frames failed: ",
-                                         written.status().message());
+      absl::StatusOr<std::vector<std::string>> written =
+          WriteRunOutputs(answered_poses, std::nullopt, absl::GetFlag(FLAGS_output), *format, "");
+      kept =
+          written.ok()
+              ? absl::StrCat("; the ", answered_poses.size(), " of ", input->num_frames(),
+                             " frames answered before are in ", absl::GetFlag(FLAGS_output))
+              : absl::StrCat("; writing the answered frames failed: ", written.status().message());
     }
     return Failure(kCommand, absl::Status(result.status().code(),
                                           absl::StrCat(result.status().message(), kept)));
@@ -156,10 +156,10 @@ int RunStreamCommand() {
   for (const PoseRecord& pose : result->poses) {
     if (!pose.error.ok()) {
       if (!first_error.has_value()) {
-        first_error = absl::Status(pose.error.code(),
-                                   absl::StrCat("frame ", pose.frame_index, " ('",
-                                                input->LeftImagePath(pose.source_index),
-                                                "'): ", pose.error.message()));
+        first_error =
+            absl::Status(pose.error.code(), absl::StrCat("frame ", pose.frame_index, " ('",
+                                                         input->LeftImagePath(pose.source_index),
+                                                         "'): ", pose.error.message()));
       }
       continue;
     }
@@ -167,8 +167,8 @@ int RunStreamCommand() {
     if (pose.result.state == TrackingState::kLost) ++report.num_lost_frames;
     track_ms.push_back(pose.result.timings.total_ms);
     decode_ms.push_back(pose.server_decode_ms);
-    report.trajectory.push_back(StampedPose{
-        static_cast<double>(pose.result.timestamp_ns) * 1e-9, pose.result.world_from_cam});
+    report.trajectory.push_back(StampedPose{static_cast<double>(pose.result.timestamp_ns) * 1e-9,
+                                            pose.result.world_from_cam});
   }
   report.median_track_ms = Median(track_ms);
   report.median_decode_ms = Median(decode_ms);
@@ -193,8 +193,8 @@ int RunStreamCommand() {
   }
 
   absl::StatusOr<std::vector<std::string>> written =
-      WriteRunOutputs(report.trajectory, report.ground_truth, absl::GetFlag(FLAGS_output),
-                      *format, absl::GetFlag(FLAGS_plot));
+      WriteRunOutputs(report.trajectory, report.ground_truth, absl::GetFlag(FLAGS_output), *format,
+                      absl::GetFlag(FLAGS_plot));
   if (!written.ok()) return Failure(kCommand, written.status());
 
   const bool json = absl::GetFlag(FLAGS_json);

@@ -25,22 +25,18 @@ int RunSynthCommand() {
   absl::StatusOr<SyntheticTrajectory> trajectory =
       ParseSyntheticTrajectory(absl::GetFlag(FLAGS_trajectory));
   if (!trajectory.ok()) {
-    return UsageError(kCommand, absl::StrCat("--trajectory: ",
-                                             trajectory.status().message()));
+    return UsageError(kCommand, absl::StrCat("--trajectory: ", trajectory.status().message()));
   }
   options.trajectory = *trajectory;
-  if (absl::Status s = options.Validate(); !s.ok())
-    return UsageError(kCommand, s.message());
+  if (absl::Status s = options.Validate(); !s.ok()) return UsageError(kCommand, s.message());
 
   LOG(INFO) << "synth: rendering " << options.num_frames << " frames of '"
-            << ToString(options.trajectory) << "' (seed " << options.seed
-            << ") to " << output;
+            << ToString(options.trajectory) << "' (seed " << options.seed << ") to " << output;
   if (absl::Status s = WriteSyntheticSequence(output, options); !s.ok()) {
     return Failure(kCommand, s);
   }
-  std::cout << "wrote " << output << " (" << options.num_frames
-            << " frames, trajectory " << ToString(options.trajectory)
-            << ", seed " << options.seed << ")\n";
+  std::cout << "wrote " << output << " (" << options.num_frames << " frames, trajectory "
+            << ToString(options.trajectory) << ", seed " << options.seed << ")\n";
   return kExitOk;
 }
 

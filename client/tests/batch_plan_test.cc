@@ -27,8 +27,7 @@ TEST(FindBatchSequences, RootListsSubfoldersWithTimesByName) {
   MakeSequenceDir(root / "seq_a");
   fs::create_directories(root / "not_a_sequence");
   std::ofstream(root / "stray.txt") << "x";
-  absl::StatusOr<std::vector<BatchSequence>> sequences =
-      FindBatchSequences({}, root.string());
+  absl::StatusOr<std::vector<BatchSequence>> sequences = FindBatchSequences({}, root.string());
   ASSERT_TRUE(sequences.ok()) << sequences.status();
   ASSERT_EQ(sequences->size(), 2u);
   EXPECT_EQ((*sequences)[0].name, "seq_a");
@@ -40,8 +39,8 @@ TEST(FindBatchSequences, ListKeepsOrderAndNamesByFolder) {
   const fs::path root = vo::testing::MakeTempDir("batch_plan");
   MakeSequenceDir(root / "x" / "05");
   MakeSequenceDir(root / "y" / "00");
-  absl::StatusOr<std::vector<BatchSequence>> sequences = FindBatchSequences(
-      {(root / "x" / "05").string() + "/", (root / "y" / "00").string()}, "");
+  absl::StatusOr<std::vector<BatchSequence>> sequences =
+      FindBatchSequences({(root / "x" / "05").string() + "/", (root / "y" / "00").string()}, "");
   ASSERT_TRUE(sequences.ok()) << sequences.status();
   ASSERT_EQ(sequences->size(), 2u);
   EXPECT_EQ((*sequences)[0].name, "05");
@@ -52,11 +51,10 @@ TEST(FindBatchSequences, CollidingNamesAreInvalid) {
   const fs::path root = vo::testing::MakeTempDir("batch_plan");
   MakeSequenceDir(root / "a" / "00");
   MakeSequenceDir(root / "b" / "00");
-  absl::StatusOr<std::vector<BatchSequence>> sequences = FindBatchSequences(
-      {(root / "a" / "00").string(), (root / "b" / "00").string()}, "");
+  absl::StatusOr<std::vector<BatchSequence>> sequences =
+      FindBatchSequences({(root / "a" / "00").string(), (root / "b" / "00").string()}, "");
   EXPECT_EQ(sequences.status().code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_THAT(std::string(sequences.status().message()),
-              ::testing::HasSubstr("collide"));
+  EXPECT_THAT(std::string(sequences.status().message()), ::testing::HasSubstr("collide"));
 }
 
 TEST(FindBatchSequences, MissingInputsAreNotFound) {
@@ -65,10 +63,8 @@ TEST(FindBatchSequences, MissingInputsAreNotFound) {
             absl::StatusCode::kNotFound);
   EXPECT_EQ(FindBatchSequences({}, (root / "nope").string()).status().code(),
             absl::StatusCode::kNotFound);
-  EXPECT_EQ(FindBatchSequences({}, root.string()).status().code(),
-            absl::StatusCode::kNotFound);
-  EXPECT_EQ(FindBatchSequences({}, "").status().code(),
-            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(FindBatchSequences({}, root.string()).status().code(), absl::StatusCode::kNotFound);
+  EXPECT_EQ(FindBatchSequences({}, "").status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(FindBatchSequences({root.string()}, root.string()).status().code(),
             absl::StatusCode::kInvalidArgument);
 }
@@ -134,8 +130,7 @@ TEST(FormatBatchTable, HasARowPerSequenceAndATotal) {
   EXPECT_THAT(table, ::testing::HasSubstr("sequence"));
   EXPECT_THAT(table, ::testing::HasSubstr("127.0.0.1:5001"));
   EXPECT_THAT(table, ::testing::HasSubstr("FAILED: UNAVAILABLE: gave up"));
-  EXPECT_THAT(table, ::testing::HasSubstr(
-                         "2 sequences, 1 failed, 30 frames, 3 retries"));
+  EXPECT_THAT(table, ::testing::HasSubstr("2 sequences, 1 failed, 30 frames, 3 retries"));
   EXPECT_EQ(std::count(table.begin(), table.end(), '\n'), 4);
 }
 

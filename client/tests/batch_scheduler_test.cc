@@ -56,8 +56,7 @@ TEST(BatchSchedulerOptions, RejectsBadFields) {
   BatchSchedulerOptions options;
   options.max_attempts = 0;
   EXPECT_EQ(options.Validate().code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_THAT(std::string(options.Validate().message()),
-              ::testing::HasSubstr("max_attempts"));
+  EXPECT_THAT(std::string(options.Validate().message()), ::testing::HasSubstr("max_attempts"));
   options = BatchSchedulerOptions();
   options.num_servers = 0;
   EXPECT_EQ(options.Validate().code(), absl::StatusCode::kInvalidArgument);
@@ -106,8 +105,7 @@ TEST(RunBatch, JobOfAFailedServerMovesToAnotherServerAndFinishesOnce) {
         // Server 1 dies during its first job and stays dead.
         if (server == 1) {
           server1_dead = true;
-          return AttemptResult{AttemptOutcome::kServerFailed,
-                               absl::UnavailableError("reset")};
+          return AttemptResult{AttemptOutcome::kServerFailed, absl::UnavailableError("reset")};
         }
         std::lock_guard<std::mutex> lock(log.mu);
         ++log.done[job];
@@ -158,13 +156,11 @@ TEST(RunBatch, GivesUpAfterMaxAttempts) {
   std::vector<JobRecord> records = RunBatch(
       1, options,
       [](int, int, int) {
-        return AttemptResult{AttemptOutcome::kServerFailed,
-                             absl::UnavailableError("down")};
+        return AttemptResult{AttemptOutcome::kServerFailed, absl::UnavailableError("down")};
       },
       [](int) { return true; });
   EXPECT_EQ(records[0].status.code(), absl::StatusCode::kUnavailable);
-  EXPECT_THAT(std::string(records[0].status.message()),
-              ::testing::HasSubstr("2 attempts"));
+  EXPECT_THAT(std::string(records[0].status.message()), ::testing::HasSubstr("2 attempts"));
   EXPECT_EQ(records[0].attempts, 2);
   // The second attempt went to the server the job had not failed on.
   EXPECT_THAT(records[0].failed_servers, ::testing::ElementsAre(0, 1));
@@ -194,8 +190,7 @@ TEST(RunBatch, AServerThatComesBackIsUsedAgain) {
         return AttemptResult{AttemptOutcome::kDone, absl::OkStatus()};
       },
       [&](int) { return ++probes >= 3; });  // down for the first two probes
-  for (const JobRecord& record : records)
-    EXPECT_TRUE(record.status.ok()) << record.status;
+  for (const JobRecord& record : records) EXPECT_TRUE(record.status.ok()) << record.status;
   EXPECT_EQ(probes.load(), 3);
 }
 
@@ -203,8 +198,7 @@ TEST(RunBatch, InvalidOptionsFailEveryJob) {
   BatchSchedulerOptions options;
   options.num_servers = 0;
   std::vector<JobRecord> records = RunBatch(
-      2, options, [](int, int, int) { return AttemptResult{}; },
-      [](int) { return true; });
+      2, options, [](int, int, int) { return AttemptResult{}; }, [](int) { return true; });
   ASSERT_EQ(records.size(), 2u);
   for (const JobRecord& record : records) {
     EXPECT_EQ(record.status.code(), absl::StatusCode::kInvalidArgument);

@@ -40,8 +40,7 @@ struct CliResult {
 
 std::string ReadAll(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
-  return std::string(std::istreambuf_iterator<char>(in),
-                     std::istreambuf_iterator<char>());
+  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
 }
 
 // Runs vo_client with `args`, stdout and stderr captured in files under `dir`.
@@ -50,8 +49,7 @@ CliResult RunCli(const std::vector<std::string>& args, const std::string& dir) {
   const std::string err_path = dir + "/stderr.txt";
   posix_spawn_file_actions_t actions;
   posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, STDIN_FILENO, "/dev/null",
-                                   O_RDONLY, 0);
+  posix_spawn_file_actions_addopen(&actions, STDIN_FILENO, "/dev/null", O_RDONLY, 0);
   posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, out_path.c_str(),
                                    O_WRONLY | O_CREAT | O_TRUNC, 0644);
   posix_spawn_file_actions_addopen(&actions, STDERR_FILENO, err_path.c_str(),
@@ -64,12 +62,11 @@ CliResult RunCli(const std::vector<std::string>& args, const std::string& dir) {
 
   CliResult result;
   pid_t pid = 0;
-  const int spawn_error = posix_spawn(&pid, VO_CLIENT_BINARY, &actions, nullptr,
-                                      argv.data(), environ);
+  const int spawn_error =
+      posix_spawn(&pid, VO_CLIENT_BINARY, &actions, nullptr, argv.data(), environ);
   posix_spawn_file_actions_destroy(&actions);
   if (spawn_error != 0) {
-    ADD_FAILURE() << "could not start " << VO_CLIENT_BINARY << ": "
-                  << spawn_error;
+    ADD_FAILURE() << "could not start " << VO_CLIENT_BINARY << ": " << spawn_error;
     return result;
   }
   int status = 0;
@@ -77,8 +74,7 @@ CliResult RunCli(const std::vector<std::string>& args, const std::string& dir) {
     ADD_FAILURE() << "waitpid failed";
     return result;
   }
-  result.exit_code =
-      WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  result.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
   result.out = ReadAll(out_path);
   result.err = ReadAll(err_path);
   return result;
@@ -92,8 +88,7 @@ std::string LastLine(const std::string& text) {
 }
 
 // The raw JSON value text of `key` in a flat object written by JsonObject.
-std::optional<std::string> JsonValue(const std::string& json,
-                                     const std::string& key) {
+std::optional<std::string> JsonValue(const std::string& json, const std::string& key) {
   const std::string needle = absl::StrCat("\"", key, "\": ");
   const size_t start = json.find(needle);
   if (start == std::string::npos) return std::nullopt;
@@ -111,23 +106,18 @@ double JsonDouble(const std::string& json, const std::string& key) {
   return number;
 }
 
-void WriteKittiLine(std::ofstream& out, double z) {
-  out << "1 0 0 0 0 1 0 0 0 0 1 " << z << "\n";
-}
+void WriteKittiLine(std::ofstream& out, double z) { out << "1 0 0 0 0 1 0 0 0 0 1 " << z << "\n"; }
 
 class CliTest : public ::testing::Test {
  protected:
   void SetUp() override { dir_ = vo::testing::MakeTempDir("cli"); }
 
-  CliResult Run(const std::vector<std::string>& args) {
-    return RunCli(args, dir_);
-  }
+  CliResult Run(const std::vector<std::string>& args) { return RunCli(args, dir_); }
 
   // Renders a 5-frame synthetic sequence into this test's folder.
   std::string Synth() {
     const std::string seq = dir_ + "/synth";
-    const CliResult r =
-        Run({"synth", "--frames=5", "--output=" + seq, "--seed=3"});
+    const CliResult r = Run({"synth", "--frames=5", "--output=" + seq, "--seed=3"});
     EXPECT_EQ(r.exit_code, 0) << r.err;
     return seq;
   }
@@ -144,8 +134,8 @@ TEST_F(CliTest, VersionExitsZero) {
 TEST_F(CliTest, HelpListsCommandsAndFlags) {
   const CliResult r = Run({"--help"});
   EXPECT_EQ(r.exit_code, 0) << r.err;
-  for (const char* word : {"run", "eval", "plot", "synth", "stream",
-                           "--sequence", "--lengths", "--json"}) {
+  for (const char* word :
+       {"run", "eval", "plot", "synth", "stream", "--sequence", "--lengths", "--json"}) {
     EXPECT_THAT(r.out, HasSubstr(word));
   }
 }
@@ -194,23 +184,21 @@ TEST_F(CliTest, MissingRequiredFlagIsUsageError) {
 
 TEST_F(CliTest, BadFlagValuesAreUsageErrors) {
   for (const std::vector<std::string>& args :
-       std::vector<std::vector<std::string>>{
-           {"run", "--sequence=x", "--format=xml"},
-           {"run", "--sequence=x", "--detector=harris"},
-           {"run", "--sequence=x", "--camera=rgb"},
-           {"run", "--sequence=x", "--lengths=10,abc"},
-           {"run", "--sequence=x", "--num_threads=many"},
-           {"synth", "--output=x", "--frames=abc"},
-           {"synth", "--output=x", "--trajectory=loop"},
-           {"eval", "--gt=a", "--estimate"}}) {
+       std::vector<std::vector<std::string>>{{"run", "--sequence=x", "--format=xml"},
+                                             {"run", "--sequence=x", "--detector=harris"},
+                                             {"run", "--sequence=x", "--camera=rgb"},
+                                             {"run", "--sequence=x", "--lengths=10,abc"},
+                                             {"run", "--sequence=x", "--num_threads=many"},
+                                             {"synth", "--output=x", "--frames=abc"},
+                                             {"synth", "--output=x", "--trajectory=loop"},
+                                             {"eval", "--gt=a", "--estimate"}}) {
     const CliResult r = Run(args);
     EXPECT_EQ(r.exit_code, 2) << args.back() << "\n" << r.err;
   }
 }
 
 TEST_F(CliTest, GrpcCommandsWithoutServiceFail) {
-  if (std::string(Run({"--version"}).out).find("gRPC commands built") !=
-      std::string::npos) {
+  if (std::string(Run({"--version"}).out).find("gRPC commands built") != std::string::npos) {
     GTEST_SKIP() << "this vo_client has the gRPC commands";
   }
   const CliResult r = Run({"health"});
@@ -238,25 +226,22 @@ TEST_F(CliTest, EvalHandmadePairGivesExactNumbers) {
       WriteKittiLine(est_out, 1.5 * i);
     }
   }
-  const CliResult r = Run({"eval", "--gt=" + gt, "--estimate=" + estimate,
-                           "--lengths=2.5,4.5", "--json"});
+  const CliResult r =
+      Run({"eval", "--gt=" + gt, "--estimate=" + estimate, "--lengths=2.5,4.5", "--json"});
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const std::string json = LastLine(r.out);
   ASSERT_THAT(json, StartsWith("{\"frames\": 11, \"segments\": 2, "));
-  EXPECT_NEAR(JsonDouble(json, "t_err_pct"),
-              100.0 * (1.5 / 2.5 + 2.5 / 4.5) / 2.0, 1e-9);
+  EXPECT_NEAR(JsonDouble(json, "t_err_pct"), 100.0 * (1.5 / 2.5 + 2.5 / 4.5) / 2.0, 1e-9);
   EXPECT_NEAR(JsonDouble(json, "r_err_deg_per_m"), 0.0, 1e-9);
   EXPECT_NEAR(JsonDouble(json, "ate_rmse_m"), std::sqrt(8.75), 1e-9);
-  EXPECT_NEAR(JsonDouble(json, "ate_aligned_rmse_m"), 0.5 * std::sqrt(10.0),
-              1e-9);
+  EXPECT_NEAR(JsonDouble(json, "ate_aligned_rmse_m"), 0.5 * std::sqrt(10.0), 1e-9);
   EXPECT_NEAR(JsonDouble(json, "final_err_m"), 5.0, 1e-9);
   // With --json the human summary goes to stderr, so stdout is one line.
   EXPECT_EQ(r.out, json + "\n");
   EXPECT_THAT(r.err, HasSubstr("t_err"));
 
   // The devkit's default lengths (100..800 m) do not fit in 10 m: null errors.
-  const CliResult none =
-      Run({"eval", "--gt=" + gt, "--estimate=" + estimate, "--json"});
+  const CliResult none = Run({"eval", "--gt=" + gt, "--estimate=" + estimate, "--json"});
   ASSERT_EQ(none.exit_code, 0) << none.err;
   const std::string none_json = LastLine(none.out);
   EXPECT_EQ(JsonValue(none_json, "segments"), "0");
@@ -266,8 +251,8 @@ TEST_F(CliTest, EvalHandmadePairGivesExactNumbers) {
 }
 
 TEST_F(CliTest, EvalMissingFileIsFailureNamingIt) {
-  const CliResult r = Run({"eval", "--gt=" + dir_ + "/none.txt",
-                           "--estimate=" + dir_ + "/none2.txt"});
+  const CliResult r =
+      Run({"eval", "--gt=" + dir_ + "/none.txt", "--estimate=" + dir_ + "/none2.txt"});
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.err, HasSubstr("none.txt"));
 }
@@ -278,14 +263,12 @@ TEST_F(CliTest, SynthThenRunGivesFiveFrames) {
   const std::string poses = dir_ + "/out/poses.txt";
   const std::string stats = dir_ + "/out/stats.csv";
   const std::string plot = dir_ + "/out/plot.png";
-  const CliResult r =
-      Run({"run", "--sequence=" + synth, "--output=" + poses, "--format=tum",
-           "--stats=" + stats, "--plot=" + plot, "--lengths=1", "--json"});
+  const CliResult r = Run({"run", "--sequence=" + synth, "--output=" + poses, "--format=tum",
+                           "--stats=" + stats, "--plot=" + plot, "--lengths=1", "--json"});
   ASSERT_EQ(r.exit_code, 0) << r.err;
   const std::string json = LastLine(r.out);
   EXPECT_THAT(json, StartsWith("{\"frames\": 5, \"lost_frames\": "));
-  EXPECT_TRUE(JsonValue(json, "segments").has_value())
-      << json;  // poses.txt was found.
+  EXPECT_TRUE(JsonValue(json, "segments").has_value()) << json;  // poses.txt was found.
   EXPECT_TRUE(JsonValue(json, "fps").has_value());
   const std::string trajectory = ReadAll(poses);
   EXPECT_EQ(std::count(trajectory.begin(), trajectory.end(), '\n'), 5);
@@ -319,11 +302,9 @@ TEST_F(CliTest, RunCorruptPngIsFailureNamingTheFile) {
   const std::string seq = dir_ + "/seq";
   fs::copy(synth, seq, fs::copy_options::recursive);
   const std::string corrupt = seq + "/image_0/000002.png";
-  std::ofstream(corrupt, std::ios::binary | std::ios::trunc)
-      << "\x89PNG\r\n broken";
+  std::ofstream(corrupt, std::ios::binary | std::ios::trunc) << "\x89PNG\r\n broken";
   const std::string poses = dir_ + "/poses.txt";
-  const CliResult r =
-      Run({"run", "--sequence=" + seq, "--output=" + poses, "--json"});
+  const CliResult r = Run({"run", "--sequence=" + seq, "--output=" + poses, "--json"});
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_THAT(r.err, HasSubstr(corrupt));
   EXPECT_THAT(r.err, HasSubstr("frame 2"));
@@ -342,8 +323,8 @@ TEST_F(CliTest, RunConfigWithUnknownKeyIsFailureNamingIt) {
 TEST_F(CliTest, PrintConfigAppliesFlagsAndReadsBack) {
   const std::string config = dir_ + "/options.yaml";
   std::ofstream(config) << "depth: sgbm\nnum_threads: 1\n";
-  const CliResult r = Run({"run", "--print_config", "--config=" + config,
-                           "--detector=orb", "--num_threads=2"});
+  const CliResult r =
+      Run({"run", "--print_config", "--config=" + config, "--detector=orb", "--num_threads=2"});
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_THAT(r.out, StartsWith("%YAML:1.0\n"));
   EXPECT_THAT(r.out, HasSubstr("  detector: orb\n"));
@@ -358,8 +339,8 @@ TEST_F(CliTest, PlotWritesPng) {
     for (int i = 0; i < 5; ++i) WriteKittiLine(out, i);
   }
   const std::string png = dir_ + "/plots/p.png";
-  const CliResult r = Run({"plot", "--estimate=" + estimate, "--gt=" + estimate,
-                           "--output=" + png});
+  const CliResult r =
+      Run({"plot", "--estimate=" + estimate, "--gt=" + estimate, "--output=" + png});
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_GT(fs::file_size(png), 1000u);
   EXPECT_THAT(r.out, HasSubstr(png));

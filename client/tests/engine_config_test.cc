@@ -56,8 +56,7 @@ num_threads: 1
 )";
 
 TEST(ParseEngineOptionsYaml, ReadsEveryField) {
-  absl::StatusOr<StereoOdometryOptions> parsed =
-      ParseEngineOptionsYaml(kAllFields);
+  absl::StatusOr<StereoOdometryOptions> parsed = ParseEngineOptionsYaml(kAllFields);
   ASSERT_TRUE(parsed.ok()) << parsed.status();
   const StereoOdometryOptions& o = *parsed;
   EXPECT_EQ(o.features.detector, DetectorType::kOrb);
@@ -110,8 +109,7 @@ TEST(ParseEngineOptionsYaml, MissingKeysKeepDefaultsAndHeaderIsOptional) {
   const StereoOdometryOptions defaults;
   EXPECT_EQ(parsed->features.detector, DetectorType::kGftt);
   EXPECT_EQ(parsed->features.max_features_per_bucket, 4);
-  EXPECT_EQ(parsed->features.bucket_width_px,
-            defaults.features.bucket_width_px);
+  EXPECT_EQ(parsed->features.bucket_width_px, defaults.features.bucket_width_px);
   EXPECT_EQ(parsed->depth, DepthSource::kStereoBm);
   EXPECT_EQ(parsed->num_threads, 2);
   EXPECT_EQ(parsed->ransac.seed, defaults.ransac.seed);
@@ -131,16 +129,14 @@ TEST(ParseEngineOptionsYaml, UnknownKeyIsInvalidArgumentNamingIt) {
   EXPECT_THAT(nested.status().message(), HasSubstr("opts.yaml"));
   EXPECT_THAT(nested.status().message(), HasSubstr("'features.detektor'"));
 
-  absl::StatusOr<StereoOdometryOptions> top =
-      ParseEngineOptionsYaml("threads: 2\n");
+  absl::StatusOr<StereoOdometryOptions> top = ParseEngineOptionsYaml("threads: 2\n");
   ASSERT_FALSE(top.ok());
   EXPECT_EQ(top.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(top.status().message(), HasSubstr("unknown key 'threads'"));
 }
 
 TEST(ParseEngineOptionsYaml, BadEnumValueNamesKeyAndValue) {
-  absl::StatusOr<StereoOdometryOptions> parsed =
-      ParseEngineOptionsYaml("depth: stereo\n");
+  absl::StatusOr<StereoOdometryOptions> parsed = ParseEngineOptionsYaml("depth: stereo\n");
   ASSERT_FALSE(parsed.ok());
   EXPECT_EQ(parsed.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(parsed.status().message(), HasSubstr("depth"));
@@ -154,25 +150,20 @@ TEST(ParseEngineOptionsYaml, BadEnumValueNamesKeyAndValue) {
 
 TEST(ParseEngineOptionsYaml, WrongTypesAreInvalidArgument) {
   for (const char* text :
-       {"num_threads: two\n", "num_threads: 2.5\n", "features: fast\n",
-        "depth: 3\n", "ransac: {seed: -1}\n",
-        "stereo: {uniqueness_ratio: high}\n",
+       {"num_threads: two\n", "num_threads: 2.5\n", "features: fast\n", "depth: 3\n",
+        "ransac: {seed: -1}\n", "stereo: {uniqueness_ratio: high}\n",
         "self_calibration: {estimate_disparity_offset: yes}\n",
         "self_calibration: {estimate_disparity_offset: 2}\n"}) {
     absl::StatusOr<StereoOdometryOptions> parsed = ParseEngineOptionsYaml(text);
     ASSERT_FALSE(parsed.ok()) << text;
-    EXPECT_EQ(parsed.status().code(), absl::StatusCode::kInvalidArgument)
-        << text;
+    EXPECT_EQ(parsed.status().code(), absl::StatusCode::kInvalidArgument) << text;
   }
-  absl::StatusOr<StereoOdometryOptions> parsed =
-      ParseEngineOptionsYaml("num_threads: two\n");
-  EXPECT_THAT(parsed.status().message(),
-              HasSubstr("num_threads: expected an integer"));
+  absl::StatusOr<StereoOdometryOptions> parsed = ParseEngineOptionsYaml("num_threads: two\n");
+  EXPECT_THAT(parsed.status().message(), HasSubstr("num_threads: expected an integer"));
 }
 
 TEST(ParseEngineOptionsYaml, BooleansAreTrueFalseZeroOrOne) {
-  for (const auto& [text, expected] :
-       std::vector<std::pair<const char*, bool>>{
+  for (const auto& [text, expected] : std::vector<std::pair<const char*, bool>>{
            {"self_calibration: {estimate_disparity_offset: false}\n", false},
            {"self_calibration: {estimate_disparity_offset: true}\n", true},
            {"self_calibration: {estimate_disparity_offset: 0}\n", false},
@@ -183,16 +174,16 @@ TEST(ParseEngineOptionsYaml, BooleansAreTrueFalseZeroOrOne) {
   }
   absl::StatusOr<StereoOdometryOptions> parsed =
       ParseEngineOptionsYaml("self_calibration: {estimate_disparity_offset: yes}\n");
-  EXPECT_THAT(parsed.status().message(),
-              HasSubstr("self_calibration.estimate_disparity_offset: expected true, false, 0 or 1"));
+  EXPECT_THAT(
+      parsed.status().message(),
+      HasSubstr("self_calibration.estimate_disparity_offset: expected true, false, 0 or 1"));
 }
 
 TEST(ParseEngineOptionsYaml, RepeatedKeyIsInvalidArgument) {
   absl::StatusOr<StereoOdometryOptions> parsed =
       ParseEngineOptionsYaml("num_threads: 1\nnum_threads: 2\n");
   ASSERT_FALSE(parsed.ok());
-  EXPECT_THAT(parsed.status().message(),
-              HasSubstr("'num_threads' appears twice"));
+  EXPECT_THAT(parsed.status().message(), HasSubstr("'num_threads' appears twice"));
 }
 
 TEST(ParseEngineOptionsYaml, SyntaxErrorIsInvalidArgument) {
@@ -219,8 +210,7 @@ TEST(ParseEngineOptionsYaml, SeedAboveInt32AsQuotedString) {
 }
 
 TEST(FormatEngineOptionsYaml, RoundTripsEveryField) {
-  absl::StatusOr<StereoOdometryOptions> parsed =
-      ParseEngineOptionsYaml(kAllFields);
+  absl::StatusOr<StereoOdometryOptions> parsed = ParseEngineOptionsYaml(kAllFields);
   ASSERT_TRUE(parsed.ok()) << parsed.status();
   parsed->ransac.seed = 12345678901u;  // also the quoted form.
   const std::string text = FormatEngineOptionsYaml(*parsed);
@@ -249,8 +239,7 @@ TEST(LoadEngineOptionsYaml, ReadsFileAndReportsMissingFile) {
   ASSERT_TRUE(loaded.ok()) << loaded.status();
   EXPECT_EQ(loaded->depth, DepthSource::kStereoSgbm);
 
-  absl::StatusOr<StereoOdometryOptions> missing =
-      LoadEngineOptionsYaml(dir + "/none.yaml");
+  absl::StatusOr<StereoOdometryOptions> missing = LoadEngineOptionsYaml(dir + "/none.yaml");
   ASSERT_FALSE(missing.ok());
   EXPECT_EQ(missing.status().code(), absl::StatusCode::kNotFound);
   EXPECT_THAT(missing.status().message(), HasSubstr("none.yaml"));

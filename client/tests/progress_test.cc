@@ -18,9 +18,8 @@ std::string ReadBack(std::FILE* file) {
 }
 
 TEST(ProgressBar, FormatShowsBarCountsFpsAndEta) {
-  EXPECT_EQ(
-      ProgressBar::Format(15, 30, 10.0, "tracking"),
-      "[##########..........] 15/30 frames   10.0 fps  ETA 0:02  tracking");
+  EXPECT_EQ(ProgressBar::Format(15, 30, 10.0, "tracking"),
+            "[##########..........] 15/30 frames   10.0 fps  ETA 0:02  tracking");
   EXPECT_EQ(ProgressBar::Format(0, 4500, 0.0, ""),
             "[....................]    0/4500 frames    0.0 fps  ETA --:--");
   EXPECT_EQ(ProgressBar::Format(100, 4100, 2.0, ""),

@@ -75,12 +75,11 @@ RunReport KnownReport() {
 }
 
 TEST(RunReportJson, ExactTextWithScore) {
-  EXPECT_EQ(
-      RunReportJson(KnownReport()).ToString(),
-      "{\"frames\": 30, \"lost_frames\": 1, \"median_ms_per_frame\": 10.123, "
-      "\"median_decode_ms\": 7.25, \"fps\": 51.515, \"segments\": 12, "
-      "\"t_err_pct\": 1.25, \"r_err_deg_per_m\": 0.0125, \"ate_rmse_m\": 0.5, "
-      "\"ate_aligned_rmse_m\": 0.25, \"final_err_m\": 0.75}");
+  EXPECT_EQ(RunReportJson(KnownReport()).ToString(),
+            "{\"frames\": 30, \"lost_frames\": 1, \"median_ms_per_frame\": 10.123, "
+            "\"median_decode_ms\": 7.25, \"fps\": 51.515, \"segments\": 12, "
+            "\"t_err_pct\": 1.25, \"r_err_deg_per_m\": 0.0125, \"ate_rmse_m\": 0.5, "
+            "\"ate_aligned_rmse_m\": 0.25, \"final_err_m\": 0.75}");
 }
 
 TEST(RunReportJson, NullErrorsWhenNoSegments) {
@@ -88,21 +87,19 @@ TEST(RunReportJson, NullErrorsWhenNoSegments) {
   report.evaluation->num_segments = 0;
   report.evaluation->t_err_pct.reset();
   report.evaluation->r_err_deg_per_m.reset();
-  EXPECT_EQ(
-      RunReportJson(report).ToString(),
-      "{\"frames\": 30, \"lost_frames\": 1, \"median_ms_per_frame\": 10.123, "
-      "\"median_decode_ms\": 7.25, \"fps\": 51.515, \"segments\": 0, "
-      "\"t_err_pct\": null, \"r_err_deg_per_m\": null, \"ate_rmse_m\": 0.5, "
-      "\"ate_aligned_rmse_m\": 0.25, \"final_err_m\": 0.75}");
+  EXPECT_EQ(RunReportJson(report).ToString(),
+            "{\"frames\": 30, \"lost_frames\": 1, \"median_ms_per_frame\": 10.123, "
+            "\"median_decode_ms\": 7.25, \"fps\": 51.515, \"segments\": 0, "
+            "\"t_err_pct\": null, \"r_err_deg_per_m\": null, \"ate_rmse_m\": 0.5, "
+            "\"ate_aligned_rmse_m\": 0.25, \"final_err_m\": 0.75}");
 }
 
 TEST(RunReportJson, NoScoreKeysWithoutGroundTruth) {
   RunReport report = KnownReport();
   report.evaluation.reset();
-  EXPECT_EQ(
-      RunReportJson(report).ToString(),
-      "{\"frames\": 30, \"lost_frames\": 1, \"median_ms_per_frame\": 10.123, "
-      "\"median_decode_ms\": 7.25, \"fps\": 51.515}");
+  EXPECT_EQ(RunReportJson(report).ToString(),
+            "{\"frames\": 30, \"lost_frames\": 1, \"median_ms_per_frame\": 10.123, "
+            "\"median_decode_ms\": 7.25, \"fps\": 51.515}");
 }
 
 TEST(FormatEvaluation, NamesTheNumbersAndTheMissingSegments) {
@@ -139,13 +136,11 @@ TEST(StatsCsv, HeaderAndRowHaveTheSameColumns) {
   r.timings = {0.5, 1.0, 2.0, 3.0, 1.5, 8.25};
   r.disparity_offset_px = -0.23456;
   const std::string row = StatsCsvRow(1, r, 7.3, 8.5);
-  EXPECT_EQ(
-      row,
-      "1,103735900,tracking,400,350,300,280,0.4123,1,7.300,8.500,0.500,1.000,"
-      "2.000,3.000,1.500,8.250,-0.2346\n");
+  EXPECT_EQ(row,
+            "1,103735900,tracking,400,350,300,280,0.4123,1,7.300,8.500,0.500,1.000,"
+            "2.000,3.000,1.500,8.250,-0.2346\n");
   const std::string header = StatsCsvHeader();
-  EXPECT_EQ(std::count(header.begin(), header.end(), ','),
-            std::count(row.begin(), row.end(), ','));
+  EXPECT_EQ(std::count(header.begin(), header.end(), ','), std::count(row.begin(), row.end(), ','));
   EXPECT_EQ(header.substr(0, 22), "frame,timestamp_ns,sta");
 }
 
@@ -175,14 +170,12 @@ TEST(LoadGroundTruth, ExplicitPathWinsAndMustCoverEveryFrame) {
   ASSERT_EQ((*gt)->world_from_cam.size(), 3u);
   EXPECT_EQ((*gt)->world_from_cam[2].translation.z(), 2.0);
 
-  absl::StatusOr<std::optional<GroundTruth>> too_short =
-      LoadGroundTruth(path, {}, 4);
+  absl::StatusOr<std::optional<GroundTruth>> too_short = LoadGroundTruth(path, {}, 4);
   ASSERT_FALSE(too_short.ok());
   EXPECT_EQ(too_short.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(too_short.status().message(), HasSubstr("gt.txt' has 3 poses"));
 
-  absl::StatusOr<std::optional<GroundTruth>> none =
-      LoadGroundTruth("", std::nullopt, 4);
+  absl::StatusOr<std::optional<GroundTruth>> none = LoadGroundTruth("", std::nullopt, 4);
   ASSERT_TRUE(none.ok());
   EXPECT_FALSE(none->has_value());
 

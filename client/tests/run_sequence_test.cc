@@ -19,8 +19,8 @@ namespace fs = std::filesystem;
 
 int CountLines(const std::string& path) {
   std::ifstream in(path);
-  return static_cast<int>(std::count(std::istreambuf_iterator<char>(in),
-                                     std::istreambuf_iterator<char>(), '\n'));
+  return static_cast<int>(
+      std::count(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>(), '\n'));
 }
 
 RunSequenceOptions SampleOptions() {
@@ -96,11 +96,9 @@ TEST(RunSequence, ShortGroundTruthFailsBeforeTheRun) {
 
 TEST(RunSequence, CorruptImageStopsTheRunNamingFrameAndFile) {
   const std::string dir = vo::testing::MakeTempDir("run_sequence") + "/seq";
-  fs::copy(vo::testing::RepoDataDir("kitti00_sample"), dir,
-           fs::copy_options::recursive);
+  fs::copy(vo::testing::RepoDataDir("kitti00_sample"), dir, fs::copy_options::recursive);
   const std::string corrupt = dir + "/image_1/000004.png";
-  std::ofstream(corrupt, std::ios::binary | std::ios::trunc)
-      << "\x89PNG garbage";
+  std::ofstream(corrupt, std::ios::binary | std::ios::trunc) << "\x89PNG garbage";
   RunSequenceOptions options = SampleOptions();
   options.input.dir = dir;
   int callbacks = 0;

@@ -113,15 +113,13 @@ TEST_F(RawSequenceTest, MissingRightImageIsNotFoundNamingIt) {
 }
 
 TEST_F(RawSequenceTest, WrongImageSizeNamesTheFile) {
-  ASSERT_TRUE(cv::imwrite(dir_ + "/image_0/000001.png",
-                          cv::Mat(100, 200, CV_8UC1, cv::Scalar(7))));
+  ASSERT_TRUE(cv::imwrite(dir_ + "/image_0/000001.png", cv::Mat(100, 200, CV_8UC1, cv::Scalar(7))));
   absl::StatusOr<SequenceInput> input = SequenceInput::Open(Options());
   ASSERT_TRUE(input.ok()) << input.status();
   absl::StatusOr<StereoFrame> frame = input->LoadFrame(1);
   ASSERT_FALSE(frame.ok());
   EXPECT_EQ(frame.status().code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_THAT(frame.status().message(),
-              HasSubstr("image_0/000001.png' is 200x100"));
+  EXPECT_THAT(frame.status().message(), HasSubstr("image_0/000001.png' is 200x100"));
 }
 
 TEST_F(RawSequenceTest, CorruptImageNamesTheFile) {

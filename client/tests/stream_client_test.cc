@@ -3,15 +3,15 @@
 
 #include "vo/client/stream_client.h"
 
+#include <gmock/gmock.h>
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+
 #include <atomic>
 #include <memory>
 #include <mutex>
 #include <string>
 #include <vector>
-
-#include <gmock/gmock.h>
-#include <grpcpp/grpcpp.h>
-#include <gtest/gtest.h>
 
 #include "vo/client/vo_service_client.h"
 
@@ -51,8 +51,8 @@ class FakeService final : public v1::VisualOdometry::Service {
   struct Attempt {
     int answer_then_fail = -1;  // answer this many frames, then end with `status`
     grpc::Status status = grpc::Status::OK;
-    bool wrong_index = false;   // answer with an index off by one
-    int error_frame = -1;       // answer this frame index with a per-frame error
+    bool wrong_index = false;  // answer with an index off by one
+    int error_frame = -1;      // answer this frame index with a per-frame error
     // Non-empty: end the stream at its first frame with UNAVAILABLE and this
     // address in trailing metadata x-vo-owner (a replica that does not own
     // the session).
@@ -69,10 +69,10 @@ class FakeService final : public v1::VisualOdometry::Service {
       const size_t k = static_cast<size_t>(calls_++);
       if (k < script_.size()) attempt = script_[k];
       const auto session = context->client_metadata().find(kSessionMetadataKey);
-      session_metadata_.push_back(session == context->client_metadata().end()
-                                      ? std::string()
-                                      : std::string(session->second.data(),
-                                                    session->second.size()));
+      session_metadata_.push_back(
+          session == context->client_metadata().end()
+              ? std::string()
+              : std::string(session->second.data(), session->second.size()));
     }
     int answered = 0;
     v1::Frame frame;
@@ -139,7 +139,8 @@ class StreamClientTest : public ::testing::Test {
     grpc::ServerBuilder builder;
     builder.RegisterService(service_.get());
     server_ = builder.BuildAndStart();
-    client_ = std::make_unique<VoServiceClient>(server_->InProcessChannel(grpc::ChannelArguments()));
+    client_ =
+        std::make_unique<VoServiceClient>(server_->InProcessChannel(grpc::ChannelArguments()));
   }
   void TearDown() override {
     if (server_) server_->Shutdown();

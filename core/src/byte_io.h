@@ -9,10 +9,9 @@
 
 #include <cstdint>
 #include <cstring>
+#include <opencv2/core.hpp>
 #include <string>
 #include <type_traits>
-
-#include <opencv2/core.hpp>
 
 #include "absl/strings/string_view.h"
 

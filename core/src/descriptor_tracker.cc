@@ -2,7 +2,6 @@
 
 #include <cmath>
 #include <limits>
-
 #include <opencv2/features2d.hpp>
 
 #include "feature_detector.h"
@@ -125,8 +124,7 @@ std::vector<std::pair<int, int>> MatchTemporalCircular(const DescriptorFrame& re
   // Backwards on the right: current right -> reference right closes the loop.
   matcher.knnMatch(cur.right_descriptors, ref.right_descriptors, right_knn, 2);
   auto passes = [&](const std::vector<cv::DMatch>& m) {
-    return !m.empty() &&
-           (m.size() < 2 || m[0].distance < options.temporal.ratio * m[1].distance);
+    return !m.empty() && (m.size() < 2 || m[0].distance < options.temporal.ratio * m[1].distance);
   };
   for (int i = 0; i < static_cast<int>(left_knn.size()); ++i) {
     if (!passes(left_knn[i])) continue;

@@ -1,10 +1,9 @@
 #ifndef VO_CORE_SRC_DESCRIPTOR_TRACKER_H_
 #define VO_CORE_SRC_DESCRIPTOR_TRACKER_H_
 
+#include <opencv2/core.hpp>
 #include <utility>
 #include <vector>
-
-#include <opencv2/core.hpp>
 
 #include "thread_pool.h"
 #include "vo/core/options.h"

@@ -19,12 +19,10 @@ constexpr double kRadToDeg = 180.0 / M_PI;
 
 // Path length travelled by the ground truth up to each frame (devkit:
 // trajectoryDistances).
-std::vector<double> TrajectoryDistances(const std::vector<Rigid3d>& poses,
-                                        int num_frames) {
+std::vector<double> TrajectoryDistances(const std::vector<Rigid3d>& poses, int num_frames) {
   std::vector<double> dist(num_frames, 0.0);
   for (int i = 1; i < num_frames; ++i) {
-    dist[i] =
-        dist[i - 1] + (poses[i].translation - poses[i - 1].translation).norm();
+    dist[i] = dist[i - 1] + (poses[i].translation - poses[i - 1].translation).norm();
   }
   return dist;
 }
@@ -32,8 +30,7 @@ std::vector<double> TrajectoryDistances(const std::vector<Rigid3d>& poses,
 // First frame whose path distance exceeds dist[first] + length, or -1 (devkit:
 // lastFrameFromSegmentLength). Strictly greater, as in the devkit, so a
 // segment is always at least `length` long.
-int LastFrameFromSegmentLength(const std::vector<double>& dist, int first,
-                               double length) {
+int LastFrameFromSegmentLength(const std::vector<double>& dist, int first, double length) {
   for (int i = first; i < static_cast<int>(dist.size()); ++i) {
     if (dist[i] > dist[first] + length) return i;
   }
@@ -70,16 +67,14 @@ double Rmse(const Eigen::Matrix3Xd& a, const Eigen::Matrix3Xd& b) {
 
 }  // namespace
 
-absl::StatusOr<EvaluationResult> EvaluateTrajectory(
-    const std::vector<Rigid3d>& ground_truth,
-    const std::vector<Rigid3d>& estimate, const EvaluationOptions& options) {
+absl::StatusOr<EvaluationResult> EvaluateTrajectory(const std::vector<Rigid3d>& ground_truth,
+                                                    const std::vector<Rigid3d>& estimate,
+                                                    const EvaluationOptions& options) {
   if (estimate.size() > ground_truth.size()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("estimate has ", estimate.size(),
-                     " poses but ground truth only ", ground_truth.size()));
+    return absl::InvalidArgumentError(absl::StrCat(
+        "estimate has ", estimate.size(), " poses but ground truth only ", ground_truth.size()));
   }
-  const int n =
-      static_cast<int>(std::min(ground_truth.size(), estimate.size()));
+  const int n = static_cast<int>(std::min(ground_truth.size(), estimate.size()));
   if (n < 2) {
     return absl::InvalidArgumentError(
         absl::StrCat("need at least 2 frames in common to evaluate, got ", n));
@@ -96,12 +91,10 @@ absl::StatusOr<EvaluationResult> EvaluateTrajectory(
   }
   for (int i = 0; i < n; ++i) {
     if (!ground_truth[i].IsFinite()) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("ground-truth pose ", i, " is not finite"));
+      return absl::InvalidArgumentError(absl::StrCat("ground-truth pose ", i, " is not finite"));
     }
     if (!estimate[i].IsFinite()) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("estimated pose ", i, " is not finite"));
+      return absl::InvalidArgumentError(absl::StrCat("estimated pose ", i, " is not finite"));
     }
   }
 
@@ -156,11 +149,9 @@ absl::StatusOr<EvaluationResult> EvaluateTrajectory(
   // stereo rig observes metric scale, so a scale error is an error). With
   // collinear or coincident positions the rotation is not unique, but any
   // minimiser gives the same residual.
-  const Eigen::Matrix4d gt_from_est =
-      Eigen::umeyama(p_est, p_gt, /*with_scaling=*/false);
+  const Eigen::Matrix4d gt_from_est = Eigen::umeyama(p_est, p_gt, /*with_scaling=*/false);
   const Eigen::Matrix3Xd p_est_aligned =
-      (gt_from_est.topLeftCorner<3, 3>() * p_est).colwise() +
-      gt_from_est.topRightCorner<3, 1>();
+      (gt_from_est.topLeftCorner<3, 3>() * p_est).colwise() + gt_from_est.topRightCorner<3, 1>();
   result.ate_aligned_rmse_m = Rmse(p_est_aligned, p_gt);
   if (!std::isfinite(result.ate_aligned_rmse_m)) {
     // Umeyama's SVD cannot fail on finite input; guard anyway so no NaN ever
@@ -170,17 +161,14 @@ absl::StatusOr<EvaluationResult> EvaluateTrajectory(
   return result;
 }
 
-absl::StatusOr<std::vector<double>> ParseSegmentLengths(
-    const std::string& csv) {
+absl::StatusOr<std::vector<double>> ParseSegmentLengths(const std::string& csv) {
   std::vector<double> lengths;
   for (absl::string_view token : absl::StrSplit(csv, ',')) {
     token = absl::StripAsciiWhitespace(token);
     double length = 0.0;
-    if (!absl::SimpleAtod(token, &length) || !std::isfinite(length) ||
-        length <= 0.0) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("segment length '", token, "' in '", csv,
-                       "' is not a positive number of metres"));
+    if (!absl::SimpleAtod(token, &length) || !std::isfinite(length) || length <= 0.0) {
+      return absl::InvalidArgumentError(absl::StrCat("segment length '", token, "' in '", csv,
+                                                     "' is not a positive number of metres"));
     }
     lengths.push_back(length);
   }

@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <numeric>
-
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -130,8 +129,7 @@ std::vector<cv::Point2f> SelectBucketedCorners(const std::vector<Corner>& corner
   return out;
 }
 
-std::vector<cv::Point2f> DetectBucketedCorners(const cv::Mat& image,
-                                               const FeatureOptions& options,
+std::vector<cv::Point2f> DetectBucketedCorners(const cv::Mat& image, const FeatureOptions& options,
                                                const std::vector<cv::Point2f>& existing) {
   return SelectBucketedCorners(DetectCorners(image, options), image.size(), options, existing);
 }
@@ -143,8 +141,7 @@ std::vector<int> BucketSelect(const std::vector<cv::Point2f>& points,
   const int cols = (image_size.width + bw - 1) / bw, rows = (image_size.height + bh - 1) / bh;
   std::vector<int> order(points.size());
   std::iota(order.begin(), order.end(), 0);
-  std::stable_sort(order.begin(), order.end(),
-                   [&](int a, int b) { return rank[a] < rank[b]; });
+  std::stable_sort(order.begin(), order.end(), [&](int a, int b) { return rank[a] < rank[b]; });
   std::vector<int> count(static_cast<size_t>(cols) * rows, 0);
   std::vector<int> kept;
   for (int i : order) {

@@ -1,9 +1,8 @@
 #ifndef VO_CORE_SRC_FEATURE_DETECTOR_H_
 #define VO_CORE_SRC_FEATURE_DETECTOR_H_
 
-#include <vector>
-
 #include <opencv2/core.hpp>
+#include <vector>
 
 #include "vo/core/options.h"
 
@@ -24,12 +23,10 @@ std::vector<cv::Point2f> SelectBucketedCorners(const std::vector<Corner>& corner
                                                cv::Size image_size, const FeatureOptions& options,
                                                const std::vector<cv::Point2f>& existing);
 
-// DetectCorners + SelectBucketedCorners. Detects corners and keeps the strongest few per bucket, skipping buckets
-// (and neighbourhoods) already occupied by `existing` points, so tracked
-// features are kept and only the gaps are refilled. Deterministic: ties in
-// response are broken by position.
-std::vector<cv::Point2f> DetectBucketedCorners(const cv::Mat& image,
-                                               const FeatureOptions& options,
+// DetectCorners + SelectBucketedCorners. Detects corners and keeps the strongest few per bucket,
+// skipping buckets (and neighbourhoods) already occupied by `existing` points, so tracked features
+// are kept and only the gaps are refilled. Deterministic: ties in response are broken by position.
+std::vector<cv::Point2f> DetectBucketedCorners(const cv::Mat& image, const FeatureOptions& options,
                                                const std::vector<cv::Point2f>& existing);
 
 // Keeps at most `max_per_bucket` of `points` per bucket, preferring lower

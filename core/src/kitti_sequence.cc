@@ -47,13 +47,11 @@ constexpr double kMaxAbsTimestampS = 9.0e9;
 // times.txt: one timestamp in seconds per line, frame i on line i + 1. Blank
 // lines are only accepted at the end (a trailing newline); anywhere else they
 // would silently shift every later frame's timestamp.
-absl::StatusOr<std::vector<int64_t>> ParseTimes(absl::string_view text,
-                                                const std::string& path) {
+absl::StatusOr<std::vector<int64_t>> ParseTimes(absl::string_view text, const std::string& path) {
   std::vector<int64_t> times_ns;
   const absl::string_view body = absl::StripTrailingAsciiWhitespace(text);
   if (body.empty()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("'", path, "' has no timestamps"));
+    return absl::InvalidArgumentError(absl::StrCat("'", path, "' has no timestamps"));
   }
   int line_number = 0;
   for (absl::string_view line : absl::StrSplit(body, '\n')) {
@@ -61,14 +59,13 @@ absl::StatusOr<std::vector<int64_t>> ParseTimes(absl::string_view text,
     line = absl::StripAsciiWhitespace(line);
     double t_s = 0.0;
     if (!absl::SimpleAtod(line, &t_s)) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("'", path, "' line ", line_number, ": '", line,
-                       "' is not a timestamp in seconds"));
+      return absl::InvalidArgumentError(absl::StrCat("'", path, "' line ", line_number, ": '", line,
+                                                     "' is not a timestamp in seconds"));
     }
     if (!std::isfinite(t_s) || std::abs(t_s) > kMaxAbsTimestampS) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("'", path, "' line ", line_number, ": timestamp '", line,
-                       "' is not finite or out of range"));
+      return absl::InvalidArgumentError(absl::StrCat("'", path, "' line ", line_number,
+                                                     ": timestamp '", line,
+                                                     "' is not finite or out of range"));
     }
     const int64_t t_ns = std::llround(t_s * 1e9);
     // The engine rejects frames whose timestamp does not increase, so catch
@@ -100,8 +97,7 @@ std::optional<std::string> FindGroundTruth(const std::string& dir) {
   if (normal.filename().empty()) normal = normal.parent_path();
   const std::string name = normal.filename().string();
   if (name.empty()) return std::nullopt;
-  const fs::path kitti =
-      normal.parent_path().parent_path() / "poses" / (name + ".txt");
+  const fs::path kitti = normal.parent_path().parent_path() / "poses" / (name + ".txt");
   if (fs::is_regular_file(kitti, ec)) return kitti.string();
   return std::nullopt;
 }
@@ -115,32 +111,26 @@ absl::StatusOr<std::string> ReadFileToString(const std::string& path) {
     return absl::NotFoundError(absl::StrCat("file '", path, "' not found"));
   }
   if (fs::is_directory(status)) {
-    return absl::NotFoundError(
-        absl::StrCat("'", path, "' is a folder, not a file"));
+    return absl::NotFoundError(absl::StrCat("'", path, "' is a folder, not a file"));
   }
   std::ifstream in(path, std::ios::binary);
   if (!in) {
     const int error = errno;
-    return absl::InternalError(
-        absl::StrCat("could not open '", path, "': ", std::strerror(error)));
+    return absl::InternalError(absl::StrCat("could not open '", path, "': ", std::strerror(error)));
   }
-  std::string contents((std::istreambuf_iterator<char>(in)),
-                       std::istreambuf_iterator<char>());
+  std::string contents((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   if (in.bad()) {
     return absl::InternalError(absl::StrCat("could not read '", path, "'"));
   }
   return contents;
 }
 
-absl::StatusOr<cv::Mat> DecodeGrayImage(const std::string& bytes,
-                                        const std::string& what) {
+absl::StatusOr<cv::Mat> DecodeGrayImage(const std::string& bytes, const std::string& what) {
   if (bytes.empty()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("image '", what, "' is empty"));
+    return absl::InvalidArgumentError(absl::StrCat("image '", what, "' is empty"));
   }
   if (bytes.size() > static_cast<size_t>(INT_MAX)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("image '", what, "' is too large to decode"));
+    return absl::InvalidArgumentError(absl::StrCat("image '", what, "' is too large to decode"));
   }
   cv::Mat image;
   try {
@@ -156,8 +146,8 @@ absl::StatusOr<cv::Mat> DecodeGrayImage(const std::string& bytes,
         absl::StrCat("image '", what, "' could not be decoded: ", e.what()));
   }
   if (image.empty()) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "image '", what, "' could not be decoded (corrupt or not PNG/JPEG)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("image '", what, "' could not be decoded (corrupt or not PNG/JPEG)"));
   }
   if (image.type() != CV_8UC1) {
     return absl::InvalidArgumentError(
@@ -166,18 +156,15 @@ absl::StatusOr<cv::Mat> DecodeGrayImage(const std::string& bytes,
   return image;
 }
 
-absl::StatusOr<KittiSequence> KittiSequence::Open(const std::string& dir,
-                                                  CameraPair camera) {
+absl::StatusOr<KittiSequence> KittiSequence::Open(const std::string& dir, CameraPair camera) {
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) {
-    return absl::NotFoundError(
-        absl::StrCat("KITTI sequence folder '", dir, "' not found"));
+    return absl::NotFoundError(absl::StrCat("KITTI sequence folder '", dir, "' not found"));
   }
   for (const char* folder : {LeftFolder(camera), RightFolder(camera)}) {
     const fs::path image_dir = fs::path(dir) / folder;
     if (!fs::is_directory(image_dir, ec)) {
-      return absl::NotFoundError(
-          absl::StrCat("image folder '", image_dir.string(), "' not found"));
+      return absl::NotFoundError(absl::StrCat("image folder '", image_dir.string(), "' not found"));
     }
   }
 
@@ -188,8 +175,7 @@ absl::StatusOr<KittiSequence> KittiSequence::Open(const std::string& dir,
   const std::string times_path = (fs::path(dir) / "times.txt").string();
   absl::StatusOr<std::string> times_text = ReadFileToString(times_path);
   if (!times_text.ok()) return times_text.status();
-  absl::StatusOr<std::vector<int64_t>> times =
-      ParseTimes(*times_text, times_path);
+  absl::StatusOr<std::vector<int64_t>> times = ParseTimes(*times_text, times_path);
   if (!times.ok()) return times.status();
   sequence.timestamps_ns_ = *std::move(times);
 
@@ -197,12 +183,11 @@ absl::StatusOr<KittiSequence> KittiSequence::Open(const std::string& dir,
   // decoding every image here would take seconds. Decoding errors surface in
   // LoadFrame, naming the file.
   for (int i = 0; i < sequence.num_frames(); ++i) {
-    for (const std::string& path :
-         {sequence.LeftImagePath(i), sequence.RightImagePath(i)}) {
+    for (const std::string& path : {sequence.LeftImagePath(i), sequence.RightImagePath(i)}) {
       if (!fs::is_regular_file(path, ec)) {
-        return absl::NotFoundError(absl::StrCat(
-            "image '", path, "' of frame ", i, " not found (times.txt lists ",
-            sequence.num_frames(), " frames)"));
+        return absl::NotFoundError(absl::StrCat("image '", path, "' of frame ", i,
+                                                " not found (times.txt lists ",
+                                                sequence.num_frames(), " frames)"));
       }
     }
   }
@@ -214,12 +199,10 @@ absl::StatusOr<KittiSequence> KittiSequence::Open(const std::string& dir,
   const std::string calib_path = (fs::path(dir) / "calib.txt").string();
   absl::StatusOr<std::string> calib_text = ReadFileToString(calib_path);
   if (!calib_text.ok()) return calib_text.status();
-  absl::StatusOr<StereoRig> rig =
-      ParseKittiCalibration(*calib_text, camera, first->size());
+  absl::StatusOr<StereoRig> rig = ParseKittiCalibration(*calib_text, camera, first->size());
   if (!rig.ok()) {
-    return absl::Status(
-        rig.status().code(),
-        absl::StrCat("'", calib_path, "': ", rig.status().message()));
+    return absl::Status(rig.status().code(),
+                        absl::StrCat("'", calib_path, "': ", rig.status().message()));
   }
   sequence.rig_ = *rig;
   sequence.gt_path_ = FindGroundTruth(dir);
@@ -236,8 +219,8 @@ std::string KittiSequence::RightImagePath(int index) const {
 
 absl::StatusOr<StereoFrame> KittiSequence::LoadFrame(int index) const {
   if (index < 0 || index >= num_frames()) {
-    return absl::OutOfRangeError(absl::StrCat(
-        "frame ", index, " is out of range [0, ", num_frames(), ")"));
+    return absl::OutOfRangeError(
+        absl::StrCat("frame ", index, " is out of range [0, ", num_frames(), ")"));
   }
   StereoFrame frame;
   frame.timestamp_ns = timestamps_ns_[index];
@@ -247,17 +230,16 @@ absl::StatusOr<StereoFrame> KittiSequence::LoadFrame(int index) const {
   if (!left.ok()) return left.status();
   if (left->size() != rig_.image_size) {
     return absl::InvalidArgumentError(absl::StrCat(
-        "left image '", left_path, "' is ", SizeToString(left->size()),
-        ", calibration expects ", SizeToString(rig_.image_size),
-        " (the size of the first left image)"));
+        "left image '", left_path, "' is ", SizeToString(left->size()), ", calibration expects ",
+        SizeToString(rig_.image_size), " (the size of the first left image)"));
   }
   const std::string right_path = RightImagePath(index);
   absl::StatusOr<cv::Mat> right = LoadGrayImage(right_path);
   if (!right.ok()) return right.status();
   if (right->size() != left->size()) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "right image '", right_path, "' is ", SizeToString(right->size()),
-        ", but the left image is ", SizeToString(left->size())));
+    return absl::InvalidArgumentError(
+        absl::StrCat("right image '", right_path, "' is ", SizeToString(right->size()),
+                     ", but the left image is ", SizeToString(left->size())));
   }
   frame.left = *std::move(left);
   frame.right = *std::move(right);

@@ -1,5 +1,9 @@
 #include "motion_estimator.h"
 
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
+#include <Eigen/SVD>
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -7,11 +11,6 @@
 #include <limits>
 #include <random>
 #include <utility>
-
-#include <Eigen/Cholesky>
-#include <Eigen/Eigenvalues>
-#include <Eigen/Geometry>
-#include <Eigen/SVD>
 
 #include "absl/strings/str_cat.h"
 
@@ -66,15 +65,14 @@ struct Camera {
 // scoring pass applies it to hundreds of points.
 struct PoseMatrix {
   explicit PoseMatrix(const Rigid3d& pose)
-      : rotation(pose.rotation.toRotationMatrix()),
-        translation(pose.translation) {}
+      : rotation(pose.rotation.toRotationMatrix()), translation(pose.translation) {}
   Eigen::Matrix3d rotation;
   Eigen::Vector3d translation;
 };
 
 bool IsValidObservation(const StereoObservation& o) {
-  return o.point_in_ref.allFinite() && o.left_px.allFinite() &&
-         o.right_px.allFinite() && std::isfinite(o.weight) && o.weight > 0.0;
+  return o.point_in_ref.allFinite() && o.left_px.allFinite() && o.right_px.allFinite() &&
+         std::isfinite(o.weight) && o.weight > 0.0;
 }
 
 // Exp(delta) * pose for delta = (v, w): translation first, then rotation. Uses
@@ -96,13 +94,12 @@ Rigid3d ExpLeft(const Vector6d& delta, const Rigid3d& pose) {
     b = 1.0 / 6.0;
   } else {
     const double half_sin = std::sin(0.5 * theta) / theta;
-    dq = Eigen::Quaterniond(std::cos(0.5 * theta), half_sin * w.x(),
-                            half_sin * w.y(), half_sin * w.z());
+    dq = Eigen::Quaterniond(std::cos(0.5 * theta), half_sin * w.x(), half_sin * w.y(),
+                            half_sin * w.z());
     a = (1.0 - std::cos(theta)) / theta2;
     b = (theta - std::sin(theta)) / (theta2 * theta);
   }
-  const Eigen::Vector3d v_left =
-      v + a * (w_hat * v) + b * (w_hat * (w_hat * v));
+  const Eigen::Vector3d v_left = v + a * (w_hat * v) + b * (w_hat * (w_hat * v));
   return Rigid3d(dq * pose.rotation, dq * pose.translation + v_left);
 }
 
@@ -110,8 +107,8 @@ Rigid3d ExpLeft(const Vector6d& delta, const Rigid3d& pose) {
 // point at or behind the camera. The max (rather than the 4D norm) means a
 // point is an inlier only if it agrees in both images: a bad right match
 // corrupts the point's depth even when the left match is perfect.
-inline double MaxSquaredImageError(const StereoObservation& o,
-                                   const Camera& cam, const PoseMatrix& pose) {
+inline double MaxSquaredImageError(const StereoObservation& o, const Camera& cam,
+                                   const PoseMatrix& pose) {
   const Eigen::Vector3d p = pose.rotation * o.point_in_ref + pose.translation;
   if (!(p.z() > kMinDepthM)) return std::numeric_limits<double>::infinity();
   const double inv_z = 1.0 / p.z();
@@ -129,9 +126,8 @@ inline double MaxSquaredImageError(const StereoObservation& o,
 // their squared errors (for tie-breaking). Returns -1 as soon as it is clear
 // that fewer than `min_count` inliers can be reached: most random hypotheses
 // are wrong, and this stops their scoring pass early.
-int CountInliers(const std::vector<StereoObservation>& observations,
-                 const std::vector<int>& valid, const Camera& cam,
-                 const PoseMatrix& pose, double threshold2, int min_count,
+int CountInliers(const std::vector<StereoObservation>& observations, const std::vector<int>& valid,
+                 const Camera& cam, const PoseMatrix& pose, double threshold2, int min_count,
                  double* sum_squared_error) {
   const int n = static_cast<int>(valid.size());
   int count = 0;
@@ -150,9 +146,8 @@ int CountInliers(const std::vector<StereoObservation>& observations,
 }
 
 void SelectInliers(const std::vector<StereoObservation>& observations,
-                   const std::vector<int>& valid, const Camera& cam,
-                   const Rigid3d& pose, double threshold_px,
-                   std::vector<int>* inliers) {
+                   const std::vector<int>& valid, const Camera& cam, const Rigid3d& pose,
+                   double threshold_px, std::vector<int>* inliers) {
   const PoseMatrix pose_matrix(pose);
   const double threshold2 = threshold_px * threshold_px;
   inliers->clear();
@@ -187,9 +182,8 @@ struct NormalEquations {
 // H_tt += A, H_tr += A P, H_rr += P^T A P, g_t += q, g_r += p x q, where
 // P = [p]x^T. About half the flops of accumulating the 4x6 rows, and A is
 // sparse: the v rows of both images are equal and the u rows have no y part.
-bool Linearize(const std::vector<StereoObservation>& observations,
-               const int* indices, int n, const Camera& cam,
-               const Rigid3d& pose, double huber, NormalEquations* ne) {
+bool Linearize(const std::vector<StereoObservation>& observations, const int* indices, int n,
+               const Camera& cam, const Rigid3d& pose, double huber, NormalEquations* ne) {
   const PoseMatrix pm(pose);
   const double huber2 = huber * huber;
   const double behind_cost = HuberCost(2.0 * kBehindCameraResidualPx, huber);
@@ -315,8 +309,7 @@ double ReciprocalCondition(const Matrix6d& hessian) {
   if (!(diagonal.minCoeff() > 0.0) || !hessian.allFinite()) return 0.0;
   const Vector6d scale = diagonal.cwiseSqrt().cwiseInverse();
   const Matrix6d scaled = scale.asDiagonal() * hessian * scale.asDiagonal();
-  const Eigen::SelfAdjointEigenSolver<Matrix6d> eig(scaled,
-                                                    Eigen::EigenvaluesOnly);
+  const Eigen::SelfAdjointEigenSolver<Matrix6d> eig(scaled, Eigen::EigenvaluesOnly);
   if (eig.info() != Eigen::Success) return 0.0;
   const Vector6d& values = eig.eigenvalues();  // Ascending.
   if (!(values(5) > 0.0)) return 0.0;
@@ -331,16 +324,15 @@ bool TriangulateCurrent(const StereoObservation& o, const Camera& cam,
   if (!(disparity >= kMinSampleDisparityPx)) return false;
   const double z = cam.fx_baseline / disparity;
   const double v = 0.5 * (o.left_px.y() + o.right_px.y());
-  *point_in_curr << (o.left_px.x() - cam.cx) * z / cam.fx,
-      (v - cam.cy) * z / cam.fy, z;
+  *point_in_curr << (o.left_px.x() - cam.cx) * z / cam.fx, (v - cam.cy) * z / cam.fy, z;
   return true;
 }
 
 // Rejects collinear, sliver and coincident triples.
 bool IsWellShapedTriangle(const Eigen::Vector3d& a, const Eigen::Vector3d& b,
                           const Eigen::Vector3d& c) {
-  const double longest2 = std::max(
-      {(b - a).squaredNorm(), (c - a).squaredNorm(), (c - b).squaredNorm()});
+  const double longest2 =
+      std::max({(b - a).squaredNorm(), (c - a).squaredNorm(), (c - b).squaredNorm()});
   if (!(longest2 > kMinSampleEdgeM * kMinSampleEdgeM)) return false;
   const double twice_area = (b - a).cross(c - a).norm();
   return twice_area > kMinSampleShape * longest2;
@@ -358,8 +350,7 @@ bool IsWellShapedTriangle(const Eigen::Vector3d& a, const Eigen::Vector3d& b,
 // them and 17 with two (a third step changes little), and at 1 px noise the
 // bare alignment let RANSAC settle on a wrong motion.
 bool MinimalHypothesis(const std::vector<StereoObservation>& observations,
-                       const std::array<int, 3>& sample, const Camera& cam,
-                       Rigid3d* hypothesis) {
+                       const std::array<int, 3>& sample, const Camera& cam, Rigid3d* hypothesis) {
   std::array<Eigen::Vector3d, 3> in_ref, in_curr;
   for (int k = 0; k < 3; ++k) {
     in_ref[k] = observations[sample[k]].point_in_ref;
@@ -372,28 +363,25 @@ bool MinimalHypothesis(const std::vector<StereoObservation>& observations,
     return false;
   }
   const Eigen::Vector3d centroid_ref = (in_ref[0] + in_ref[1] + in_ref[2]) / 3;
-  const Eigen::Vector3d centroid_curr =
-      (in_curr[0] + in_curr[1] + in_curr[2]) / 3;
+  const Eigen::Vector3d centroid_curr = (in_curr[0] + in_curr[1] + in_curr[2]) / 3;
   Eigen::Matrix3d cross_covariance = Eigen::Matrix3d::Zero();
   for (int k = 0; k < 3; ++k) {
     cross_covariance.noalias() +=
         (in_curr[k] - centroid_curr) * (in_ref[k] - centroid_ref).transpose();
   }
-  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(
-      cross_covariance, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  const Eigen::JacobiSVD<Eigen::Matrix3d> svd(cross_covariance,
+                                              Eigen::ComputeFullU | Eigen::ComputeFullV);
   Eigen::Matrix3d u = svd.matrixU();
   const Eigen::Matrix3d& v = svd.matrixV();
   if ((u * v.transpose()).determinant() < 0.0) u.col(2) = -u.col(2);
   const Eigen::Matrix3d rotation = u * v.transpose();
-  Rigid3d pose(Eigen::Quaterniond(rotation),
-               centroid_curr - rotation * centroid_ref);
+  Rigid3d pose(Eigen::Quaterniond(rotation), centroid_curr - rotation * centroid_ref);
   if (!pose.IsFinite()) return false;
 
   // Plain least squares (no Huber): all three are assumed inliers here.
   constexpr double kNoRobustLoss = std::numeric_limits<double>::infinity();
   NormalEquations ne;
-  if (!Linearize(observations, sample.data(), 3, cam, pose, kNoRobustLoss,
-                 &ne)) {
+  if (!Linearize(observations, sample.data(), 3, cam, pose, kNoRobustLoss, &ne)) {
     return false;
   }
   for (int step = 0; step < kHypothesisGaussNewtonSteps; ++step) {
@@ -401,8 +389,7 @@ bool MinimalHypothesis(const std::vector<StereoObservation>& observations,
     if (!delta.allFinite()) break;
     const Rigid3d candidate = ExpLeft(delta, pose);
     NormalEquations next;
-    if (!Linearize(observations, sample.data(), 3, cam, candidate,
-                   kNoRobustLoss, &next) ||
+    if (!Linearize(observations, sample.data(), 3, cam, candidate, kNoRobustLoss, &next) ||
         !(next.cost < ne.cost)) {
       break;
     }
@@ -415,8 +402,7 @@ bool MinimalHypothesis(const std::vector<StereoObservation>& observations,
 
 // RANSAC iterations needed so that, with probability `confidence`, at least
 // one all-inlier minimal sample has been drawn.
-int RequiredIterations(double inlier_ratio, double confidence,
-                       int max_iterations) {
+int RequiredIterations(double inlier_ratio, double confidence, int max_iterations) {
   if (inlier_ratio >= 1.0) return 0;
   const double all_inliers = inlier_ratio * inlier_ratio * inlier_ratio;
   if (!(all_inliers > 0.0)) return max_iterations;
@@ -438,13 +424,11 @@ struct RefinementResult {
 // metre/radian units.
 RefinementResult Refine(const std::vector<StereoObservation>& observations,
                         const std::vector<int>& indices, const Camera& cam,
-                        const RefinementOptions& options, Rigid3d* pose,
-                        int* num_iterations) {
+                        const RefinementOptions& options, Rigid3d* pose, int* num_iterations) {
   RefinementResult result;
   const int n = static_cast<int>(indices.size());
   NormalEquations current;
-  if (!Linearize(observations, indices.data(), n, cam, *pose, options.huber_px,
-                 &current)) {
+  if (!Linearize(observations, indices.data(), n, cam, *pose, options.huber_px, &current)) {
     result.message = "non-finite normal equations at the refinement start";
     return result;
   }
@@ -456,9 +440,9 @@ RefinementResult Refine(const std::vector<StereoObservation>& observations,
     const Vector6d delta = damped.ldlt().solve(-current.gradient);
     const Rigid3d candidate = ExpLeft(delta, *pose);
     NormalEquations next;
-    const bool finite = delta.allFinite() && candidate.IsFinite() &&
-                        Linearize(observations, indices.data(), n, cam,
-                                  candidate, options.huber_px, &next);
+    const bool finite =
+        delta.allFinite() && candidate.IsFinite() &&
+        Linearize(observations, indices.data(), n, cam, candidate, options.huber_px, &next);
     if (!finite || !(next.cost <= current.cost)) {
       lambda *= 10.0;
       if (lambda > kMaxLambda) break;  // No descent left at this precision.
@@ -475,10 +459,9 @@ RefinementResult Refine(const std::vector<StereoObservation>& observations,
   }
   const double rcond = ReciprocalCondition(current.hessian);
   if (!(rcond >= kMinReciprocalCondition)) {
-    result.message =
-        absl::StrCat("degenerate geometry: normal equations over ", n,
-                     " inliers have reciprocal condition ", rcond,
-                     " (need >= ", kMinReciprocalCondition, ")");
+    result.message = absl::StrCat("degenerate geometry: normal equations over ", n,
+                                  " inliers have reciprocal condition ", rcond,
+                                  " (need >= ", kMinReciprocalCondition, ")");
     return result;
   }
   result.ok = true;
@@ -487,8 +470,7 @@ RefinementResult Refine(const std::vector<StereoObservation>& observations,
 }
 
 // Failure result: the prior (or identity) as pose, never NaN.
-MotionEstimate Failure(MotionEstimate estimate, const Rigid3d& prior,
-                       std::string message) {
+MotionEstimate Failure(MotionEstimate estimate, const Rigid3d& prior, std::string message) {
   estimate.success = false;
   estimate.curr_from_ref = prior.IsFinite() ? prior : Rigid3d();
   estimate.inlier_indices.clear();
@@ -503,16 +485,14 @@ std::string ValidateInputs(const StereoRig& rig, const RansacOptions& ransac,
   const auto positive = [](double x) { return std::isfinite(x) && x > 0.0; };
   if (!positive(rig.fx) || !positive(rig.fy) || !positive(rig.baseline_m) ||
       !std::isfinite(rig.cx) || !std::isfinite(rig.cy)) {
-    return absl::StrCat("invalid rig: fx=", rig.fx, " fy=", rig.fy,
-                        " cx=", rig.cx, " cy=", rig.cy,
+    return absl::StrCat("invalid rig: fx=", rig.fx, " fy=", rig.fy, " cx=", rig.cx, " cy=", rig.cy,
                         " baseline_m=", rig.baseline_m);
   }
   if (!positive(ransac.inlier_threshold_px) || ransac.max_iterations < 0 ||
       !std::isfinite(ransac.confidence)) {
     return "invalid RansacOptions (see RansacOptions::Validate)";
   }
-  if (!positive(refinement.huber_px) ||
-      !positive(refinement.final_inlier_threshold_px) ||
+  if (!positive(refinement.huber_px) || !positive(refinement.final_inlier_threshold_px) ||
       refinement.max_iterations < 0) {
     return "invalid RefinementOptions (see RefinementOptions::Validate)";
   }
@@ -521,10 +501,8 @@ std::string ValidateInputs(const StereoRig& rig, const RansacOptions& ransac,
 
 }  // namespace
 
-void StereoReprojectionResidual(const StereoObservation& obs,
-                                const StereoRig& rig,
-                                const Rigid3d& curr_from_ref,
-                                Eigen::Vector4d* residual,
+void StereoReprojectionResidual(const StereoObservation& obs, const StereoRig& rig,
+                                const Rigid3d& curr_from_ref, Eigen::Vector4d* residual,
                                 Eigen::Matrix<double, 4, 6>* jacobian) {
   const Eigen::Vector3d p = curr_from_ref * obs.point_in_ref;
   if (!(p.z() > kMinDepthM)) {
@@ -536,8 +514,8 @@ void StereoReprojectionResidual(const StereoObservation& obs,
   const double u_left = rig.fx * p.x() * inv_z + rig.cx;
   const double v = rig.fy * p.y() * inv_z + rig.cy;
   const double u_right = rig.fx * (p.x() - rig.baseline_m) * inv_z + rig.cx;
-  *residual << u_left - obs.left_px.x(), v - obs.left_px.y(),
-      u_right - obs.right_px.x(), v - obs.right_px.y();
+  *residual << u_left - obs.left_px.x(), v - obs.left_px.y(), u_right - obs.right_px.x(),
+      v - obs.right_px.y();
   if (jacobian == nullptr) return;
   // Chain rule: d residual / d p (4x3) times d p / d delta = [I, -[p]x].
   Eigen::Matrix<double, 4, 3> d_pixel_d_point;
@@ -602,13 +580,12 @@ DisparityOffsetEvidence EstimateDisparityOffsetEvidence(
   return evidence;
 }
 
-MotionEstimate EstimateMotion(
-    const std::vector<StereoObservation>& observations, const StereoRig& rig,
-    const RansacOptions& ransac, const RefinementOptions& refinement,
-    const Rigid3d& curr_from_ref_prior, int min_inliers) {
+MotionEstimate EstimateMotion(const std::vector<StereoObservation>& observations,
+                              const StereoRig& rig, const RansacOptions& ransac,
+                              const RefinementOptions& refinement,
+                              const Rigid3d& curr_from_ref_prior, int min_inliers) {
   MotionEstimate estimate;
-  if (std::string error = ValidateInputs(rig, ransac, refinement);
-      !error.empty()) {
+  if (std::string error = ValidateInputs(rig, ransac, refinement); !error.empty()) {
     return Failure(std::move(estimate), curr_from_ref_prior, std::move(error));
   }
   // A stereo observation pins down a 3D point, and two 3D points leave the
@@ -633,13 +610,12 @@ MotionEstimate EstimateMotion(
   const int num_valid = static_cast<int>(valid.size());
   if (num_valid < needed) {
     return Failure(std::move(estimate), curr_from_ref_prior,
-                   absl::StrCat("only ", num_valid, " valid observations of ",
-                                observations.size(), ", need ", needed));
+                   absl::StrCat("only ", num_valid, " valid observations of ", observations.size(),
+                                ", need ", needed));
   }
 
   // --- RANSAC. ---
-  const double ransac_threshold2 =
-      ransac.inlier_threshold_px * ransac.inlier_threshold_px;
+  const double ransac_threshold2 = ransac.inlier_threshold_px * ransac.inlier_threshold_px;
   Rigid3d best_pose;
   int best_count = -1;
   double best_sum = std::numeric_limits<double>::infinity();
@@ -650,9 +626,8 @@ MotionEstimate EstimateMotion(
   const auto evaluate = [&](const Rigid3d& hypothesis) {
     if (!hypothesis.IsFinite()) return;
     double sum = 0.0;
-    const int count =
-        CountInliers(observations, valid, cam, PoseMatrix(hypothesis),
-                     ransac_threshold2, std::max(best_count, 0), &sum);
+    const int count = CountInliers(observations, valid, cam, PoseMatrix(hypothesis),
+                                   ransac_threshold2, std::max(best_count, 0), &sum);
     if (count > best_count || (count == best_count && sum < best_sum)) {
       best_count = count;
       best_sum = sum;
@@ -660,8 +635,8 @@ MotionEstimate EstimateMotion(
       // The ratio is over all valid observations although samples come from
       // the sampleable subset: far points (the difference) are inliers about
       // as often as near ones, and this errs towards more samples when not.
-      required = RequiredIterations(static_cast<double>(count) / num_valid,
-                                    ransac.confidence, ransac.max_iterations);
+      required = RequiredIterations(static_cast<double>(count) / num_valid, ransac.confidence,
+                                    ransac.max_iterations);
     }
   };
   evaluate(curr_from_ref_prior);
@@ -692,31 +667,26 @@ MotionEstimate EstimateMotion(
   if (best_count < needed) {
     return Failure(
         std::move(estimate), curr_from_ref_prior,
-        absl::StrCat("RANSAC found ", std::max(best_count, 0), " inliers of ",
-                     num_valid, " valid observations (", num_sampleable,
-                     " usable for sampling) after ",
-                     estimate.num_ransac_iterations, " samples, need ",
-                     needed));
+        absl::StrCat("RANSAC found ", std::max(best_count, 0), " inliers of ", num_valid,
+                     " valid observations (", num_sampleable, " usable for sampling) after ",
+                     estimate.num_ransac_iterations, " samples, need ", needed));
   }
 
   // --- Refinement: RANSAC inliers, then re-selected inliers. ---
   Rigid3d pose = best_pose;
   std::vector<int> inliers;
-  SelectInliers(observations, valid, cam, pose, ransac.inlier_threshold_px,
-                &inliers);
-  RefinementResult refined = Refine(observations, inliers, cam, refinement,
-                                    &pose, &estimate.num_refinement_iterations);
+  SelectInliers(observations, valid, cam, pose, ransac.inlier_threshold_px, &inliers);
+  RefinementResult refined =
+      Refine(observations, inliers, cam, refinement, &pose, &estimate.num_refinement_iterations);
   if (!refined.ok) {
-    return Failure(std::move(estimate), curr_from_ref_prior,
-                   std::move(refined.message));
+    return Failure(std::move(estimate), curr_from_ref_prior, std::move(refined.message));
   }
   std::vector<int> reselected;
-  SelectInliers(observations, valid, cam, pose,
-                refinement.final_inlier_threshold_px, &reselected);
+  SelectInliers(observations, valid, cam, pose, refinement.final_inlier_threshold_px, &reselected);
   if (static_cast<int>(reselected.size()) < needed) {
-    return Failure(std::move(estimate), curr_from_ref_prior,
-                   absl::StrCat("only ", reselected.size(),
-                                " inliers after refinement, need ", needed));
+    return Failure(
+        std::move(estimate), curr_from_ref_prior,
+        absl::StrCat("only ", reselected.size(), " inliers after refinement, need ", needed));
   }
   // The first round already converged on this set; a second one would only
   // repeat it.
@@ -724,20 +694,17 @@ MotionEstimate EstimateMotion(
     refined = Refine(observations, reselected, cam, refinement, &pose,
                      &estimate.num_refinement_iterations);
     if (!refined.ok) {
-      return Failure(std::move(estimate), curr_from_ref_prior,
-                     std::move(refined.message));
+      return Failure(std::move(estimate), curr_from_ref_prior, std::move(refined.message));
     }
     // Report the inliers of the pose actually returned.
-    SelectInliers(observations, valid, cam, pose,
-                  refinement.final_inlier_threshold_px, &inliers);
+    SelectInliers(observations, valid, cam, pose, refinement.final_inlier_threshold_px, &inliers);
   } else {
     inliers = std::move(reselected);
   }
   if (static_cast<int>(inliers.size()) < needed) {
-    return Failure(
-        std::move(estimate), curr_from_ref_prior,
-        absl::StrCat("only ", inliers.size(),
-                     " inliers after the final refinement, need ", needed));
+    return Failure(std::move(estimate), curr_from_ref_prior,
+                   absl::StrCat("only ", inliers.size(),
+                                " inliers after the final refinement, need ", needed));
   }
 
   double sum_squared = 0.0;
@@ -747,10 +714,8 @@ MotionEstimate EstimateMotion(
     sum_squared += residual.squaredNorm();
   }
   const double rmse = std::sqrt(sum_squared / (4.0 * inliers.size()));
-  if (!pose.IsFinite() || !std::isfinite(rmse) ||
-      !refined.information.allFinite()) {
-    return Failure(std::move(estimate), curr_from_ref_prior,
-                   "non-finite result after refinement");
+  if (!pose.IsFinite() || !std::isfinite(rmse) || !refined.information.allFinite()) {
+    return Failure(std::move(estimate), curr_from_ref_prior, "non-finite result after refinement");
   }
   estimate.success = true;
   estimate.curr_from_ref = pose;

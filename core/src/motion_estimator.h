@@ -1,10 +1,9 @@
 #ifndef VO_CORE_SRC_MOTION_ESTIMATOR_H_
 #define VO_CORE_SRC_MOTION_ESTIMATOR_H_
 
+#include <Eigen/Core>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "vo/core/options.h"
 #include "vo/core/rigid3.h"
@@ -65,10 +64,10 @@ struct MotionEstimate {
 // (ill-conditioned normal equations) or when anything non-finite shows up.
 // Deterministic: the same input gives bit-identical output (fixed seed
 // ransac.seed, no threads, no clocks). Thread-safe (no shared state).
-MotionEstimate EstimateMotion(
-    const std::vector<StereoObservation>& observations, const StereoRig& rig,
-    const RansacOptions& ransac, const RefinementOptions& refinement,
-    const Rigid3d& curr_from_ref_prior, int min_inliers);
+MotionEstimate EstimateMotion(const std::vector<StereoObservation>& observations,
+                              const StereoRig& rig, const RansacOptions& ransac,
+                              const RefinementOptions& refinement,
+                              const Rigid3d& curr_from_ref_prior, int min_inliers);
 
 // What one frame says about a constant offset added to every measured
 // disparity (a small yaw between the rectified cameras: KITTI's factory
@@ -102,10 +101,8 @@ inline constexpr double kBehindCameraResidualPx = 1e4;
 // d p / d delta = [I, -[p]x] at delta = 0.
 // A point with z <= kMinDepthM gets kBehindCameraResidualPx on every component
 // and a zero Jacobian: finite, and far outside any inlier threshold.
-void StereoReprojectionResidual(const StereoObservation& obs,
-                                const StereoRig& rig,
-                                const Rigid3d& curr_from_ref,
-                                Eigen::Vector4d* residual,
+void StereoReprojectionResidual(const StereoObservation& obs, const StereoRig& rig,
+                                const Rigid3d& curr_from_ref, Eigen::Vector4d* residual,
                                 Eigen::Matrix<double, 4, 6>* jacobian);
 
 }  // namespace vo::internal

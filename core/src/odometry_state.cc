@@ -5,7 +5,6 @@
 // as the original would have.
 #include <cmath>
 #include <cstdint>
-
 #include <opencv2/video/tracking.hpp>
 
 #include "absl/strings/str_cat.h"
@@ -154,15 +153,15 @@ absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
   }
   if (!r.Get(&version) || version < kOldestVersion || version > kVersion) {
     return absl::InvalidArgumentError(absl::StrCat("engine state has version ", version,
-                                                   ", this engine reads ", kOldestVersion,
-                                                   " to ", kVersion));
+                                                   ", this engine reads ", kOldestVersion, " to ",
+                                                   kVersion));
   }
   Fingerprint saved;
   if (!r.Get(&saved)) return corrupt("truncated header");
   if (!(saved == Fingerprint::Of(rig_, options_))) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "engine state was saved for ", saved.width, "x", saved.height,
-        " images or other matcher/depth/detector/pyramid options than this engine's"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("engine state was saved for ", saved.width, "x", saved.height,
+                     " images or other matcher/depth/detector/pyramid options than this engine's"));
   }
   uint8_t has_reference = 0, has_velocity = 0;
   Rigid3d world_from_cam, velocity;
@@ -227,8 +226,8 @@ absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
       const bool point_ok =
           f.point_in_cam.array().isNaN().all() || f.point_in_cam.norm() <= kMaxPointM;
       if (!r.ok() || !(std::abs(f.left.x) <= kMaxPixel) || !(std::abs(f.left.y) <= kMaxPixel) ||
-          !(std::abs(f.right.x) <= kMaxPixel) || !(std::abs(f.right.y) <= kMaxPixel) ||
-          age < 0 || age > kMaxAge || !point_ok) {
+          !(std::abs(f.right.x) <= kMaxPixel) || !(std::abs(f.right.y) <= kMaxPixel) || age < 0 ||
+          age > kMaxAge || !point_ok) {
         return corrupt("feature");
       }
     }

@@ -9,8 +9,7 @@ namespace vo {
 namespace {
 
 absl::Status Bad(absl::string_view field, absl::string_view expectation, double value) {
-  return absl::InvalidArgumentError(
-      absl::StrCat(field, " is ", value, ", expected ", expectation));
+  return absl::InvalidArgumentError(absl::StrCat(field, " is ", value, ", expected ", expectation));
 }
 
 // Checks lo <= value <= hi and that value is finite.
@@ -41,11 +40,10 @@ absl::string_view EnumName(Enum v, const std::pair<absl::string_view, Enum> (&ta
   return "unknown";
 }
 
-constexpr std::pair<absl::string_view, DetectorType> kDetectors[] = {
-    {"fast", DetectorType::kFast},
-    {"gftt", DetectorType::kGftt},
-    {"orb", DetectorType::kOrb},
-    {"sift", DetectorType::kSift}};
+constexpr std::pair<absl::string_view, DetectorType> kDetectors[] = {{"fast", DetectorType::kFast},
+                                                                     {"gftt", DetectorType::kGftt},
+                                                                     {"orb", DetectorType::kOrb},
+                                                                     {"sift", DetectorType::kSift}};
 constexpr std::pair<absl::string_view, DepthSource> kDepthSources[] = {
     {"sparse", DepthSource::kSparse},
     {"bm", DepthSource::kStereoBm},
@@ -53,8 +51,8 @@ constexpr std::pair<absl::string_view, DepthSource> kDepthSources[] = {
 constexpr std::pair<absl::string_view, TemporalMatcher> kMatchers[] = {
     {"klt", TemporalMatcher::kKlt}, {"descriptor", TemporalMatcher::kDescriptor}};
 
-#define VO_RETURN_IF_ERROR(expr)           \
-  do {                                     \
+#define VO_RETURN_IF_ERROR(expr)                       \
+  do {                                                 \
     if (absl::Status s_ = (expr); !s_.ok()) return s_; \
   } while (0)
 
@@ -124,8 +122,7 @@ absl::Status TemporalOptions::Validate() const {
   }
   VO_RETURN_IF_ERROR(CheckRange("temporal.klt_pyramid_levels", klt_pyramid_levels, 0, 8));
   VO_RETURN_IF_ERROR(CheckRange("temporal.klt_max_iterations", klt_max_iterations, 1, 100));
-  VO_RETURN_IF_ERROR(
-      CheckRange("temporal.max_circular_error_px", max_circular_error_px, 0.05, 16));
+  VO_RETURN_IF_ERROR(CheckRange("temporal.max_circular_error_px", max_circular_error_px, 0.05, 16));
   VO_RETURN_IF_ERROR(CheckRange("temporal.max_row_error_px", max_row_error_px, 0.05, 16));
   VO_RETURN_IF_ERROR(CheckRange("temporal.ratio", ratio, 0.1, 1.0));
   return absl::OkStatus();
@@ -133,8 +130,7 @@ absl::Status TemporalOptions::Validate() const {
 
 absl::Status RansacOptions::Validate() const {
   VO_RETURN_IF_ERROR(CheckRange("ransac.max_iterations", max_iterations, 1, 100000));
-  VO_RETURN_IF_ERROR(
-      CheckRange("ransac.inlier_threshold_px", inlier_threshold_px, 0.05, 100));
+  VO_RETURN_IF_ERROR(CheckRange("ransac.inlier_threshold_px", inlier_threshold_px, 0.05, 100));
   VO_RETURN_IF_ERROR(CheckRange("ransac.confidence", confidence, 0.5, 0.999999999));
   return absl::OkStatus();
 }
@@ -142,8 +138,8 @@ absl::Status RansacOptions::Validate() const {
 absl::Status RefinementOptions::Validate() const {
   VO_RETURN_IF_ERROR(CheckRange("refinement.max_iterations", max_iterations, 1, 1000));
   VO_RETURN_IF_ERROR(CheckRange("refinement.huber_px", huber_px, 0.01, 100));
-  VO_RETURN_IF_ERROR(CheckRange("refinement.final_inlier_threshold_px",
-                                final_inlier_threshold_px, 0.05, 100));
+  VO_RETURN_IF_ERROR(
+      CheckRange("refinement.final_inlier_threshold_px", final_inlier_threshold_px, 0.05, 100));
   return absl::OkStatus();
 }
 
@@ -154,8 +150,8 @@ absl::Status KeyframeOptions::Validate() const {
 }
 
 absl::Status SelfCalibrationOptions::Validate() const {
-  VO_RETURN_IF_ERROR(CheckRange("self_calibration.max_disparity_offset_px",
-                                max_disparity_offset_px, 0, 10));
+  VO_RETURN_IF_ERROR(
+      CheckRange("self_calibration.max_disparity_offset_px", max_disparity_offset_px, 0, 10));
   VO_RETURN_IF_ERROR(CheckRange("self_calibration.initial_disparity_offset_px",
                                 initial_disparity_offset_px, -max_disparity_offset_px,
                                 max_disparity_offset_px));
@@ -178,9 +174,9 @@ absl::Status StereoOdometryOptions::Validate() const {
   VO_RETURN_IF_ERROR(CheckRange("num_threads", num_threads, 1, 64));
   if (temporal.matcher == TemporalMatcher::kDescriptor &&
       !(features.detector == DetectorType::kOrb || features.detector == DetectorType::kSift)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "temporal.matcher 'descriptor' needs features.detector 'orb' or 'sift', got '",
-        ToString(features.detector), "'"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("temporal.matcher 'descriptor' needs features.detector 'orb' or 'sift', got '",
+                     ToString(features.detector), "'"));
   }
   // OpenCV's StereoBM refuses windows below 5 pixels (SGBM takes 3); without
   // this every frame would fail inside OpenCV (found by

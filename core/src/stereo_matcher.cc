@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
-
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -119,9 +118,8 @@ float MatchOne(const cv::Mat& left, const cv::Mat& right, cv::Point2f p,
 }  // namespace
 
 void MatchAlongRows(const cv::Mat& left, const cv::Mat& right,
-                    const std::vector<cv::Point2f>& left_points,
-                    const StereoMatchOptions& options, ThreadPool* pool,
-                    std::vector<float>* right_u) {
+                    const std::vector<cv::Point2f>& left_points, const StereoMatchOptions& options,
+                    ThreadPool* pool, std::vector<float>* right_u) {
   right_u->assign(left_points.size(), kNaN);
   pool->ParallelFor(static_cast<int>(left_points.size()), [&](int begin, int end) {
     std::vector<float> costs;
@@ -131,8 +129,8 @@ void MatchAlongRows(const cv::Mat& left, const cv::Mat& right,
   });
 }
 
-float MatchNearGuess(const cv::Mat& left, const cv::Mat& right, cv::Point2f p,
-                     float right_u_guess, int radius, const StereoMatchOptions& o) {
+float MatchNearGuess(const cv::Mat& left, const cv::Mat& right, cv::Point2f p, float right_u_guess,
+                     int radius, const StereoMatchOptions& o) {
   const int r = o.patch_radius_px;
   const int u = static_cast<int>(std::lround(p.x));
   const int v = static_cast<int>(std::lround(p.y));
@@ -163,8 +161,8 @@ inline float Bilinear(const cv::Mat& img, float x, float y) {
 
 }  // namespace
 
-float RefineAlongRow(const cv::Mat& left, const cv::Mat& right, cv::Point2f p,
-                     float right_u_guess, int radius, float max_shift_px) {
+float RefineAlongRow(const cv::Mat& left, const cv::Mat& right, cv::Point2f p, float right_u_guess,
+                     int radius, float max_shift_px) {
   const int side = 2 * radius + 1;
   const int n = side * side;
   const float margin = static_cast<float>(radius + 3);
@@ -224,8 +222,8 @@ cv::Mat ComputeDenseDisparity(const cv::Mat& left, const cv::Mat& right, DepthSo
   cv::Mat disparity16;
   if (source == DepthSource::kStereoSgbm) {
     const int b = o.block_size;
-    auto sgbm = cv::StereoSGBM::create(0, o.num_disparities, b, 8 * b * b, 32 * b * b, 1, 63,
-                                       10, 100, 2, cv::StereoSGBM::MODE_SGBM);
+    auto sgbm = cv::StereoSGBM::create(0, o.num_disparities, b, 8 * b * b, 32 * b * b, 1, 63, 10,
+                                       100, 2, cv::StereoSGBM::MODE_SGBM);
     sgbm->compute(left, right, disparity16);
   } else {
     auto bm = cv::StereoBM::create(o.num_disparities, o.block_size);

@@ -1,9 +1,8 @@
 #ifndef VO_CORE_SRC_STEREO_MATCHER_H_
 #define VO_CORE_SRC_STEREO_MATCHER_H_
 
-#include <vector>
-
 #include <opencv2/core.hpp>
+#include <vector>
 
 #include "thread_pool.h"
 #include "vo/core/options.h"
@@ -17,9 +16,8 @@ namespace vo::internal {
 // searching back from the best right position, and interpolate the minimum
 // with a parabola. Writes the subpixel right column, or NaN for no match.
 void MatchAlongRows(const cv::Mat& left, const cv::Mat& right,
-                    const std::vector<cv::Point2f>& left_points,
-                    const StereoMatchOptions& options, ThreadPool* pool,
-                    std::vector<float>* right_u);
+                    const std::vector<cv::Point2f>& left_points, const StereoMatchOptions& options,
+                    ThreadPool* pool, std::vector<float>* right_u);
 
 // Row search restricted to [guess - radius, guess + radius] (no uniqueness
 // test): the subpixel right column, or NaN. Used to close the circular check

@@ -5,7 +5,6 @@
 #include <cmath>
 #include <functional>
 #include <limits>
-
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
 
@@ -69,8 +68,8 @@ double ExposureGain(double reference_median, double current_median) {
 // -9.2e18 then 9.2e18; reproduced with tests/fuzz/fuzz_frame), so subtract as
 // uint64, where wrap-around is defined and gives the exact distance.
 double SecondsBetween(int64_t earlier_ns, int64_t later_ns) {
-  return 1e-9 * static_cast<double>(static_cast<uint64_t>(later_ns) -
-                                    static_cast<uint64_t>(earlier_ns));
+  return 1e-9 *
+         static_cast<double>(static_cast<uint64_t>(later_ns) - static_cast<uint64_t>(earlier_ns));
 }
 
 double MsSince(std::chrono::steady_clock::time_point start) {
@@ -92,13 +91,13 @@ absl::Status StereoOdometry::Impl::ValidateFrame(const StereoFrame& frame) const
   auto check_image = [&](const cv::Mat& image, const char* name) -> absl::Status {
     if (image.empty()) return absl::InvalidArgumentError(absl::StrCat(name, " image is empty"));
     if (image.type() != CV_8UC1) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          name, " image has OpenCV type ", image.type(), ", expected 8-bit grey (CV_8UC1)"));
+      return absl::InvalidArgumentError(absl::StrCat(name, " image has OpenCV type ", image.type(),
+                                                     ", expected 8-bit grey (CV_8UC1)"));
     }
     if (image.size() != rig_.image_size) {
-      return absl::InvalidArgumentError(absl::StrFormat(
-          "%s image is %dx%d, calibration expects %dx%d", name, image.cols, image.rows,
-          rig_.image_size.width, rig_.image_size.height));
+      return absl::InvalidArgumentError(
+          absl::StrFormat("%s image is %dx%d, calibration expects %dx%d", name, image.cols,
+                          image.rows, rig_.image_size.width, rig_.image_size.height));
     }
     return absl::OkStatus();
   };
@@ -106,16 +105,16 @@ absl::Status StereoOdometry::Impl::ValidateFrame(const StereoFrame& frame) const
   if (auto s = check_image(frame.right, "right"); !s.ok()) return s;
   if (!frame.disparity.empty()) {
     if (frame.disparity.type() != CV_32FC1 || frame.disparity.size() != rig_.image_size) {
-      return absl::InvalidArgumentError(absl::StrFormat(
-          "disparity map is %dx%d of OpenCV type %d, expected %dx%d CV_32FC1",
-          frame.disparity.cols, frame.disparity.rows, frame.disparity.type(),
-          rig_.image_size.width, rig_.image_size.height));
+      return absl::InvalidArgumentError(
+          absl::StrFormat("disparity map is %dx%d of OpenCV type %d, expected %dx%d CV_32FC1",
+                          frame.disparity.cols, frame.disparity.rows, frame.disparity.type(),
+                          rig_.image_size.width, rig_.image_size.height));
     }
   }
   if (num_frames_ > 0 && frame.timestamp_ns <= last_timestamp_ns_) {
-    return absl::FailedPreconditionError(
-        absl::StrCat("timestamp ", frame.timestamp_ns, " ns does not increase (last was ",
-                     last_timestamp_ns_, " ns)"));
+    return absl::FailedPreconditionError(absl::StrCat("timestamp ", frame.timestamp_ns,
+                                                      " ns does not increase (last was ",
+                                                      last_timestamp_ns_, " ns)"));
   }
   return absl::OkStatus();
 }
@@ -141,15 +140,15 @@ void StereoOdometry::Impl::Prepare(const StereoFrame& frame, CurrentFrame* cur,
     // Corners are found while the other core builds the right pyramid; they
     // are only used if this frame becomes a reference, which most do.
     tasks.push_back([&] {
-      cur->left_klt_median = BuildKltPyramid(frame.left, reference_.left_klt_median,
-                                             &cur->left_pyramid);
+      cur->left_klt_median =
+          BuildKltPyramid(frame.left, reference_.left_klt_median, &cur->left_pyramid);
       const auto detect_start = std::chrono::steady_clock::now();
       cur->corners = internal::DetectCorners(frame.left, options_.features);
       result->timings.detect_ms += MsSince(detect_start);
     });
     tasks.push_back([&] {
-      cur->right_klt_median = BuildKltPyramid(frame.right, reference_.right_klt_median,
-                                              &cur->right_pyramid);
+      cur->right_klt_median =
+          BuildKltPyramid(frame.right, reference_.right_klt_median, &cur->right_pyramid);
     });
   }
   if (!frame.disparity.empty()) {
@@ -182,15 +181,15 @@ double StereoOdometry::Impl::BuildKltPyramid(const cv::Mat& image, double refere
   return median * gain;
 }
 
-void StereoOdometry::Impl::BuildPyramid(const cv::Mat& base,
-                                        std::vector<cv::Mat>* pyramid) const {
+void StereoOdometry::Impl::BuildPyramid(const cv::Mat& base, std::vector<cv::Mat>* pyramid) const {
   const cv::Size win(options_.temporal.klt_window_px, options_.temporal.klt_window_px);
   cv::buildOpticalFlowPyramid(base, *pyramid, win, options_.temporal.klt_pyramid_levels);
 }
 
-internal::Reference StereoOdometry::Impl::MakeReference(const CurrentFrame& cur, std::vector<Feature> kept,
-                                              const Rigid3d& world_from_cam,
-                                              TrackResult* result) {
+internal::Reference StereoOdometry::Impl::MakeReference(const CurrentFrame& cur,
+                                                        std::vector<Feature> kept,
+                                                        const Rigid3d& world_from_cam,
+                                                        TrackResult* result) {
   const StereoFrame& frame = *cur.frame;
   Reference ref;
   ref.timestamp_ns = frame.timestamp_ns;
@@ -307,8 +306,7 @@ std::vector<cv::Point2f> StereoOdometry::Impl::RefineStereo(
   return refined;
 }
 
-void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur,
-                                        const Rigid3d& curr_from_ref_guess,
+void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& curr_from_ref_guess,
                                         std::vector<internal::StereoObservation>* obs,
                                         std::vector<Feature>* tracked, TrackResult* result) {
   const StereoFrame& frame = *cur.frame;
@@ -353,16 +351,15 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur,
   // and the result is the same with one thread.
   std::vector<std::function<void()>> tasks;
   tasks.push_back([&] {
-    cv::calcOpticalFlowPyrLK(ref.left_pyramid, cur.left_pyramid, ref_left, guess_left,
-                             status_left, err_left, win, options_.temporal.klt_pyramid_levels,
-                             criteria, cv::OPTFLOW_USE_INITIAL_FLOW);
+    cv::calcOpticalFlowPyrLK(ref.left_pyramid, cur.left_pyramid, ref_left, guess_left, status_left,
+                             err_left, win, options_.temporal.klt_pyramid_levels, criteria,
+                             cv::OPTFLOW_USE_INITIAL_FLOW);
   });
   if (!dense) {
     tasks.push_back([&] {
       cv::calcOpticalFlowPyrLK(ref.right_pyramid, cur.right_pyramid, ref_right, guess_right,
-                               status_right, err_right, win,
-                               options_.temporal.klt_pyramid_levels, criteria,
-                               cv::OPTFLOW_USE_INITIAL_FLOW);
+                               status_right, err_right, win, options_.temporal.klt_pyramid_levels,
+                               criteria, cv::OPTFLOW_USE_INITIAL_FLOW);
     });
   }
   if (n > 0) pool_.Run(tasks);
@@ -386,8 +383,8 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur,
       } else {
         if (!inside(r, margin)) continue;
         if (std::abs(l.y - r.y) > options_.temporal.max_row_error_px) continue;
-        const float closed = internal::MatchNearGuess(frame.left, frame.right, l, r.x, 3,
-                                                      options_.stereo);
+        const float closed =
+            internal::MatchNearGuess(frame.left, frame.right, l, r.x, 3, options_.stereo);
         if (!std::isfinite(closed) ||
             std::abs(closed - r.x) > options_.temporal.max_circular_error_px) {
           continue;
@@ -599,9 +596,9 @@ absl::StatusOr<std::unique_ptr<StereoOdometry>> StereoOdometry::Create(
   if (options.depth == DepthSource::kStereoBm &&
       (options.dense.block_size > rig.image_size.width ||
        options.dense.block_size > rig.image_size.height)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "dense.block_size ", options.dense.block_size, " is larger than the ",
-        rig.image_size.width, "x", rig.image_size.height, " image"));
+    return absl::InvalidArgumentError(absl::StrCat("dense.block_size ", options.dense.block_size,
+                                                   " is larger than the ", rig.image_size.width,
+                                                   "x", rig.image_size.height, " image"));
   }
   if (!world_from_cam0.IsFinite()) {
     return absl::InvalidArgumentError("initial pose world_from_cam0 is not finite");
@@ -610,9 +607,9 @@ absl::StatusOr<std::unique_ptr<StereoOdometry>> StereoOdometry::Create(
   // overflows (a component of 1e200) gives zero, not a rotation (found by
   // tests/fuzz/fuzz_session_config through the server's Rigid3FromProto).
   if (std::abs(world_from_cam0.rotation.norm() - 1.0) > 1e-6) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "initial pose world_from_cam0 has a rotation of norm ", world_from_cam0.rotation.norm(),
-        ", expected a unit quaternion"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("initial pose world_from_cam0 has a rotation of norm ",
+                     world_from_cam0.rotation.norm(), ", expected a unit quaternion"));
   }
   return std::unique_ptr<StereoOdometry>(
       new StereoOdometry(std::make_unique<Impl>(rig, options, world_from_cam0)));

@@ -3,11 +3,10 @@
 #ifndef VO_CORE_SRC_STEREO_ODOMETRY_IMPL_H_
 #define VO_CORE_SRC_STEREO_ODOMETRY_IMPL_H_
 
-#include <string>
-#include <vector>
-
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
+#include <string>
+#include <vector>
 
 #include "absl/strings/str_cat.h"
 #include "descriptor_tracker.h"
@@ -41,7 +40,7 @@ struct CurrentFrame {
   const StereoFrame* frame = nullptr;
   std::vector<cv::Mat> left_pyramid, right_pyramid;
   double left_klt_median = 0.0, right_klt_median = 0.0;
-  cv::Mat disparity;  // CV_32F, empty when depth is sparse
+  cv::Mat disparity;                      // CV_32F, empty when depth is sparse
   std::vector<internal::Corner> corners;  // left-image corners, strongest first
 };
 
@@ -76,9 +75,7 @@ class StereoOdometry::Impl {
   bool UsesDenseDepth(const StereoFrame& frame) const {
     return !frame.disparity.empty() || options_.depth != DepthSource::kSparse;
   }
-  bool UsesDescriptors() const {
-    return options_.temporal.matcher == TemporalMatcher::kDescriptor;
-  }
+  bool UsesDescriptors() const { return options_.temporal.matcher == TemporalMatcher::kDescriptor; }
   void Prepare(const StereoFrame& frame, CurrentFrame* cur, TrackResult* result);
   // Builds the KLT pyramid of `image`, gain-corrected towards the reference's
   // median (0: no reference yet); returns the median of its base image.
@@ -104,8 +101,8 @@ class StereoOdometry::Impl {
     if (static_cast<int>(obs.size()) < options_.min_inliers) {
       internal::MotionEstimate failed;
       failed.curr_from_ref = curr_from_ref_guess;
-      failed.message = absl::StrCat("only ", obs.size(), " temporal matches (need ",
-                                    options_.min_inliers, ")");
+      failed.message =
+          absl::StrCat("only ", obs.size(), " temporal matches (need ", options_.min_inliers, ")");
       return failed;
     }
     return internal::EstimateMotion(obs, rig_, options_.ransac, options_.refinement,
@@ -116,8 +113,8 @@ class StereoOdometry::Impl {
                              const internal::MotionEstimate& motion);
   // Associates reference features with the current frame (KLT or dense).
   void AssociateKlt(const CurrentFrame& cur, const Rigid3d& curr_from_ref_guess,
-                    std::vector<internal::StereoObservation>* obs,
-                    std::vector<Feature>* tracked, TrackResult* result);
+                    std::vector<internal::StereoObservation>* obs, std::vector<Feature>* tracked,
+                    TrackResult* result);
 
   const StereoRig rig_;
   const StereoOdometryOptions options_;

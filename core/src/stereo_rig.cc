@@ -40,8 +40,7 @@ constexpr double kPrincipalPointSlack = 0.5;
 // Rows of a KITTI calib.txt, keyed by the label before ':' ("P0", "Tr", ...).
 // Values are kept as text: only the rows we use are parsed as numbers, so a
 // row we do not need (e.g. "calib_time: 09-Jan-2012") never causes an error.
-std::map<std::string, std::string, std::less<>> SplitCalibrationRows(
-    absl::string_view text) {
+std::map<std::string, std::string, std::less<>> SplitCalibrationRows(absl::string_view text) {
   std::map<std::string, std::string, std::less<>> rows;
   for (absl::string_view line : absl::StrSplit(text, '\n')) {
     line = absl::StripAsciiWhitespace(line);
@@ -55,12 +54,10 @@ std::map<std::string, std::string, std::less<>> SplitCalibrationRows(
 }
 
 absl::StatusOr<std::array<double, 12>> ParseProjectionRow(
-    const std::map<std::string, std::string, std::less<>>& rows,
-    const std::string& key) {
+    const std::map<std::string, std::string, std::less<>>& rows, const std::string& key) {
   const auto it = rows.find(key);
   if (it == rows.end()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("calibration has no '", key, ":' row"));
+    return absl::InvalidArgumentError(absl::StrCat("calibration has no '", key, ":' row"));
   }
   const std::vector<absl::string_view> tokens =
       absl::StrSplit(it->second, absl::ByAnyChar(" \t\r"), absl::SkipEmpty());
@@ -72,14 +69,12 @@ absl::StatusOr<std::array<double, 12>> ParseProjectionRow(
   std::array<double, 12> values{};
   for (size_t i = 0; i < tokens.size(); ++i) {
     if (!absl::SimpleAtod(tokens[i], &values[i])) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("calibration row '", key, ":' value ", i + 1, " ('",
-                       tokens[i], "') is not a number"));
+      return absl::InvalidArgumentError(absl::StrCat("calibration row '", key, ":' value ", i + 1,
+                                                     " ('", tokens[i], "') is not a number"));
     }
     if (!std::isfinite(values[i])) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("calibration row '", key, ":' value ", i + 1, " ('",
-                       tokens[i], "') is not finite"));
+      return absl::InvalidArgumentError(absl::StrCat("calibration row '", key, ":' value ", i + 1,
+                                                     " ('", tokens[i], "') is not finite"));
     }
   }
   return values;
@@ -93,8 +88,7 @@ constexpr int64_t kMaxMatrixEntries = 16;
 
 // Reads a matrix node of a FileStorage as single-channel 2-D CV_64F. An
 // absent node gives an empty matrix, which the caller decides about.
-absl::StatusOr<cv::Mat> ReadMatNode(const cv::FileStorage& fs,
-                                    const std::string& key,
+absl::StatusOr<cv::Mat> ReadMatNode(const cv::FileStorage& fs, const std::string& key,
                                     const std::string& path) {
   cv::Mat mat;
   try {
@@ -108,28 +102,27 @@ absl::StatusOr<cv::Mat> ReadMatNode(const cv::FileStorage& fs,
       int64_t entries = 1;
       for (const cv::FileNode& dim : dims) {
         if (dim.empty() || dim.isNone()) continue;
-        const int64_t n = dim.isInt() ? std::abs(static_cast<int64_t>(static_cast<int>(dim)))
-                                      : int64_t{INT_MAX};
+        const int64_t n =
+            dim.isInt() ? std::abs(static_cast<int64_t>(static_cast<int>(dim))) : int64_t{INT_MAX};
         entries = std::min(entries * n, kMaxMatrixEntries + 1);
       }
       if (entries > kMaxMatrixEntries) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            "'", path, "': key '", key, "' claims more than ", kMaxMatrixEntries,
-            " entries; calibration matrices are at most 3x3 or 1x14"));
+        return absl::InvalidArgumentError(
+            absl::StrCat("'", path, "': key '", key, "' claims more than ", kMaxMatrixEntries,
+                         " entries; calibration matrices are at most 3x3 or 1x14"));
       }
     }
     node >> mat;
     if (!mat.empty()) mat.convertTo(mat, CV_64F);
   } catch (const std::exception& e) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "'", path, "': key '", key, "' is not a matrix: ", e.what()));
+    return absl::InvalidArgumentError(
+        absl::StrCat("'", path, "': key '", key, "' is not a matrix: ", e.what()));
   }
   // cv::Matx conversions below assert both (a CV_Assert, i.e. a throw).
   if (!mat.empty() && (mat.dims != 2 || mat.channels() != 1)) {
     return absl::InvalidArgumentError(
-        absl::StrCat("'", path, "': key '", key,
-                     "' must be a single-channel 2-D matrix, got ", mat.dims,
-                     " dimensions and ", mat.channels(), " channel(s)"));
+        absl::StrCat("'", path, "': key '", key, "' must be a single-channel 2-D matrix, got ",
+                     mat.dims, " dimensions and ", mat.channels(), " channel(s)"));
   }
   return mat;
 }
@@ -137,18 +130,15 @@ absl::StatusOr<cv::Mat> ReadMatNode(const cv::FileStorage& fs,
 absl::Status CheckIntrinsics(const cv::Matx33d& k, const char* name) {
   for (int i = 0; i < 9; ++i) {
     if (!std::isfinite(k.val[i])) {
-      return absl::InvalidArgumentError(
-          absl::StrCat(name, " has a non-finite entry"));
+      return absl::InvalidArgumentError(absl::StrCat(name, " has a non-finite entry"));
     }
   }
   if (k(0, 0) <= 0.0 || k(1, 1) <= 0.0) {
     return absl::InvalidArgumentError(
-        absl::StrFormat("%s focal lengths must be > 0, got fx=%g fy=%g", name,
-                        k(0, 0), k(1, 1)));
+        absl::StrFormat("%s focal lengths must be > 0, got fx=%g fy=%g", name, k(0, 0), k(1, 1)));
   }
   if (k(2, 0) != 0.0 || k(2, 1) != 0.0 || std::abs(k(2, 2) - 1.0) > 1e-9) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(name, " last row must be [0 0 1]"));
+    return absl::InvalidArgumentError(absl::StrCat(name, " last row must be [0 0 1]"));
   }
   return absl::OkStatus();
 }
@@ -157,36 +147,32 @@ absl::Status CheckDistortion(const cv::Mat& d, const char* name) {
   if (d.empty()) return absl::OkStatus();
   const int n = static_cast<int>(d.total());
   const bool vector_shape = d.rows == 1 || d.cols == 1;
-  if (!vector_shape || d.channels() != 1 ||
-      (n != 4 && n != 5 && n != 8 && n != 12 && n != 14)) {
+  if (!vector_shape || d.channels() != 1 || (n != 4 && n != 5 && n != 8 && n != 12 && n != 14)) {
     return absl::InvalidArgumentError(absl::StrFormat(
-        "%s must be a vector of 4, 5, 8, 12 or 14 coefficients, got %dx%d",
-        name, d.rows, d.cols));
+        "%s must be a vector of 4, 5, 8, 12 or 14 coefficients, got %dx%d", name, d.rows, d.cols));
   }
   if (d.depth() != CV_64F) {
     return absl::InvalidArgumentError(absl::StrCat(name, " must be CV_64F"));
   }
   if (!cv::checkRange(d)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(name, " has a non-finite coefficient"));
+    return absl::InvalidArgumentError(absl::StrCat(name, " has a non-finite coefficient"));
   }
   return absl::OkStatus();
 }
 
-absl::Status CheckImage(const cv::Mat& image, const char* name,
-                        const cv::Size& expected_size) {
+absl::Status CheckImage(const cv::Mat& image, const char* name, const cv::Size& expected_size) {
   if (image.empty()) {
     return absl::InvalidArgumentError(absl::StrCat(name, " image is empty"));
   }
   if (image.type() != CV_8UC1) {
     return absl::InvalidArgumentError(
-        absl::StrCat(name, " image must be 8-bit grey (CV_8UC1), got ",
-                     image.channels(), " channel(s) of depth ", image.depth()));
+        absl::StrCat(name, " image must be 8-bit grey (CV_8UC1), got ", image.channels(),
+                     " channel(s) of depth ", image.depth()));
   }
   if (image.size() != expected_size) {
-    return absl::InvalidArgumentError(
-        absl::StrCat(name, " image is ", SizeToString(image.size()),
-                     ", calibration expects ", SizeToString(expected_size)));
+    return absl::InvalidArgumentError(absl::StrCat(name, " image is ", SizeToString(image.size()),
+                                                   ", calibration expects ",
+                                                   SizeToString(expected_size)));
   }
   return absl::OkStatus();
 }
@@ -194,11 +180,8 @@ absl::Status CheckImage(const cv::Mat& image, const char* name,
 }  // namespace
 
 absl::Status StereoRig::Validate() const {
-  const std::pair<const char*, double> fields[] = {{"fx", fx},
-                                                   {"fy", fy},
-                                                   {"cx", cx},
-                                                   {"cy", cy},
-                                                   {"baseline_m", baseline_m}};
+  const std::pair<const char*, double> fields[] = {
+      {"fx", fx}, {"fy", fy}, {"cx", cx}, {"cy", cy}, {"baseline_m", baseline_m}};
   for (const auto& [name, value] : fields) {
     if (!std::isfinite(value)) {
       return absl::InvalidArgumentError(
@@ -206,58 +189,50 @@ absl::Status StereoRig::Validate() const {
     }
   }
   if (fx <= 0.0) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("stereo rig fx must be > 0, got ", fx));
+    return absl::InvalidArgumentError(absl::StrCat("stereo rig fx must be > 0, got ", fx));
   }
   if (fy <= 0.0) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("stereo rig fy must be > 0, got ", fy));
+    return absl::InvalidArgumentError(absl::StrCat("stereo rig fy must be > 0, got ", fy));
   }
   if (baseline_m <= 0.0) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "stereo rig baseline_m must be > 0, got ", baseline_m,
-        " (the right camera must sit to the right of the left one)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("stereo rig baseline_m must be > 0, got ", baseline_m,
+                     " (the right camera must sit to the right of the left one)"));
   }
   if (image_size.width <= 0 || image_size.height <= 0) {
     return absl::InvalidArgumentError(
-        absl::StrCat("stereo rig image_size must be non-empty, got ",
-                     SizeToString(image_size)));
+        absl::StrCat("stereo rig image_size must be non-empty, got ", SizeToString(image_size)));
   }
   const double w = image_size.width;
   const double h = image_size.height;
   if (cx < -kPrincipalPointSlack * w || cx > (1.0 + kPrincipalPointSlack) * w) {
-    return absl::InvalidArgumentError(
-        absl::StrFormat("stereo rig cx=%g is far outside the %s image", cx,
-                        SizeToString(image_size)));
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "stereo rig cx=%g is far outside the %s image", cx, SizeToString(image_size)));
   }
   if (cy < -kPrincipalPointSlack * h || cy > (1.0 + kPrincipalPointSlack) * h) {
-    return absl::InvalidArgumentError(
-        absl::StrFormat("stereo rig cy=%g is far outside the %s image", cy,
-                        SizeToString(image_size)));
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "stereo rig cy=%g is far outside the %s image", cy, SizeToString(image_size)));
   }
   return absl::OkStatus();
 }
 
-absl::StatusOr<StereoRig> ParseKittiCalibration(const std::string& text,
-                                                CameraPair pair,
+absl::StatusOr<StereoRig> ParseKittiCalibration(const std::string& text, CameraPair pair,
                                                 cv::Size image_size) {
   const auto rows = SplitCalibrationRows(text);
   const bool gray = pair == CameraPair::kGray;
   const std::string left_key = gray ? "P0" : "P2";
   const std::string right_key = gray ? "P1" : "P3";
-  absl::StatusOr<std::array<double, 12>> left =
-      ParseProjectionRow(rows, left_key);
+  absl::StatusOr<std::array<double, 12>> left = ParseProjectionRow(rows, left_key);
   if (!left.ok()) return left.status();
-  absl::StatusOr<std::array<double, 12>> right =
-      ParseProjectionRow(rows, right_key);
+  absl::StatusOr<std::array<double, 12>> right = ParseProjectionRow(rows, right_key);
   if (!right.ok()) return right.status();
   const std::array<double, 12>& pl = *left;
   const std::array<double, 12>& pr = *right;
   if (pl[0] <= 0.0 || pr[0] <= 0.0) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "calibration rows '%s:' and '%s:' must have fx > 0 in their first "
-        "value, got %g and %g",
-        left_key, right_key, pl[0], pr[0]));
+    return absl::InvalidArgumentError(
+        absl::StrFormat("calibration rows '%s:' and '%s:' must have fx > 0 in their first "
+                        "value, got %g and %g",
+                        left_key, right_key, pl[0], pr[0]));
   }
 
   StereoRig rig;
@@ -275,24 +250,21 @@ absl::StatusOr<StereoRig> ParseKittiCalibration(const std::string& text,
     rig.baseline_m = (pl[3] - pr[3]) / pl[0];
   }
   if (absl::Status s = rig.Validate(); !s.ok()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("calibration rows '", left_key, ":'/'", right_key,
-                     ":' give an invalid rig: ", s.message()));
+    return absl::InvalidArgumentError(absl::StrCat("calibration rows '", left_key, ":'/'",
+                                                   right_key,
+                                                   ":' give an invalid rig: ", s.message()));
   }
   return rig;
 }
 
-absl::StatusOr<StereoRig> LoadKittiCalibration(const std::string& path,
-                                               CameraPair pair,
+absl::StatusOr<StereoRig> LoadKittiCalibration(const std::string& path, CameraPair pair,
                                                cv::Size image_size) {
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec)) {
-    return absl::NotFoundError(
-        absl::StrCat("calibration file '", path, "' not found"));
+    return absl::NotFoundError(absl::StrCat("calibration file '", path, "' not found"));
   }
   std::ifstream in(path, std::ios::binary);
-  const std::string text((std::istreambuf_iterator<char>(in)),
-                         std::istreambuf_iterator<char>());
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   if (!in.is_open() || in.bad()) {
     return absl::InternalError(absl::StrCat("could not read '", path, "'"));
   }
@@ -317,12 +289,11 @@ absl::Status RawStereoCalibration::Validate() const {
   // stereoRectify assumes a proper rotation; a reflection or a scaled matrix
   // would silently give wrong maps. 1e-6 accepts matrices printed with ~7
   // significant digits.
-  const double orthogonality =
-      cv::norm(R.t() * R - cv::Matx33d::eye(), cv::NORM_INF);
+  const double orthogonality = cv::norm(R.t() * R - cv::Matx33d::eye(), cv::NORM_INF);
   if (orthogonality > 1e-6 || cv::determinant(R) <= 0.0) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "R is not a rotation matrix (|R^T R - I| = %g, det = %g)",
-        orthogonality, cv::determinant(R)));
+    return absl::InvalidArgumentError(
+        absl::StrFormat("R is not a rotation matrix (|R^T R - I| = %g, det = %g)", orthogonality,
+                        cv::determinant(R)));
   }
   if (!std::isfinite(T[0]) || !std::isfinite(T[1]) || !std::isfinite(T[2])) {
     return absl::InvalidArgumentError("T has a non-finite entry");
@@ -331,18 +302,16 @@ absl::Status RawStereoCalibration::Validate() const {
     return absl::InvalidArgumentError("T must be non-zero (baseline of 0 m)");
   }
   if (image_size.width <= 0 || image_size.height <= 0) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "image_size must be non-empty, got ", SizeToString(image_size)));
+    return absl::InvalidArgumentError(
+        absl::StrCat("image_size must be non-empty, got ", SizeToString(image_size)));
   }
   return absl::OkStatus();
 }
 
-absl::StatusOr<RawStereoCalibration> LoadStereoCalibrationYaml(
-    const std::string& path) {
+absl::StatusOr<RawStereoCalibration> LoadStereoCalibrationYaml(const std::string& path) {
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec)) {
-    return absl::NotFoundError(
-        absl::StrCat("stereo calibration file '", path, "' not found"));
+    return absl::NotFoundError(absl::StrCat("stereo calibration file '", path, "' not found"));
   }
   cv::FileStorage fs;
   try {
@@ -354,8 +323,7 @@ absl::StatusOr<RawStereoCalibration> LoadStereoCalibrationYaml(
           absl::StrCat("'", path, "' is not an OpenCV YAML/XML file"));
     }
   } catch (const std::exception& e) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("'", path, "' does not parse: ", e.what()));
+    return absl::InvalidArgumentError(absl::StrCat("'", path, "' does not parse: ", e.what()));
   }
 
   RawStereoCalibration calib;
@@ -364,9 +332,9 @@ absl::StatusOr<RawStereoCalibration> LoadStereoCalibrationYaml(
     int rows, cols;  // required shape; 0 means "a vector of any length".
   };
   cv::Mat k1, d1, k2, d2, r, t;
-  const std::pair<MatKey, cv::Mat*> keys[] = {
-      {{"K1", 3, 3}, &k1}, {{"D1", 0, 0}, &d1}, {{"K2", 3, 3}, &k2},
-      {{"D2", 0, 0}, &d2}, {{"R", 3, 3}, &r},   {{"T", 3, 1}, &t}};
+  const std::pair<MatKey, cv::Mat*> keys[] = {{{"K1", 3, 3}, &k1}, {{"D1", 0, 0}, &d1},
+                                              {{"K2", 3, 3}, &k2}, {{"D2", 0, 0}, &d2},
+                                              {{"R", 3, 3}, &r},   {{"T", 3, 1}, &t}};
   for (const auto& [spec, out] : keys) {
     absl::StatusOr<cv::Mat> mat = ReadMatNode(fs, spec.key, path);
     if (!mat.ok()) return mat.status();
@@ -384,14 +352,11 @@ absl::StatusOr<RawStereoCalibration> LoadStereoCalibrationYaml(
     cv::Rodrigues(r.reshape(1, 3), r_matrix);
     r = r_matrix;
   }
-  if (k1.size() != cv::Size(3, 3) || k2.size() != cv::Size(3, 3) ||
-      r.size() != cv::Size(3, 3)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("'", path, "': K1, K2 and R must be 3x3"));
+  if (k1.size() != cv::Size(3, 3) || k2.size() != cv::Size(3, 3) || r.size() != cv::Size(3, 3)) {
+    return absl::InvalidArgumentError(absl::StrCat("'", path, "': K1, K2 and R must be 3x3"));
   }
   if (t.total() != 3) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("'", path, "': T must have 3 entries"));
+    return absl::InvalidArgumentError(absl::StrCat("'", path, "': T must have 3 entries"));
   }
   calib.K1 = cv::Matx33d(k1);
   calib.K2 = cv::Matx33d(k2);
@@ -405,12 +370,9 @@ absl::StatusOr<RawStereoCalibration> LoadStereoCalibrationYaml(
     const cv::FileNode height = fs["image_height"];
     const cv::FileNode size = fs["image_size"];
     if (width.isInt() && height.isInt()) {
-      calib.image_size =
-          cv::Size(static_cast<int>(width), static_cast<int>(height));
-    } else if (size.isSeq() && size.size() == 2 && size[0].isInt() &&
-               size[1].isInt()) {
-      calib.image_size =
-          cv::Size(static_cast<int>(size[0]), static_cast<int>(size[1]));
+      calib.image_size = cv::Size(static_cast<int>(width), static_cast<int>(height));
+    } else if (size.isSeq() && size.size() == 2 && size[0].isInt() && size[1].isInt()) {
+      calib.image_size = cv::Size(static_cast<int>(size[0]), static_cast<int>(size[1]));
     } else {
       return absl::InvalidArgumentError(
           absl::StrCat("'", path,
@@ -418,19 +380,16 @@ absl::StatusOr<RawStereoCalibration> LoadStereoCalibrationYaml(
                        "image_size: [w, h]"));
     }
   } catch (const std::exception& e) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("'", path, "': bad image size: ", e.what()));
+    return absl::InvalidArgumentError(absl::StrCat("'", path, "': bad image size: ", e.what()));
   }
 
   if (absl::Status s = calib.Validate(); !s.ok()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("'", path, "': ", s.message()));
+    return absl::InvalidArgumentError(absl::StrCat("'", path, "': ", s.message()));
   }
   return calib;
 }
 
-absl::StatusOr<StereoRectifier> StereoRectifier::Create(
-    const RawStereoCalibration& calib) {
+absl::StatusOr<StereoRectifier> StereoRectifier::Create(const RawStereoCalibration& calib) {
   if (absl::Status s = calib.Validate(); !s.ok()) return s;
 
   StereoRectifier rectifier;
@@ -440,19 +399,15 @@ absl::StatusOr<StereoRectifier> StereoRectifier::Create(
     // point at infinity has zero disparity, as in KITTI's rectified images.
     // alpha = 0 crops to valid pixels only: no black borders for the feature
     // detector to fire on.
-    cv::stereoRectify(cv::Mat(calib.K1), calib.D1, cv::Mat(calib.K2), calib.D2,
-                      calib.image_size, cv::Mat(calib.R), cv::Mat(calib.T), r1,
-                      r2, p1, p2, q, cv::CALIB_ZERO_DISPARITY, /*alpha=*/0.0,
-                      calib.image_size);
-    cv::initUndistortRectifyMap(cv::Mat(calib.K1), calib.D1, r1, p1,
-                                calib.image_size, CV_32FC1,
+    cv::stereoRectify(cv::Mat(calib.K1), calib.D1, cv::Mat(calib.K2), calib.D2, calib.image_size,
+                      cv::Mat(calib.R), cv::Mat(calib.T), r1, r2, p1, p2, q,
+                      cv::CALIB_ZERO_DISPARITY, /*alpha=*/0.0, calib.image_size);
+    cv::initUndistortRectifyMap(cv::Mat(calib.K1), calib.D1, r1, p1, calib.image_size, CV_32FC1,
                                 rectifier.map_left_x_, rectifier.map_left_y_);
-    cv::initUndistortRectifyMap(cv::Mat(calib.K2), calib.D2, r2, p2,
-                                calib.image_size, CV_32FC1,
+    cv::initUndistortRectifyMap(cv::Mat(calib.K2), calib.D2, r2, p2, calib.image_size, CV_32FC1,
                                 rectifier.map_right_x_, rectifier.map_right_y_);
   } catch (const cv::Exception& e) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("stereo rectification failed: ", e.what()));
+    return absl::InvalidArgumentError(absl::StrCat("stereo rectification failed: ", e.what()));
   }
 
   // A mostly vertical pair is rectified with the offset in P2(1,3); our rig
@@ -470,18 +425,16 @@ absl::StatusOr<StereoRectifier> StereoRectifier::Create(
   rig.baseline_m = -p2.at<double>(0, 3) / p2.at<double>(0, 0);
   rig.image_size = calib.image_size;
   if (absl::Status s = rig.Validate(); !s.ok()) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "rectified rig is invalid (is the left camera really on the left? "
-        "T.x should be negative): ",
-        s.message()));
+    return absl::InvalidArgumentError(
+        absl::StrCat("rectified rig is invalid (is the left camera really on the left? "
+                     "T.x should be negative): ",
+                     s.message()));
   }
   return rectifier;
 }
 
-absl::Status StereoRectifier::Rectify(const cv::Mat& left_raw,
-                                      const cv::Mat& right_raw,
-                                      cv::Mat* left_rectified,
-                                      cv::Mat* right_rectified) const {
+absl::Status StereoRectifier::Rectify(const cv::Mat& left_raw, const cv::Mat& right_raw,
+                                      cv::Mat* left_rectified, cv::Mat* right_rectified) const {
   if (left_rectified == nullptr || right_rectified == nullptr) {
     return absl::InvalidArgumentError("output images must not be null");
   }
@@ -490,19 +443,17 @@ absl::Status StereoRectifier::Rectify(const cv::Mat& left_raw,
         "StereoRectifier was not built by StereoRectifier::Create");
   }
   const cv::Size expected = rig_.image_size;
-  if (absl::Status s = CheckImage(left_raw, "left", expected); !s.ok())
-    return s;
-  if (absl::Status s = CheckImage(right_raw, "right", expected); !s.ok())
-    return s;
+  if (absl::Status s = CheckImage(left_raw, "left", expected); !s.ok()) return s;
+  if (absl::Status s = CheckImage(right_raw, "right", expected); !s.ok()) return s;
 
   // Remap into fresh matrices: the outputs may alias the inputs, and remap
   // cannot work in place.
   cv::Mat left_out, right_out;
   try {
-    cv::remap(left_raw, left_out, map_left_x_, map_left_y_, cv::INTER_LINEAR,
+    cv::remap(left_raw, left_out, map_left_x_, map_left_y_, cv::INTER_LINEAR, cv::BORDER_CONSTANT,
+              cv::Scalar(0));
+    cv::remap(right_raw, right_out, map_right_x_, map_right_y_, cv::INTER_LINEAR,
               cv::BORDER_CONSTANT, cv::Scalar(0));
-    cv::remap(right_raw, right_out, map_right_x_, map_right_y_,
-              cv::INTER_LINEAR, cv::BORDER_CONSTANT, cv::Scalar(0));
   } catch (const cv::Exception& e) {
     return absl::InternalError(absl::StrCat("remap failed: ", e.what()));
   }

@@ -28,9 +28,9 @@ inline constexpr double kCentreLineStepM = 0.5;
 // the world (camera height), extended straight before the first frame and
 // after the last one so the scene reaches past both ends.
 struct PathPoint {
-  double s_m = 0.0;  // arc length from the first camera (< 0 behind it).
-  double x_m = 0.0;  // world x.
-  double z_m = 0.0;  // world z.
+  double s_m = 0.0;          // arc length from the first camera (< 0 behind it).
+  double x_m = 0.0;          // world x.
+  double z_m = 0.0;          // world z.
   double heading_rad = 0.0;  // yaw about y: forward = (sin, 0, cos).
 };
 
@@ -81,21 +81,18 @@ class SyntheticScene {
   // images of a pair show the same geometry. Pixel (u, v) integer is the
   // centre of a pixel; rays go through K^-1 (u, v, 1). Uses cv::parallel_for_
   // over rows; the result does not depend on the number of threads.
-  RenderedView Render(const Rigid3d& world_from_left, const StereoRig& rig,
-                      Camera camera) const;
+  RenderedView Render(const Rigid3d& world_from_left, const StereoRig& rig, Camera camera) const;
 
   // Render(...) followed by ApplySensorEffects(...), the way
   // SyntheticWorld::RenderFrame does it: same pixels, less memory traffic.
-  cv::Mat RenderImage(const Rigid3d& world_from_left, const StereoRig& rig,
-                      Camera camera, double blur_sigma, double noise_sigma,
-                      uint64_t noise_seed) const;
+  cv::Mat RenderImage(const Rigid3d& world_from_left, const StereoRig& rig, Camera camera,
+                      double blur_sigma, double noise_sigma, uint64_t noise_seed) const;
 
   // Ground truth for tests: the nearest surface through pixel (u, v) of
   // `camera`, found by testing every box in double precision (no culling
   // beyond the per-object draw distance, no screen tiles). nullopt for sky.
-  std::optional<RayHit> CastRay(const Rigid3d& world_from_left,
-                                const StereoRig& rig, Camera camera, double u,
-                                double v) const;
+  std::optional<RayHit> CastRay(const Rigid3d& world_from_left, const StereoRig& rig, Camera camera,
+                                double u, double v) const;
 
   int num_boxes() const;
 
@@ -107,8 +104,7 @@ class SyntheticScene {
 
 // world_from_cam of `camera` given the left camera (right = left shifted by
 // +baseline along the camera x axis).
-Rigid3d WorldFromCamera(const Rigid3d& world_from_left, const StereoRig& rig,
-                        Camera camera);
+Rigid3d WorldFromCamera(const Rigid3d& world_from_left, const StereoRig& rig, Camera camera);
 
 // Seed of the sensor noise of one image, from the sequence seed, the frame
 // index and the camera, so any frame can be rendered alone.
@@ -117,8 +113,8 @@ uint64_t NoiseSeed(uint64_t sequence_seed, int frame_index, Camera camera);
 // Gaussian blur (sigma px, none for 0), then additive Gaussian noise (sigma
 // grey levels, none for 0) drawn from `noise_seed`, rounded to CV_8UC1. Row
 // parallel and deterministic for any thread count.
-cv::Mat ApplySensorEffects(const cv::Mat& radiance, double blur_sigma,
-                           double noise_sigma, uint64_t noise_seed);
+cv::Mat ApplySensorEffects(const cv::Mat& radiance, double blur_sigma, double noise_sigma,
+                           uint64_t noise_seed);
 
 }  // namespace vo::synthetic_internal
 

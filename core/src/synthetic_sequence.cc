@@ -36,9 +36,7 @@ inline uint64_t Mix64(uint64_t z) {  // SplitMix64 finaliser.
   return z ^ (z >> 31);
 }
 inline uint64_t Hash(uint64_t a, uint64_t b) { return Mix64(a ^ Mix64(b)); }
-inline uint64_t Hash(uint64_t a, uint64_t b, uint64_t c) {
-  return Mix64(a ^ Mix64(b ^ Mix64(c)));
-}
+inline uint64_t Hash(uint64_t a, uint64_t b, uint64_t c) { return Mix64(a ^ Mix64(b ^ Mix64(c))); }
 // A cheaper 32-bit hash for the texture lattices, which evaluate millions of
 // them when the tiles are baked (murmur3's finaliser on a mixed key).
 inline uint32_t Hash32(uint32_t x, uint32_t y, uint32_t salt) {
@@ -50,9 +48,7 @@ inline uint32_t Hash32(uint32_t x, uint32_t y, uint32_t salt) {
   h ^= h >> 16;
   return h;
 }
-inline float UnitFloat32(uint32_t h) {
-  return static_cast<float>(h >> 8) * (1.0f / 16777216.0f);
-}
+inline float UnitFloat32(uint32_t h) { return static_cast<float>(h >> 8) * (1.0f / 16777216.0f); }
 
 // A stream of random numbers from one hash (a texture cell, a road segment).
 class Rng {
@@ -93,8 +89,7 @@ inline float Clamp01(float x) { return std::min(1.0f, std::max(0.0f, x)); }
 inline float FastLog2(float x) {
   uint32_t bits;
   std::memcpy(&bits, &x, sizeof(bits));
-  const float exponent =
-      static_cast<float>(static_cast<int>((bits >> 23) & 255) - 127);
+  const float exponent = static_cast<float>(static_cast<int>((bits >> 23) & 255) - 127);
   bits = (bits & 0x7fffffu) | 0x3f800000u;
   float mantissa;
   std::memcpy(&mantissa, &bits, sizeof(mantissa));
@@ -137,14 +132,12 @@ TrajectorySpec SpecOf(SyntheticTrajectory trajectory) {
       break;
     case SyntheticTrajectory::kTurns:
       spec.start_speed_mps = 9.0;
-      spec.cycle = {{2.0, 9.0, 0.0},   {4.0, 8.0, -90.0}, {1.5, 9.0, 0.0},
-                    {4.0, 8.0, 90.0},  {2.0, 10.0, 0.0},  {3.0, 10.0, 45.0},
-                    {3.0, 10.0, -45.0}};
+      spec.cycle = {{2.0, 9.0, 0.0},  {4.0, 8.0, -90.0}, {1.5, 9.0, 0.0},   {4.0, 8.0, 90.0},
+                    {2.0, 10.0, 0.0}, {3.0, 10.0, 45.0}, {3.0, 10.0, -45.0}};
       break;
     case SyntheticTrajectory::kStop:
       spec.start_speed_mps = 10.0;
-      spec.cycle = {
-          {3.0, 10.0, 0.0}, {3.0, 0.0, 0.0}, {3.0, 0.0, 0.0}, {4.0, 10.0, 0.0}};
+      spec.cycle = {{3.0, 10.0, 0.0}, {3.0, 0.0, 0.0}, {3.0, 0.0, 0.0}, {4.0, 10.0, 0.0}};
       break;
     case SyntheticTrajectory::kAccelerate:
       spec.start_speed_mps = 0.0;
@@ -185,9 +178,8 @@ class MotionProfile {
 
   Motion At(double t) const {
     // Last phase starting at or before t.
-    auto it = std::upper_bound(
-        phases_.begin(), phases_.end(), t,
-        [](double time, const Expanded& p) { return time < p.t0; });
+    auto it = std::upper_bound(phases_.begin(), phases_.end(), t,
+                               [](double time, const Expanded& p) { return time < p.t0; });
     const Expanded& p = it == phases_.begin() ? phases_.front() : *(it - 1);
     const double tau = std::min(1.0, std::max(0.0, (t - p.t0) / p.duration));
     const double smooth = tau * tau * (3.0 - 2.0 * tau);
@@ -212,21 +204,17 @@ class MotionProfile {
 // functions of the distance driven (so a stopped car is perfectly still), the
 // dynamic parts follow acceleration (nose dips when braking) and lateral
 // acceleration (body roll in turns). All are zero on the first frame.
-Rigid3d CameraPose(double x, double z, double s,
-                   const MotionProfile::Motion& m) {
+Rigid3d CameraPose(double x, double z, double s, const MotionProfile::Motion& m) {
   constexpr double kDeg = M_PI / 180.0;
-  const double pitch =
-      (0.25 * std::sin(2.0 * M_PI * s / 23.0) +
-       0.10 * std::sin(2.0 * M_PI * s / 7.3) + 0.30 * m.accel_mps2) *
-      kDeg;
-  const double roll = (0.15 * std::sin(2.0 * M_PI * s / 17.0) +
-                       0.20 * m.speed_mps * m.yaw_rate_radps) *
-                      kDeg;
+  const double pitch = (0.25 * std::sin(2.0 * M_PI * s / 23.0) +
+                        0.10 * std::sin(2.0 * M_PI * s / 7.3) + 0.30 * m.accel_mps2) *
+                       kDeg;
+  const double roll =
+      (0.15 * std::sin(2.0 * M_PI * s / 17.0) + 0.20 * m.speed_mps * m.yaw_rate_radps) * kDeg;
   const double bounce_m = 0.01 * std::sin(2.0 * M_PI * s / 11.0);
-  const Eigen::Quaterniond q =
-      Eigen::AngleAxisd(m.heading_rad, Eigen::Vector3d::UnitY()) *
-      Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitX()) *
-      Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitZ());
+  const Eigen::Quaterniond q = Eigen::AngleAxisd(m.heading_rad, Eigen::Vector3d::UnitY()) *
+                               Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitX()) *
+                               Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitZ());
   return Rigid3d(q, Eigen::Vector3d(x, bounce_m, z));
 }
 
@@ -272,17 +260,14 @@ SyntheticPath GenerateSyntheticPath(const SyntheticSequenceOptions& options) {
       x += dt / 6.0 * (vx(a) + 4.0 * vx(b) + vx(c));
       z += dt / 6.0 * (vz(a) + 4.0 * vz(b) + vz(c));
       s += dt / 6.0 * (a.speed_mps + 4.0 * b.speed_mps + c.speed_mps);
-      if (s > driven.back().s_m + 1e-6)
-        driven.push_back({s, x, z, c.heading_rad});
+      if (s > driven.back().s_m + 1e-6) driven.push_back({s, x, z, c.heading_rad});
     }
   }
 
   // Resample uniformly in arc length, with straight extensions at both ends.
   const PathPoint last = driven.back();
   const int num_samples =
-      static_cast<int>(std::floor((kPathBackM + last.s_m + kPathAheadM) /
-                                  kCentreLineStepM)) +
-      1;
+      static_cast<int>(std::floor((kPathBackM + last.s_m + kPathAheadM) / kCentreLineStepM)) + 1;
   path.centre_line.reserve(num_samples);
   size_t j = 0;
   for (int i = 0; i < num_samples; ++i) {
@@ -336,9 +321,7 @@ constexpr int kMaxAnisotropy = 4;
 // themselves anti-aliased.
 inline float Coverage(float sd) { return Clamp01(0.5f - sd); }
 
-inline float Fade(float t) {
-  return t * t * t * (t * (t * 6.0f - 15.0f) + 10.0f);
-}
+inline float Fade(float t) { return t * t * t * (t * (t * 6.0f - 15.0f) + 10.0f); }
 
 // Value noise in [-1, 1] on a lattice of `cell` texels, periodic in the tile.
 float LatticeNoise(float x, float y, int cell, uint64_t salt) {
@@ -360,8 +343,7 @@ float LatticeNoise(float x, float y, int cell, uint64_t salt) {
 }
 
 // Signed distance to the axis-aligned rectangle [x0, x1] x [y0, y1].
-inline float RectSd(float px, float py, float x0, float y0, float x1,
-                    float y1) {
+inline float RectSd(float px, float py, float x0, float y0, float x1, float y1) {
   const float dx = std::max(x0 - px, px - x1);
   const float dy = std::max(y0 - py, py - y1);
   const float ox = std::max(dx, 0.0f);
@@ -374,14 +356,13 @@ inline float RectSd(float px, float py, float x0, float y0, float x1,
 // rectangle (clean corners for FAST) or a rotated one. The shape stays inside
 // its cell, so only that cell has to be evaluated. Returns the anti-aliased
 // coverage; *tone is the shape's random tone in [0, 1).
-float CellShape(float x, float y, int cell, float probability, float min_fill,
-                float max_fill, uint64_t salt, float* tone) {
+float CellShape(float x, float y, int cell, float probability, float min_fill, float max_fill,
+                uint64_t salt, float* tone) {
   const int period = kTileSize / cell;
   const int ix = FloorToInt(x / cell);
   const int iy = FloorToInt(y / cell);
   const uint32_t cell_hash =
-      Hash32(WrapIndex(ix, period), WrapIndex(iy, period),
-             static_cast<uint32_t>(salt));
+      Hash32(WrapIndex(ix, period), WrapIndex(iy, period), static_cast<uint32_t>(salt));
   // Most cells are empty: decide that from the cell hash alone.
   if (UnitFloat32(cell_hash) >= probability) return 0.0f;
   Rng r(cell_hash);
@@ -415,14 +396,12 @@ float CellShape(float x, float y, int cell, float probability, float min_fill,
 // Texel generators, (x, y) in texels of the 1024^2 tile.
 
 float AsphaltTexel(float x, float y) {
-  float v = 0.46f + 0.10f * LatticeNoise(x, y, 256, 1) +
-            0.07f * LatticeNoise(x, y, 64, 2) +
+  float v = 0.46f + 0.10f * LatticeNoise(x, y, 256, 1) + 0.07f * LatticeNoise(x, y, 64, 2) +
             0.05f * LatticeNoise(x, y, 16, 3);
   float tone = 0.0f;
   // Repaired patches, metres across.
   float c = CellShape(x, y, 256, 0.45f, 0.5f, 0.95f, 11, &tone);
-  if (c > 0.0f)
-    v = Lerp(v, 0.28f + 0.3f * tone + 0.04f * LatticeNoise(x, y, 32, 12), c);
+  if (c > 0.0f) v = Lerp(v, 0.28f + 0.3f * tone + 0.04f * LatticeNoise(x, y, 32, 12), c);
   // Paint marks.
   c = CellShape(x, y, 512, 0.4f, 0.2f, 0.5f, 13, &tone);
   if (c > 0.0f) v = Lerp(v, 0.86f, c);
@@ -445,15 +424,12 @@ float BrickTexel(float x, float y) {
   const int col = FloorToInt((x + shift) / kBrickW);
   const float bu = x + shift - static_cast<float>(col) * kBrickW;
   const float bv = y - static_cast<float>(row) * kBrickH;
-  const float to_mortar =
-      std::min(std::min(bu, kBrickW - bu), std::min(bv, kBrickH - bv));
-  const float brick =
-      0.28f +
-      0.25f * UnitFloat32(Hash32(WrapIndex(col, kTileSize / kBrickW),
-                                 WrapIndex(row, kTileSize / kBrickH), 22)) +
-      0.04f * LatticeNoise(x, y, 4, 23) + 0.03f * LatticeNoise(x, y, 2, 24);
-  float v = Lerp(brick, 0.70f + 0.03f * LatticeNoise(x, y, 2, 29),
-                 Coverage(to_mortar - 0.8f));
+  const float to_mortar = std::min(std::min(bu, kBrickW - bu), std::min(bv, kBrickH - bv));
+  const float brick = 0.28f +
+                      0.25f * UnitFloat32(Hash32(WrapIndex(col, kTileSize / kBrickW),
+                                                 WrapIndex(row, kTileSize / kBrickH), 22)) +
+                      0.04f * LatticeNoise(x, y, 4, 23) + 0.03f * LatticeNoise(x, y, 2, 24);
+  float v = Lerp(brick, 0.70f + 0.03f * LatticeNoise(x, y, 2, 29), Coverage(to_mortar - 0.8f));
   v *= 0.82f + 0.09f * (1.0f + LatticeNoise(x, y, 128, 25));
 
   // One window per 2.56 m bay and floor, each with its own size, glass,
@@ -463,8 +439,7 @@ float BrickTexel(float x, float y) {
   const int by = FloorToInt(y / kBay);
   const float lx = x - static_cast<float>(bx) * kBay;
   const float ly = y - static_cast<float>(by) * kBay;
-  Rng r(Hash(WrapIndex(bx, kTileSize / kBay), WrapIndex(by, kTileSize / kBay),
-             21));
+  Rng r(Hash(WrapIndex(bx, kTileSize / kBay), WrapIndex(by, kTileSize / kBay), 21));
   if (r.UniformF() < 0.85f) {
     const float w = r.UniformF(100.0f, 160.0f);
     const float h = r.UniformF(120.0f, 170.0f);
@@ -476,27 +451,22 @@ float BrickTexel(float x, float y) {
     const bool mullions = r.UniformF() < 0.6f;
     const float blinds = r.UniformF() < 0.4f ? r.UniformF(0.2f, 0.7f) : 0.0f;
     v = Lerp(v, 0.88f,
-             Coverage(RectSd(lx, ly, left - 8.0f, top + h, left + w + 8.0f,
-                             top + h + 7.0f)));
-    v = Lerp(v, frame_tone,
-             Coverage(RectSd(lx, ly, left, top, left + w, top + h)));
-    const float glass_sd = RectSd(lx, ly, left + frame, top + frame,
-                                  left + w - frame, top + h - frame);
-    float glass = glass_tone + 0.07f * LatticeNoise(x, y, 64, 26) +
-                  0.05f * LatticeNoise(x, y, 16, 27);
+             Coverage(RectSd(lx, ly, left - 8.0f, top + h, left + w + 8.0f, top + h + 7.0f)));
+    v = Lerp(v, frame_tone, Coverage(RectSd(lx, ly, left, top, left + w, top + h)));
+    const float glass_sd =
+        RectSd(lx, ly, left + frame, top + frame, left + w - frame, top + h - frame);
+    float glass =
+        glass_tone + 0.07f * LatticeNoise(x, y, 64, 26) + 0.05f * LatticeNoise(x, y, 16, 27);
     if (blinds > 0.0f) {
       const float blind_bottom = top + frame + blinds * (h - 2.0f * frame);
-      const float slats =
-          0.5f + 0.5f * std::sin(2.0f * static_cast<float>(M_PI) * ly / 5.0f);
+      const float slats = 0.5f + 0.5f * std::sin(2.0f * static_cast<float>(M_PI) * ly / 5.0f);
       glass = Lerp(glass, 0.6f + 0.1f * slats, Coverage(ly - blind_bottom));
     }
     v = Lerp(v, glass, Coverage(glass_sd));
     if (mullions) {
       const float vertical = std::abs(lx - (left + 0.5f * w)) - 2.5f;
-      const float horizontal =
-          std::abs(ly - (top + frame + 0.35f * (h - 2.0f * frame))) - 2.5f;
-      v = Lerp(v, frame_tone,
-               Coverage(std::max(std::min(vertical, horizontal), glass_sd)));
+      const float horizontal = std::abs(ly - (top + frame + 0.35f * (h - 2.0f * frame))) - 2.5f;
+      v = Lerp(v, frame_tone, Coverage(std::max(std::min(vertical, horizontal), glass_sd)));
     }
   }
   float tone = 0.0f;
@@ -506,10 +476,8 @@ float BrickTexel(float x, float y) {
 }
 
 float PanelTexel(float x, float y) {
-  float v = 0.56f + 0.08f * LatticeNoise(x, y, 256, 31) +
-            0.05f * LatticeNoise(x, y, 32, 32) +
-            0.03f * LatticeNoise(x, y, 4, 33) +
-            0.025f * LatticeNoise(x, y, 2, 34);
+  float v = 0.56f + 0.08f * LatticeNoise(x, y, 256, 31) + 0.05f * LatticeNoise(x, y, 32, 32) +
+            0.03f * LatticeNoise(x, y, 4, 33) + 0.025f * LatticeNoise(x, y, 2, 34);
   // Panel seams every 1.28 m x 2.56 m.
   const float sx = std::abs(x - 128.0f * FloorToInt(x / 128.0f + 0.5f));
   const float sy = std::abs(y - 256.0f * FloorToInt(y / 256.0f + 0.5f));
@@ -519,15 +487,13 @@ float PanelTexel(float x, float y) {
   const int bay = FloorToInt(x / 128.0f);
   const float ly = y - static_cast<float>(floor_index) * 256.0f;
   const float lx = x - static_cast<float>(bay) * 128.0f;
-  Rng r(Hash(WrapIndex(bay, kTileSize / 128),
-             WrapIndex(floor_index, kTileSize / 256), 35));
+  Rng r(Hash(WrapIndex(bay, kTileSize / 128), WrapIndex(floor_index, kTileSize / 256), 35));
   float glass = r.UniformF(0.06f, 0.32f) + 0.08f * LatticeNoise(x, y, 64, 36);
   if (r.UniformF() < 0.25f) glass *= 0.6f;  // an open pane.
   const float top = 70.0f + r.UniformF(-4.0f, 4.0f);
   const float band_sd = std::max(top - ly, ly - 190.0f);
   v = Lerp(v, 0.85f, Coverage(band_sd - 5.0f));
-  v = Lerp(v, glass,
-           Coverage(std::max(band_sd, 3.0f - std::min(lx, 128.0f - lx))));
+  v = Lerp(v, glass, Coverage(std::max(band_sd, 3.0f - std::min(lx, 128.0f - lx))));
   float tone = 0.0f;
   float c = CellShape(x, y, 128, 0.18f, 0.3f, 0.9f, 37, &tone);
   if (c > 0.0f) v = Lerp(v, 0.1f + 0.8f * tone, c);
@@ -545,10 +511,7 @@ float ObjectTexel(float x, float y) {
   Rng r(Hash(WrapIndex(px, kTileSize / 64), WrapIndex(py, kTileSize / 64), 41));
   float v = 0.3f + 0.45f * r.UniformF() + 0.05f * LatticeNoise(x, y, 16, 45) +
             0.03f * LatticeNoise(x, y, 2, 46);
-  v = Lerp(
-      v, 0.2f,
-      Coverage(std::min(std::min(lx, 64.0f - lx), std::min(ly, 64.0f - ly)) -
-               0.8f));
+  v = Lerp(v, 0.2f, Coverage(std::min(std::min(lx, 64.0f - lx), std::min(ly, 64.0f - ly)) - 0.8f));
   float tone = 0.0f;
   float c = CellShape(x, y, 256, 0.5f, 0.4f, 0.95f, 42, &tone);
   if (c > 0.0f) v = Lerp(v, tone > 0.5f ? 0.88f : 0.1f, c);
@@ -594,8 +557,7 @@ class TextureTile {
     for (int l = 0; l <= kTileLog2 + 1; ++l) {
       const int level = std::min(l, kTileLog2);
       const int size = kTileSize >> level;
-      levels_[l] = {nullptr, kTileLog2 - level, size - 1,
-                    1.0f / static_cast<float>(1 << level)};
+      levels_[l] = {nullptr, kTileLog2 - level, size - 1, 1.0f / static_cast<float>(1 << level)};
       level_offset[l] = offset[level];
     }
     mean_ = base[offset[kTileLog2]];
@@ -603,11 +565,9 @@ class TextureTile {
     // 1/65535 steps are far below a grey level.
     texels_.resize(total);
     for (int i = 0; i < total; ++i) {
-      texels_[i] =
-          static_cast<uint16_t>(std::lround(Clamp01(base[i]) * 65535.0f));
+      texels_[i] = static_cast<uint16_t>(std::lround(Clamp01(base[i]) * 65535.0f));
     }
-    for (int l = 0; l <= kTileLog2 + 1; ++l)
-      levels_[l].texels = texels_.data() + level_offset[l];
+    for (int l = 0; l <= kTileLog2 + 1; ++l) levels_[l].texels = texels_.data() + level_offset[l];
   }
   // levels_ points into texels_: moving keeps the buffer, copying would not.
   TextureTile(const TextureTile&) = delete;
@@ -619,8 +579,7 @@ class TextureTile {
   // per pixel. Up to kMaxAnisotropy trilinear taps along the long axis of the
   // footprint (like GPU anisotropic filtering), the mip level from the long
   // axis divided by the tap count, so the short axis keeps its detail.
-  float Sample(float s_m, float t_m, float ds_du, float dt_du, float ds_dv,
-               float dt_dv) const {
+  float Sample(float s_m, float t_m, float ds_du, float dt_du, float ds_dv, float dt_dv) const {
     constexpr float kInv = 1.0f / kTexelM;
     const float x = s_m * kInv + kCoordBias;
     const float y = t_m * kInv + kCoordBias;
@@ -641,8 +600,7 @@ class TextureTile {
     int taps = 1;
     if (major2 > 2.25f * minor2) {
       const float ratio = std::sqrt(major2 / std::max(minor2, 1e-12f));
-      taps = ratio >= kMaxAnisotropy ? kMaxAnisotropy
-                                     : static_cast<int>(ratio + 0.999f);
+      taps = ratio >= kMaxAnisotropy ? kMaxAnisotropy : static_cast<int>(ratio + 0.999f);
     }
     const float footprint = std::sqrt(major2) / taps;
     const float lod = footprint > 1.0f ? FastLog2(footprint) : 0.0f;
@@ -656,12 +614,9 @@ class TextureTile {
     const F4 lane = {0.0f, 1.0f, 2.0f, 3.0f};
     const float step = 1.0f / taps;
     const I4 used = lane < static_cast<float>(taps);
-    const F4 offset =
-        used ? (lane + 0.5f) * step - 0.5f : F4{0.0f, 0.0f, 0.0f, 0.0f};
-    const F4 weight =
-        used ? F4{step, step, step, step} : F4{0.0f, 0.0f, 0.0f, 0.0f};
-    const F4 v =
-        Trilinear4(fine, coarse, f, x + offset * mx, y + offset * my) * weight;
+    const F4 offset = used ? (lane + 0.5f) * step - 0.5f : F4{0.0f, 0.0f, 0.0f, 0.0f};
+    const F4 weight = used ? F4{step, step, step, step} : F4{0.0f, 0.0f, 0.0f, 0.0f};
+    const F4 v = Trilinear4(fine, coarse, f, x + offset * mx, y + offset * my) * weight;
     return (v[0] + v[1]) + (v[2] + v[3]);
   }
 
@@ -702,8 +657,7 @@ class TextureTile {
     const int x0 = ix & level.mask;
     const int x1 = (ix + 1) & level.mask;
     const uint16_t* r0 = level.texels + ((iy & level.mask) << level.log2_size);
-    const uint16_t* r1 =
-        level.texels + (((iy + 1) & level.mask) << level.log2_size);
+    const uint16_t* r1 = level.texels + (((iy + 1) & level.mask) << level.log2_size);
     const float a = r0[x0], b = r0[x1], c = r1[x0], d = r1[x1];
     const float top = a + wx * (b - a);
     const float bottom = c + wx * (d - c);
@@ -731,9 +685,7 @@ class TextureTile {
     std::memcpy(index[2], &i10, sizeof(I4));
     std::memcpy(index[3], &i11, sizeof(I4));
     const uint16_t* t = level.texels;
-    auto gather = [&](const int* i) {
-      return I4{t[i[0]], t[i[1]], t[i[2]], t[i[3]]};
-    };
+    auto gather = [&](const int* i) { return I4{t[i[0]], t[i[1]], t[i[2]], t[i[3]]}; };
     const F4 a = __builtin_convertvector(gather(index[0]), F4);
     const F4 b = __builtin_convertvector(gather(index[1]), F4);
     const F4 c = __builtin_convertvector(gather(index[2]), F4);
@@ -743,8 +695,7 @@ class TextureTile {
     return (top + wy * (bottom - top)) * (1.0f / 65535.0f);
   }
 
-  static F4 Trilinear4(const Level& fine, const Level& coarse, float f, F4 x,
-                       F4 y) {
+  static F4 Trilinear4(const Level& fine, const Level& coarse, float f, F4 x, F4 y) {
     const float w = Clamp01((f - 0.3f) * 2.5f);
     if (w <= 0.0f) return Bilinear4(fine, x, y);
     if (w >= 1.0f) return Bilinear4(coarse, x, y);
@@ -758,8 +709,7 @@ class TextureTile {
   // staying continuous in the footprint, so a surface does not jump in
   // sharpness as the camera approaches it; the levels used are at most
   // 2^0.3 = 1.23x too sharp or too soft.
-  static float Trilinear(const Level& fine, const Level& coarse, float f,
-                         float x, float y) {
+  static float Trilinear(const Level& fine, const Level& coarse, float f, float x, float y) {
     const float w = Clamp01((f - 0.3f) * 2.5f);
     if (w <= 0.0f) return Bilinear(fine, x, y);
     if (w >= 1.0f) return Bilinear(coarse, x, y);
@@ -774,18 +724,12 @@ class TextureTile {
   float mean_ = 0.5f;
 };
 
-enum TileId {
-  kAsphaltTile = 0,
-  kBrickTile,
-  kPanelTile,
-  kObjectTile,
-  kNumTiles
-};
+enum TileId { kAsphaltTile = 0, kBrickTile, kPanelTile, kObjectTile, kNumTiles };
 
 struct TextureBank {
   TextureBank()
-      : tiles{TextureTile(AsphaltTexel), TextureTile(BrickTexel),
-              TextureTile(PanelTexel), TextureTile(ObjectTexel)} {}
+      : tiles{TextureTile(AsphaltTexel), TextureTile(BrickTexel), TextureTile(PanelTexel),
+              TextureTile(ObjectTexel)} {}
   std::array<TextureTile, kNumTiles> tiles;
 };
 
@@ -805,8 +749,7 @@ enum class Material : uint8_t { kBrick, kPanel, kObject, kFence };
 // Sun direction (towards the sun) in the world frame, y down: high, a little
 // to the right and ahead. Faces are Lambert-shaded with it, so neighbouring
 // faces of a box differ in brightness and box edges show.
-const Eigen::Vector3d kSunDirection =
-    Eigen::Vector3d(0.25, -0.9, 0.35).normalized();
+const Eigen::Vector3d kSunDirection = Eigen::Vector3d(0.25, -0.9, 0.35).normalized();
 constexpr float kAmbient = 0.6f;
 constexpr float kDiffuse = 0.4f;
 
@@ -837,8 +780,7 @@ struct Segment {
 };
 
 constexpr double kSegmentLengthM = 10.0;
-constexpr double kGroundY =
-    kCameraHeightM;  // the road plane in every segment frame.
+constexpr double kGroundY = kCameraHeightM;  // the road plane in every segment frame.
 constexpr double kMaxDrawRangeM = 260.0;
 // The periodic fence: on the right side from this arc length for this long,
 // repeated every kFenceRepeatM.
@@ -862,13 +804,11 @@ class PathGrid {
 
   // Smallest distance in the ground plane between the path and the footprint
   // of a box (half extents hx, hz in a frame rotated by `heading`).
-  double DistanceToFootprint(const Eigen::Vector2d& centre_xz, double heading,
-                             double hx, double hz) const {
+  double DistanceToFootprint(const Eigen::Vector2d& centre_xz, double heading, double hx,
+                             double hz) const {
     const double reach = std::hypot(hx, hz) + 12.0;
-    const int x0 = Cell(centre_xz.x() - reach),
-              x1 = Cell(centre_xz.x() + reach);
-    const int z0 = Cell(centre_xz.y() - reach),
-              z1 = Cell(centre_xz.y() + reach);
+    const int x0 = Cell(centre_xz.x() - reach), x1 = Cell(centre_xz.x() + reach);
+    const int z0 = Cell(centre_xz.y() - reach), z1 = Cell(centre_xz.y() + reach);
     const double c = std::cos(heading), s = std::sin(heading);
     double best = std::numeric_limits<double>::infinity();
     for (int cx = x0; cx <= x1; ++cx) {
@@ -904,8 +844,7 @@ class PathGrid {
 
 // Rotation of a segment frame (x right, y down, z forward) with `heading`.
 Eigen::Matrix3d SegmentRotation(double heading) {
-  return Eigen::AngleAxisd(heading, Eigen::Vector3d::UnitY())
-      .toRotationMatrix();
+  return Eigen::AngleAxisd(heading, Eigen::Vector3d::UnitY()).toRotationMatrix();
 }
 
 // A box proposed in segment coordinates, before the clearance check.
@@ -933,20 +872,18 @@ struct SyntheticScene::Impl {
   void ReturnScratch(cv::Mat m) const;
 
   bool InRange(const Box& box, const Eigen::Vector3d& left_centre) const {
-    const double d = std::hypot(box.centre_world.x() - left_centre.x(),
-                                box.centre_world.z() - left_centre.z());
+    const double d =
+        std::hypot(box.centre_world.x() - left_centre.x(), box.centre_world.z() - left_centre.z());
     return d - box.footprint_radius_m <= box.max_range_m;
   }
 };
 
 namespace {
 
-void LayoutScene(const SyntheticSequenceOptions& options,
-                 const std::vector<PathPoint>& line,
+void LayoutScene(const SyntheticSequenceOptions& options, const std::vector<PathPoint>& line,
                  SyntheticScene::Impl* scene) {
   const PathGrid grid(line);
-  const int per_segment =
-      static_cast<int>(std::lround(kSegmentLengthM / kCentreLineStepM));
+  const int per_segment = static_cast<int>(std::lround(kSegmentLengthM / kCentreLineStepM));
   const int num_segments = (static_cast<int>(line.size()) - 1) / per_segment;
   const double g = kGroundY;
   for (int k = 0; k < num_segments; ++k) {
@@ -960,9 +897,8 @@ void LayoutScene(const SyntheticSequenceOptions& options,
     // sequence shows the same world along the path the two share (up to
     // where the shorter one's straight extension departs from it).
     Rng rng(Hash(options.seed, static_cast<uint64_t>(k), 0x5ce7e));
-    const bool fence_here =
-        options.repetitive_texture && a.s_m >= kFenceStartM &&
-        std::fmod(a.s_m - kFenceStartM, kFenceRepeatM) < kFenceLengthM;
+    const bool fence_here = options.repetitive_texture && a.s_m >= kFenceStartM &&
+                            std::fmod(a.s_m - kFenceStartM, kFenceRepeatM) < kFenceLengthM;
 
     Segment segment;
     segment.first_box = static_cast<int>(scene->boxes.size());
@@ -972,13 +908,12 @@ void LayoutScene(const SyntheticSequenceOptions& options,
       std::vector<std::pair<float, float>> offsets;
       for (size_t i = 0; i < group.size(); ++i) {
         const float s = rng.UniformF(0.0f, static_cast<float>(kTilePeriodM));
-        offsets.push_back(
-            {s, rng.UniformF(0.0f, static_cast<float>(kTilePeriodM))});
+        offsets.push_back({s, rng.UniformF(0.0f, static_cast<float>(kTilePeriodM))});
       }
       for (const Proposal& p : group) {
         const Eigen::Vector3d c = origin + rotation * p.centre;
-        if (grid.DistanceToFootprint({c.x(), c.z()}, heading, p.half.x(),
-                                     p.half.z()) < p.clearance_m) {
+        if (grid.DistanceToFootprint({c.x(), c.z()}, heading, p.half.x(), p.half.z()) <
+            p.clearance_m) {
           return;
         }
       }
@@ -995,11 +930,9 @@ void LayoutScene(const SyntheticSequenceOptions& options,
         box.tex_offset_t = offsets[i].second;
         box.fence_phase_m = fence_phase;
         for (int f = 0; f < 6; ++f) {
-          const Eigen::Vector3d n =
-              rotation.col(f / 2) * (f % 2 == 0 ? -1.0 : 1.0);
+          const Eigen::Vector3d n = rotation.col(f / 2) * (f % 2 == 0 ? -1.0 : 1.0);
           box.face_shade[f] =
-              kAmbient + kDiffuse * static_cast<float>(
-                                        std::max(0.0, n.dot(kSunDirection)));
+              kAmbient + kDiffuse * static_cast<float>(std::max(0.0, n.dot(kSunDirection)));
         }
         box.max_range_m = p.max_range_m;
         box.footprint_radius_m = std::hypot(p.half.x(), p.half.z());
@@ -1021,8 +954,7 @@ void LayoutScene(const SyntheticSequenceOptions& options,
         const double setback = rng.Uniform(6.0, 12.0);
         const double depth = rng.Uniform(5.0, 12.0);
         const double height = 5.0 + 17.0 * std::pow(rng.Uniform(), 1.5);
-        const Material material =
-            rng.Uniform() < 0.5 ? Material::kBrick : Material::kPanel;
+        const Material material = rng.Uniform() < 0.5 ? Material::kBrick : Material::kPanel;
         const float gain = rng.UniformF(0.75f, 1.05f);
         const float bias = rng.UniformF(0.0f, 0.08f);
         const double xc = side * (setback + 0.5 * depth);
@@ -1039,10 +971,9 @@ void LayoutScene(const SyntheticSequenceOptions& options,
           const double len = std::min(z1 - z0, rng.Uniform(1.5, 4.0));
           const double zc = z0 + 0.5 * len + (z1 - z0 - len) * rng.Uniform();
           const bool shop = rng.Uniform() < 0.5 || height < 7.0;
-          const double out =
-              shop ? rng.Uniform(0.4, 1.2) : rng.Uniform(0.8, 1.5);
-          const double y_top = shop ? g - rng.Uniform(2.6, 3.6)
-                                    : g - rng.Uniform(3.5, height - 2.0);
+          const double out = shop ? rng.Uniform(0.4, 1.2) : rng.Uniform(0.8, 1.5);
+          const double y_top =
+              shop ? g - rng.Uniform(2.6, 3.6) : g - rng.Uniform(3.5, height - 2.0);
           const double y_bottom = shop ? g : y_top + rng.Uniform(0.25, 1.1);
           accept({{{side * (setback - 0.5 * out), 0.5 * (y_top + y_bottom), zc},
                    {0.5 * out, 0.5 * (y_bottom - y_top), 0.5 * len},
@@ -1057,10 +988,8 @@ void LayoutScene(const SyntheticSequenceOptions& options,
         if (rng.Uniform() < 0.35) {
           const double hx = rng.Uniform(0.5, 1.5), hz = rng.Uniform(0.5, 1.5);
           const double hy = rng.Uniform(0.4, 1.2);
-          const double x =
-              side * (setback + hx + (depth - 2 * hx) * rng.Uniform());
-          const double z =
-              z0 + hz + std::max(0.0, z1 - z0 - 2 * hz) * rng.Uniform();
+          const double x = side * (setback + hx + (depth - 2 * hx) * rng.Uniform());
+          const double z = z0 + hz + std::max(0.0, z1 - z0 - 2 * hz) * rng.Uniform();
           accept({{{x, g - height - hy, z},
                    {hx, hy, hz},
                    Material::kObject,
@@ -1090,13 +1019,7 @@ void LayoutScene(const SyntheticSequenceOptions& options,
         const float gain = rng.UniformF(0.5f, 1.05f);
         const float bias = rng.UniformF(0.0f, 0.08f);
         const double cabin_z = z + rng.Uniform(-0.4, 0.2);
-        accept({{{x, g - 0.65, z},
-                 {0.9, 0.35, 2.1},
-                 Material::kObject,
-                 gain,
-                 bias,
-                 150.0,
-                 2.2},
+        accept({{{x, g - 0.65, z}, {0.9, 0.35, 2.1}, Material::kObject, gain, bias, 150.0, 2.2},
                 {{x, g - 1.225, cabin_z},
                  {0.8, 0.225, 1.2},
                  Material::kObject,
@@ -1160,15 +1083,13 @@ void LayoutScene(const SyntheticSequenceOptions& options,
       }
     }
     segment.end_box = static_cast<int>(scene->boxes.size());
-    const Eigen::Vector3d mid =
-        origin + rotation * Eigen::Vector3d(0.0, 0.0, 0.5 * length);
+    const Eigen::Vector3d mid = origin + rotation * Eigen::Vector3d(0.0, 0.0, 0.5 * length);
     segment.centre_xz = {mid.x(), mid.z()};
     for (int i = segment.first_box; i < segment.end_box; ++i) {
       const Box& box = scene->boxes[i];
-      segment.radius_m = std::max(segment.radius_m,
-                                  std::hypot(box.centre_world.x() - mid.x(),
-                                             box.centre_world.z() - mid.z()) +
-                                      box.footprint_radius_m);
+      segment.radius_m = std::max(segment.radius_m, std::hypot(box.centre_world.x() - mid.x(),
+                                                               box.centre_world.z() - mid.z()) +
+                                                        box.footprint_radius_m);
     }
     scene->segments.push_back(segment);
   }
@@ -1287,8 +1208,7 @@ class Tracer {
     const float dz = f.a0[2] + u * f.au[2] + v * f.av[2];
     Shaded out;
     if (hit.kind == kRoadId && dy > 0.0f) {
-      ShadeRoad((static_cast<float>(kGroundY) - f.origin_y) / dy, dx, dy, dz,
-                &out);
+      ShadeRoad((static_cast<float>(kGroundY) - f.origin_y) / dy, dx, dy, dz, &out);
     } else if (hit.kind == 2) {
       ShadeBox(f.views[hit.view], hit.face, u, v, &out);
     } else {
@@ -1324,8 +1244,7 @@ class Tracer {
     const F4 t1 = ta < tb ? tb : ta;
     const float t_near = std::max(std::max(t0[0], t0[1]), t0[2]);
     const float t_far = std::min(std::min(t1[0], t1[1]), t1[2]);
-    if (t_near <= t_far && t_near > static_cast<float>(kNearM) &&
-        t_near < hit->t) {
+    if (t_near <= t_far && t_near > static_cast<float>(kNearM) && t_near < hit->t) {
       // The ray enters through the slab that starts last.
       const int axis = t0[0] == t_near ? 0 : (t0[1] == t_near ? 1 : 2);
       hit->kind = 2;
@@ -1357,18 +1276,14 @@ class Tracer {
     const double qx = kScale * (kCos * px - kSin * pz) + 3.1;
     const double qz = kScale * (kSin * px + kCos * pz) + 7.7;
     const float footprint =
-        static_cast<float>(kScale) *
-        std::sqrt(std::max(ax * ax + az * az, bx * bx + bz * bz));
-    const float coarse =
-        tile.SampleIsotropic(Reduce(qx), Reduce(qz), footprint);
-    out->value = 255.0f * road_shade_ *
-                 (0.95f * (0.72f * fine + 0.28f * coarse) + 0.03f);
+        static_cast<float>(kScale) * std::sqrt(std::max(ax * ax + az * az, bx * bx + bz * bz));
+    const float coarse = tile.SampleIsotropic(Reduce(qx), Reduce(qz), footprint);
+    out->value = 255.0f * road_shade_ * (0.95f * (0.72f * fine + 0.28f * coarse) + 0.03f);
     out->depth = t;
     out->id = kRoadId;
   }
 
-  void ShadeBox(const BoxView& b, int face, float u, float v,
-                Shaded* out) const {
+  void ShadeBox(const BoxView& b, int face, float u, float v, Shaded* out) const {
     const Box& box = scene_.boxes[b.box];
     const int axis = face >> 1;
     float d[3];
@@ -1396,24 +1311,22 @@ class Tracer {
     float tex;
     switch (box.material) {
       case Material::kBrick:
-        tex = textures_.tiles[kBrickTile].Sample(
-            s + box.tex_offset_s, tt + box.tex_offset_t, as, at, bs, bt);
+        tex = textures_.tiles[kBrickTile].Sample(s + box.tex_offset_s, tt + box.tex_offset_t, as,
+                                                 at, bs, bt);
         break;
       case Material::kPanel:
-        tex = textures_.tiles[kPanelTile].Sample(
-            s + box.tex_offset_s, tt + box.tex_offset_t, as, at, bs, bt);
+        tex = textures_.tiles[kPanelTile].Sample(s + box.tex_offset_s, tt + box.tex_offset_t, as,
+                                                 at, bs, bt);
         break;
       case Material::kFence:
-        tex = axis == 0
-                  ? FenceTexture(box.fence_phase_m + s, tt,
-                                 std::abs(as) + std::abs(bs),
-                                 std::abs(at) + std::abs(bt), 2.0f * b.half[1])
-                  : 0.5f;
+        tex = axis == 0 ? FenceTexture(box.fence_phase_m + s, tt, std::abs(as) + std::abs(bs),
+                                       std::abs(at) + std::abs(bt), 2.0f * b.half[1])
+                        : 0.5f;
         break;
       case Material::kObject:
       default:
-        tex = textures_.tiles[kObjectTile].Sample(
-            s + box.tex_offset_s, tt + box.tex_offset_t, as, at, bs, bt);
+        tex = textures_.tiles[kObjectTile].Sample(s + box.tex_offset_s, tt + box.tex_offset_t, as,
+                                                  at, bs, bt);
         break;
     }
     out->value = 255.0f * box.face_shade[face] * (box.gain * tex + box.bias);
@@ -1424,8 +1337,7 @@ class Tracer {
   // Vertical bars (period kFenceStripePeriodM, half dark) between a top and a
   // bottom rail: identical all along the stretch, the stereo trap.
   // Box-filtered exactly over the footprint (ws, wt metres).
-  static float FenceTexture(double s, float t, float ws, float wt,
-                            float height) {
+  static float FenceTexture(double s, float t, float ws, float wt, float height) {
     constexpr double kP = kFenceStripePeriodM;
     const double w = std::max(1e-4, static_cast<double>(ws));
     // Fraction of [s - w/2, s + w/2] on a bar: integral of the square wave,
@@ -1436,13 +1348,12 @@ class Tracer {
       const double cycles = std::floor(r / kP);
       return cycles * 0.5 * kP + std::min(r - cycles * kP, 0.5 * kP);
     };
-    const float bar =
-        static_cast<float>((integral(s + 0.5 * w) - integral(s - 0.5 * w)) / w);
+    const float bar = static_cast<float>((integral(s + 0.5 * w) - integral(s - 0.5 * w)) / w);
     const float stripes = 0.15f + 0.7f * bar;
     // Rails: the top 12 cm and the bottom 10 cm are solid.
     const float wt_safe = std::max(1e-4f, wt);
-    const float rail = Clamp01((0.12f - t) / wt_safe + 0.5f) +
-                       Clamp01((t - (height - 0.10f)) / wt_safe + 0.5f);
+    const float rail =
+        Clamp01((0.12f - t) / wt_safe + 0.5f) + Clamp01((t - (height - 0.10f)) / wt_safe + 0.5f);
     return Lerp(stripes, 0.55f, Clamp01(rail));
   }
 
@@ -1457,30 +1368,27 @@ class Tracer {
   const SyntheticScene::Impl& scene_;
   const Frame& frame_;
   const TextureBank& textures_;
-  const float road_shade_ = kAmbient + kDiffuse * static_cast<float>(std::max(
-                                                      0.0, -kSunDirection.y()));
+  const float road_shade_ =
+      kAmbient + kDiffuse * static_cast<float>(std::max(0.0, -kSunDirection.y()));
 };
 
 // Builds the per-camera view of the scene: box transforms, near-plane
 // clipping, projection and tile binning.
-Frame PrepareFrame(const SyntheticScene::Impl& scene,
-                   const Rigid3d& world_from_cam,
+Frame PrepareFrame(const SyntheticScene::Impl& scene, const Rigid3d& world_from_cam,
                    const Eigen::Vector3d& left_centre, const StereoRig& rig) {
   Frame f;
   f.width = rig.image_size.width;
   f.height = rig.image_size.height;
   f.tiles_x = (f.width + kTilePx - 1) >> kTileShift;
   f.tiles_y = (f.height + kTilePx - 1) >> kTileShift;
-  const Eigen::Matrix3d world_from_cam_r =
-      world_from_cam.rotation.toRotationMatrix();
+  const Eigen::Matrix3d world_from_cam_r = world_from_cam.rotation.toRotationMatrix();
   const Eigen::Matrix3d cam_from_world_r = world_from_cam_r.transpose();
   const Eigen::Vector3d origin = world_from_cam.translation;
   f.origin_world = origin;
   f.origin_y = static_cast<float>(origin.y());
   const Eigen::Vector3d au = world_from_cam_r.col(0) / rig.fx;
   const Eigen::Vector3d av = world_from_cam_r.col(1) / rig.fy;
-  const Eigen::Vector3d a0 =
-      world_from_cam_r.col(2) - rig.cx * au - rig.cy * av;
+  const Eigen::Vector3d a0 = world_from_cam_r.col(2) - rig.cx * au - rig.cy * av;
   for (int k = 0; k < 3; ++k) {
     f.a0[k] = static_cast<float>(a0[k]);
     f.au[k] = static_cast<float>(au[k]);
@@ -1490,15 +1398,12 @@ Frame PrepareFrame(const SyntheticScene::Impl& scene,
   const Eigen::Vector2d cam_xz(left_centre.x(), left_centre.z());
   std::vector<std::array<int, 4>> ranges;  // tile range of each view.
   for (const Segment& segment : scene.segments) {
-    if ((segment.centre_xz - cam_xz).norm() > segment.radius_m + kMaxDrawRangeM)
-      continue;
+    if ((segment.centre_xz - cam_xz).norm() > segment.radius_m + kMaxDrawRangeM) continue;
     for (int bi = segment.first_box; bi < segment.end_box; ++bi) {
       const Box& box = scene.boxes[bi];
       if (!scene.InRange(box, left_centre)) continue;
-      const Eigen::Matrix3d cam_from_box =
-          cam_from_world_r * box.world_from_box_rotation;
-      const Eigen::Vector3d box_in_cam =
-          cam_from_world_r * (box.centre_world - origin);
+      const Eigen::Matrix3d cam_from_box = cam_from_world_r * box.world_from_box_rotation;
+      const Eigen::Vector3d box_in_cam = cam_from_world_r * (box.centre_world - origin);
       std::array<Eigen::Vector3d, 8> corners;
       for (int c = 0; c < 8; ++c) {
         const Eigen::Vector3d local((c & 1) ? box.half_m.x() : -box.half_m.x(),
@@ -1533,21 +1438,18 @@ Frame PrepareFrame(const SyntheticScene::Impl& scene,
       }
       if (!(z_min < std::numeric_limits<double>::infinity())) continue;
       // 1.5 px margin: the edge samples reach half a pixel beyond a centre.
-      const int tx0 =
-          std::max(0, static_cast<int>(std::floor((u_min - 1.5) / kTilePx)));
-      const int tx1 = std::min(
-          f.tiles_x - 1, static_cast<int>(std::floor((u_max + 1.5) / kTilePx)));
-      const int ty0 =
-          std::max(0, static_cast<int>(std::floor((v_min - 1.5) / kTilePx)));
-      const int ty1 = std::min(
-          f.tiles_y - 1, static_cast<int>(std::floor((v_max + 1.5) / kTilePx)));
-      if (u_max < -1.5 || v_max < -1.5 || u_min > f.width + 0.5 ||
-          v_min > f.height + 0.5 || tx0 > tx1 || ty0 > ty1) {
+      const int tx0 = std::max(0, static_cast<int>(std::floor((u_min - 1.5) / kTilePx)));
+      const int tx1 =
+          std::min(f.tiles_x - 1, static_cast<int>(std::floor((u_max + 1.5) / kTilePx)));
+      const int ty0 = std::max(0, static_cast<int>(std::floor((v_min - 1.5) / kTilePx)));
+      const int ty1 =
+          std::min(f.tiles_y - 1, static_cast<int>(std::floor((v_max + 1.5) / kTilePx)));
+      if (u_max < -1.5 || v_max < -1.5 || u_min > f.width + 0.5 || v_min > f.height + 0.5 ||
+          tx0 > tx1 || ty0 > ty1) {
         continue;
       }
       BoxView view;
-      const Eigen::Matrix3d box_from_world =
-          box.world_from_box_rotation.transpose();
+      const Eigen::Matrix3d box_from_world = box.world_from_box_rotation.transpose();
       const Eigen::Vector3d o = box_from_world * (origin - box.centre_world);
       const Eigen::Vector3d d0 = box_from_world * a0;
       const Eigen::Vector3d du = box_from_world * au;
@@ -1582,8 +1484,7 @@ Frame PrepareFrame(const SyntheticScene::Impl& scene,
   std::vector<int> order(f.views.size());
   for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<int>(i);
   std::sort(order.begin(), order.end(), [&](int a, int b) {
-    if (f.views[a].z_min != f.views[b].z_min)
-      return f.views[a].z_min < f.views[b].z_min;
+    if (f.views[a].z_min != f.views[b].z_min) return f.views[a].z_min < f.views[b].z_min;
     return f.views[a].box < f.views[b].box;
   });
   std::vector<BoxView> sorted;
@@ -1624,13 +1525,11 @@ int NumStripes(int rows) { return std::max(1, rows / kRowsPerStripe); }
 // of one camera into the given images, reusing their memory when they have
 // the right size already. Surface ids are frame-local (Tracer::LocalId)
 // unless `global_ids`.
-void RenderInto(const SyntheticScene::Impl& scene,
-                const Rigid3d& world_from_left, const StereoRig& rig,
-                Camera camera, cv::Mat* radiance, cv::Mat* surface_id,
+void RenderInto(const SyntheticScene::Impl& scene, const Rigid3d& world_from_left,
+                const StereoRig& rig, Camera camera, cv::Mat* radiance, cv::Mat* surface_id,
                 cv::Mat* depth, bool global_ids) {
-  const Frame frame =
-      PrepareFrame(scene, WorldFromCamera(world_from_left, rig, camera),
-                   world_from_left.translation, rig);
+  const Frame frame = PrepareFrame(scene, WorldFromCamera(world_from_left, rig, camera),
+                                   world_from_left.translation, rig);
   const Tracer tracer(scene, frame);
   const int width = frame.width;
   const int height = frame.height;
@@ -1649,8 +1548,7 @@ void RenderInto(const SyntheticScene::Impl& scene,
           const float fv = static_cast<float>(v);
           for (int u = 0; u < width; ++u) {
             const float fu = static_cast<float>(u);
-            const Hit hit =
-                tracer.Intersect(fu, fv, tile_row + (u >> kTileShift));
+            const Hit hit = tracer.Intersect(fu, fv, tile_row + (u >> kTileShift));
             const Shaded s = tracer.Shade(hit, fu, fv);
             value[u] = s.value;
             id[u] = Tracer::LocalId(hit);
@@ -1674,17 +1572,15 @@ void RenderInto(const SyntheticScene::Impl& scene,
       [&](const cv::Range& rows) {
         for (int v = rows.start; v < rows.end; ++v) {
           float* value = radiance->ptr<float>(v);
-          const int* id_rows[3] = {
-              surface_id->ptr<int>(std::max(0, v - 1)), surface_id->ptr<int>(v),
-              surface_id->ptr<int>(std::min(height - 1, v + 1))};
+          const int* id_rows[3] = {surface_id->ptr<int>(std::max(0, v - 1)),
+                                   surface_id->ptr<int>(v),
+                                   surface_id->ptr<int>(std::min(height - 1, v + 1))};
           for (int u = 0; u < width; ++u) {
-            const int cols[3] = {std::max(0, u - 1), u,
-                                 std::min(width - 1, u + 1)};
+            const int cols[3] = {std::max(0, u - 1), u, std::min(width - 1, u + 1)};
             const int c = id_rows[1][u];
             bool edge = false;
             for (const int* row : id_rows) {
-              edge |= (row[cols[0]] != c) | (row[cols[1]] != c) |
-                      (row[cols[2]] != c);
+              edge |= (row[cols[0]] != c) | (row[cols[1]] != c) | (row[cols[2]] != c);
             }
             if (!edge) continue;
             std::array<int, 9> views;
@@ -1709,15 +1605,12 @@ void RenderInto(const SyntheticScene::Impl& scene,
             int num_groups = 0;
             for (int k = 0; k < kEdgeSamples; ++k) {
               const float ox = (k + 0.5f) / kEdgeSamples - 0.5f;
-              const float oy =
-                  ((k * 7) % kEdgeSamples + 0.5f) / kEdgeSamples - 0.5f;
-              const Hit hit = tracer.IntersectAmong(u + ox, v + oy,
-                                                    views.data(), num_views);
+              const float oy = ((k * 7) % kEdgeSamples + 0.5f) / kEdgeSamples - 0.5f;
+              const Hit hit = tracer.IntersectAmong(u + ox, v + oy, views.data(), num_views);
               const int id = Tracer::LocalId(hit);
               int g = 0;
               while (g < num_groups && groups[g].id != id) ++g;
-              if (g == num_groups)
-                groups[num_groups++] = {id, 0, 0.0f, 0.0f, hit};
+              if (g == num_groups) groups[num_groups++] = {id, 0, 0.0f, 0.0f, hit};
               ++groups[g].count;
               groups[g].sum_x += ox;
               groups[g].sum_y += oy;
@@ -1725,10 +1618,9 @@ void RenderInto(const SyntheticScene::Impl& scene,
             float sum = 0.0f;
             for (int g = 0; g < num_groups; ++g) {
               const float n = static_cast<float>(groups[g].count);
-              sum += n * tracer
-                             .Shade(groups[g].hit, u + groups[g].sum_x / n,
-                                    v + groups[g].sum_y / n)
-                             .value;
+              sum +=
+                  n * tracer.Shade(groups[g].hit, u + groups[g].sum_x / n, v + groups[g].sum_y / n)
+                          .value;
             }
             value[u] = sum / kEdgeSamples;
           }
@@ -1760,11 +1652,9 @@ std::vector<float> GaussianKernel(double sigma) {
   const int radius = std::max(1, static_cast<int>(std::ceil(3.0 * sigma)));
   std::vector<float> weights(2 * radius + 1);
   double sum = 0.0;
-  for (int k = -radius; k <= radius; ++k)
-    sum += std::exp(-0.5 * k * k / (sigma * sigma));
+  for (int k = -radius; k <= radius; ++k) sum += std::exp(-0.5 * k * k / (sigma * sigma));
   for (int k = -radius; k <= radius; ++k) {
-    weights[k + radius] =
-        static_cast<float>(std::exp(-0.5 * k * k / (sigma * sigma)) / sum);
+    weights[k + radius] = static_cast<float>(std::exp(-0.5 * k * k / (sigma * sigma)) / sum);
   }
   return weights;
 }
@@ -1805,11 +1695,10 @@ class NormalTable {
 
   // bits: 32 uniform random bits.
   float Deviate(uint32_t bits) const {
-    const uint32_t scaled = static_cast<uint32_t>(
-        (static_cast<uint64_t>(bits) * (kNodes - 1)) >> 12);
+    const uint32_t scaled =
+        static_cast<uint32_t>((static_cast<uint64_t>(bits) * (kNodes - 1)) >> 12);
     const uint32_t index = scaled >> 20;
-    const float fraction =
-        static_cast<float>(scaled & 0xfffff) * (1.0f / 1048576.0f);
+    const float fraction = static_cast<float>(scaled & 0xfffff) * (1.0f / 1048576.0f);
     return table_[index] + fraction * (table_[index + 1] - table_[index]);
   }
 
@@ -1829,14 +1718,12 @@ const NormalTable& Normals() {
 // than calling cv::GaussianBlur so the arithmetic per pixel is fixed and the
 // output cannot depend on how rows are split between threads. `scratch`
 // holds the horizontal pass.
-void SensorEffectsInto(const cv::Mat& radiance, double blur_sigma,
-                       double noise_sigma, uint64_t noise_seed,
-                       cv::Mat* scratch, cv::Mat* out) {
+void SensorEffectsInto(const cv::Mat& radiance, double blur_sigma, double noise_sigma,
+                       uint64_t noise_seed, cv::Mat* scratch, cv::Mat* out) {
   const int w = radiance.cols, h = radiance.rows;
   out->create(h, w, CV_8UC1);
   const bool blur = blur_sigma > 0.0;
-  const std::vector<float> weights =
-      blur ? GaussianKernel(blur_sigma) : std::vector<float>{1.0f};
+  const std::vector<float> weights = blur ? GaussianKernel(blur_sigma) : std::vector<float>{1.0f};
   const int radius = static_cast<int>(weights.size() / 2);
   const NormalTable& normals = Normals();
   if (blur) {
@@ -1848,8 +1735,7 @@ void SensorEffectsInto(const cv::Mat& radiance, double blur_sigma,
             const float* in = radiance.ptr<float>(y);
             float* o = scratch->ptr<float>(y);
             // Interior: tap-major loops, which the compiler vectorises.
-            const int x_begin = std::min(radius, w),
-                      x_end = std::max(x_begin, w - radius);
+            const int x_begin = std::min(radius, w), x_end = std::max(x_begin, w - radius);
             for (int x = x_begin; x < x_end; ++x) o[x] = 0.0f;
             for (int k = -radius; k <= radius; ++k) {
               const float wk = weights[k + radius];
@@ -1894,12 +1780,10 @@ void SensorEffectsInto(const cv::Mat& radiance, double blur_sigma,
             for (int x = 0; x < w; x += 2) {
               state = Mix64(state);
               o[x] = cv::saturate_cast<uchar>(
-                  row[x] +
-                  sigma * normals.Deviate(static_cast<uint32_t>(state)));
+                  row[x] + sigma * normals.Deviate(static_cast<uint32_t>(state)));
               if (x + 1 < w) {
                 o[x + 1] = cv::saturate_cast<uchar>(
-                    row[x + 1] + sigma * normals.Deviate(static_cast<uint32_t>(
-                                             state >> 32)));
+                    row[x + 1] + sigma * normals.Deviate(static_cast<uint32_t>(state >> 32)));
               }
             }
           } else {
@@ -1935,29 +1819,24 @@ SyntheticScene::SyntheticScene(const SyntheticSequenceOptions& options,
 
 SyntheticScene::~SyntheticScene() = default;
 
-int SyntheticScene::num_boxes() const {
-  return static_cast<int>(impl_->boxes.size());
-}
+int SyntheticScene::num_boxes() const { return static_cast<int>(impl_->boxes.size()); }
 
-Rigid3d WorldFromCamera(const Rigid3d& world_from_left, const StereoRig& rig,
-                        Camera camera) {
+Rigid3d WorldFromCamera(const Rigid3d& world_from_left, const StereoRig& rig, Camera camera) {
   if (camera == Camera::kLeft) return world_from_left;
-  return world_from_left * Rigid3d(Eigen::Quaterniond::Identity(),
-                                   Eigen::Vector3d(rig.baseline_m, 0.0, 0.0));
+  return world_from_left *
+         Rigid3d(Eigen::Quaterniond::Identity(), Eigen::Vector3d(rig.baseline_m, 0.0, 0.0));
 }
 
-RenderedView SyntheticScene::Render(const Rigid3d& world_from_left,
-                                    const StereoRig& rig, Camera camera) const {
+RenderedView SyntheticScene::Render(const Rigid3d& world_from_left, const StereoRig& rig,
+                                    Camera camera) const {
   RenderedView out;
-  RenderInto(*impl_, world_from_left, rig, camera, &out.radiance,
-             &out.surface_id, &out.depth,
+  RenderInto(*impl_, world_from_left, rig, camera, &out.radiance, &out.surface_id, &out.depth,
              /*global_ids=*/true);
   return out;
 }
 
-cv::Mat SyntheticScene::RenderImage(const Rigid3d& world_from_left,
-                                    const StereoRig& rig, Camera camera,
-                                    double blur_sigma, double noise_sigma,
+cv::Mat SyntheticScene::RenderImage(const Rigid3d& world_from_left, const StereoRig& rig,
+                                    Camera camera, double blur_sigma, double noise_sigma,
                                     uint64_t noise_seed) const {
   // Scratch images come from a small pool: fresh multi-megabyte buffers
   // cost a page fault per 4 KB on first touch, ~10% of a frame here.
@@ -1967,18 +1846,15 @@ cv::Mat SyntheticScene::RenderImage(const Rigid3d& world_from_left,
   RenderInto(*impl_, world_from_left, rig, camera, &radiance, &ids, nullptr,
              /*global_ids=*/false);
   cv::Mat image;
-  SensorEffectsInto(radiance, blur_sigma, noise_sigma, noise_seed, &blurred,
-                    &image);
+  SensorEffectsInto(radiance, blur_sigma, noise_sigma, noise_seed, &blurred, &image);
   impl_->ReturnScratch(std::move(radiance));
   impl_->ReturnScratch(std::move(ids));
   impl_->ReturnScratch(std::move(blurred));
   return image;
 }
 
-std::optional<RayHit> SyntheticScene::CastRay(const Rigid3d& world_from_left,
-                                              const StereoRig& rig,
-                                              Camera camera, double u,
-                                              double v) const {
+std::optional<RayHit> SyntheticScene::CastRay(const Rigid3d& world_from_left, const StereoRig& rig,
+                                              Camera camera, double u, double v) const {
   const Rigid3d world_from_cam = WorldFromCamera(world_from_left, rig, camera);
   const Eigen::Matrix3d r = world_from_cam.rotation.toRotationMatrix();
   const Eigen::Vector3d origin = world_from_cam.translation;
@@ -1989,8 +1865,7 @@ std::optional<RayHit> SyntheticScene::CastRay(const Rigid3d& world_from_left,
   for (int bi = 0; bi < static_cast<int>(impl_->boxes.size()); ++bi) {
     const Box& box = impl_->boxes[bi];
     if (!impl_->InRange(box, world_from_left.translation)) continue;
-    const Eigen::Matrix3d box_from_world =
-        box.world_from_box_rotation.transpose();
+    const Eigen::Matrix3d box_from_world = box.world_from_box_rotation.transpose();
     const Eigen::Vector3d o = box_from_world * (origin - box.centre_world);
     const Eigen::Vector3d d = box_from_world * dir;
     double t_near = -std::numeric_limits<double>::infinity();
@@ -2003,8 +1878,7 @@ std::optional<RayHit> SyntheticScene::CastRay(const Rigid3d& world_from_left,
       if (t0 > t_near) t_near = t0, axis = k;
       t_far = std::min(t_far, t1);
     }
-    if (t_near <= t_far && t_near > kNearM &&
-        (!best || t_near < best->depth_m)) {
+    if (t_near <= t_far && t_near > kNearM && (!best || t_near < best->depth_m)) {
       best = RayHit{t_near, 2 + 8 * bi + 2 * axis + (d[axis] > 0.0 ? 0 : 1)};
     }
   }
@@ -2019,11 +1893,10 @@ uint64_t NoiseSeed(uint64_t sequence_seed, int frame_index, Camera camera) {
               0xc0ffee + static_cast<int>(camera));
 }
 
-cv::Mat ApplySensorEffects(const cv::Mat& radiance, double blur_sigma,
-                           double noise_sigma, uint64_t noise_seed) {
+cv::Mat ApplySensorEffects(const cv::Mat& radiance, double blur_sigma, double noise_sigma,
+                           uint64_t noise_seed) {
   cv::Mat scratch, out;
-  SensorEffectsInto(radiance, blur_sigma, noise_sigma, noise_seed, &scratch,
-                    &out);
+  SensorEffectsInto(radiance, blur_sigma, noise_sigma, noise_seed, &scratch, &out);
   return out;
 }
 
@@ -2036,25 +1909,21 @@ namespace {
 
 constexpr double kMaxDurationS = 1e4;
 
-constexpr std::array<std::pair<SyntheticTrajectory, absl::string_view>, 5>
-    kTrajectoryNames = {{
-        {SyntheticTrajectory::kMixed, "mixed"},
-        {SyntheticTrajectory::kStraight, "straight"},
-        {SyntheticTrajectory::kTurns, "turns"},
-        {SyntheticTrajectory::kStop, "stop"},
-        {SyntheticTrajectory::kAccelerate, "accelerate"},
-    }};
+constexpr std::array<std::pair<SyntheticTrajectory, absl::string_view>, 5> kTrajectoryNames = {{
+    {SyntheticTrajectory::kMixed, "mixed"},
+    {SyntheticTrajectory::kStraight, "straight"},
+    {SyntheticTrajectory::kTurns, "turns"},
+    {SyntheticTrajectory::kStop, "stop"},
+    {SyntheticTrajectory::kAccelerate, "accelerate"},
+}};
 
-absl::Status WriteTextFile(const std::filesystem::path& path,
-                           const std::string& text) {
+absl::Status WriteTextFile(const std::filesystem::path& path, const std::string& text) {
   std::ofstream file(path, std::ios::binary | std::ios::trunc);
   if (!file)
-    return absl::InternalError(
-        absl::StrCat("cannot open ", path.string(), " for writing"));
+    return absl::InternalError(absl::StrCat("cannot open ", path.string(), " for writing"));
   file << text;
   file.close();
-  if (!file)
-    return absl::InternalError(absl::StrCat("failed writing ", path.string()));
+  if (!file) return absl::InternalError(absl::StrCat("failed writing ", path.string()));
   return absl::OkStatus();
 }
 
@@ -2062,20 +1931,17 @@ std::string ProjectionRow(const char* name, const StereoRig& rig, double tx) {
   return absl::StrFormat(
       "%s: %.12e %.12e %.12e %.12e %.12e %.12e %.12e %.12e %.12e %.12e %.12e "
       "%.12e\n",
-      name, rig.fx, 0.0, rig.cx, tx, 0.0, rig.fy, rig.cy, 0.0, 0.0, 0.0, 1.0,
-      0.0);
+      name, rig.fx, 0.0, rig.cx, tx, 0.0, rig.fy, rig.cy, 0.0, 0.0, 0.0, 1.0, 0.0);
 }
 
 }  // namespace
 
-absl::StatusOr<SyntheticTrajectory> ParseSyntheticTrajectory(
-    absl::string_view name) {
+absl::StatusOr<SyntheticTrajectory> ParseSyntheticTrajectory(absl::string_view name) {
   for (const auto& [value, text] : kTrajectoryNames) {
     if (name == text) return value;
   }
-  return absl::InvalidArgumentError(
-      absl::StrCat("unknown synthetic trajectory '", name,
-                   "'; expected one of: ", SyntheticTrajectoryNames()));
+  return absl::InvalidArgumentError(absl::StrCat(
+      "unknown synthetic trajectory '", name, "'; expected one of: ", SyntheticTrajectoryNames()));
 }
 
 absl::string_view ToString(SyntheticTrajectory t) {
@@ -2095,17 +1961,15 @@ std::string SyntheticTrajectoryNames() {
 }
 
 absl::Status SyntheticSequenceOptions::Validate() const {
-  auto bad = [](absl::string_view field, absl::string_view expectation,
-                double value) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("SyntheticSequenceOptions.", field, " must be ",
-                     expectation, ", got ", value));
+  auto bad = [](absl::string_view field, absl::string_view expectation, double value) {
+    return absl::InvalidArgumentError(absl::StrCat("SyntheticSequenceOptions.", field, " must be ",
+                                                   expectation, ", got ", value));
   };
   if (num_frames < 1) return bad("num_frames", ">= 1", num_frames);
   if (image_size.width < 64 || image_size.height < 64) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "SyntheticSequenceOptions.image_size must be at least 64x64, got ",
-        image_size.width, "x", image_size.height));
+    return absl::InvalidArgumentError(
+        absl::StrCat("SyntheticSequenceOptions.image_size must be at least 64x64, got ",
+                     image_size.width, "x", image_size.height));
   }
   if (!(fx > 0.0) || !std::isfinite(fx)) return bad("fx", "> 0 and finite", fx);
   if (!(baseline_m > 0.0) || !std::isfinite(baseline_m)) {
@@ -2121,15 +1985,14 @@ absl::Status SyntheticSequenceOptions::Validate() const {
     return bad("blur_sigma", ">= 0 and finite", blur_sigma);
   }
   if (ToString(trajectory) == "unknown") {
-    return bad("trajectory", "one of " + SyntheticTrajectoryNames(),
-               static_cast<int>(trajectory));
+    return bad("trajectory", "one of " + SyntheticTrajectoryNames(), static_cast<int>(trajectory));
   }
   // The scene is laid out along the whole drive up front: bound its length
   // (10^4 s is 100k frames at 10 Hz, up to 150 km of road).
   if (num_frames / frame_rate_hz > kMaxDurationS) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "SyntheticSequenceOptions.num_frames / frame_rate_hz must be at most ",
-        kMaxDurationS, " s, got ", num_frames, " / ", frame_rate_hz));
+    return absl::InvalidArgumentError(
+        absl::StrCat("SyntheticSequenceOptions.num_frames / frame_rate_hz must be at most ",
+                     kMaxDurationS, " s, got ", num_frames, " / ", frame_rate_hz));
   }
   return absl::OkStatus();
 }
@@ -2141,8 +2004,7 @@ struct SyntheticWorld::Scene {
   synthetic_internal::SyntheticScene scene;
 };
 
-absl::StatusOr<SyntheticWorld> SyntheticWorld::Create(
-    const SyntheticSequenceOptions& options) {
+absl::StatusOr<SyntheticWorld> SyntheticWorld::Create(const SyntheticSequenceOptions& options) {
   if (absl::Status s = options.Validate(); !s.ok()) return s;
   SyntheticWorld world;
   world.options_ = options;
@@ -2154,8 +2016,7 @@ absl::StatusOr<SyntheticWorld> SyntheticWorld::Create(
   world.rig_.cy = 0.5 * (options.image_size.height - 1);
   world.rig_.baseline_m = options.baseline_m;
   world.rig_.image_size = options.image_size;
-  synthetic_internal::SyntheticPath path =
-      synthetic_internal::GenerateSyntheticPath(options);
+  synthetic_internal::SyntheticPath path = synthetic_internal::GenerateSyntheticPath(options);
   world.poses_ = std::move(path.world_from_cam);
   world.scene_ = std::make_shared<const Scene>(options, path.centre_line);
   return world;
@@ -2185,48 +2046,42 @@ absl::Status WriteSyntheticSequence(const std::string& dir,
     std::error_code ec;
     fs::create_directories(root / sub, ec);
     if (ec) {
-      return absl::InternalError(absl::StrCat(
-          "cannot create folder ", (root / sub).string(), ": ", ec.message()));
+      return absl::InternalError(
+          absl::StrCat("cannot create folder ", (root / sub).string(), ": ", ec.message()));
     }
   }
   const StereoRig& rig = world->rig();
   if (absl::Status s =
-          WriteTextFile(root / "calib.txt",
-                        ProjectionRow("P0", rig, 0.0) +
-                            ProjectionRow("P1", rig, -rig.fx * rig.baseline_m));
+          WriteTextFile(root / "calib.txt", ProjectionRow("P0", rig, 0.0) +
+                                                ProjectionRow("P1", rig, -rig.fx * rig.baseline_m));
       !s.ok()) {
     return s;
   }
   std::string times, poses;
   for (int i = 0; i < options.num_frames; ++i) {
     absl::StrAppendFormat(&times, "%.6e\n", i / options.frame_rate_hz);
-    const Eigen::Matrix<double, 3, 4> m =
-        world->world_from_cam()[i].ToMatrix3x4();
+    const Eigen::Matrix<double, 3, 4> m = world->world_from_cam()[i].ToMatrix3x4();
     for (int r = 0; r < 3; ++r) {
       for (int c = 0; c < 4; ++c) {
-        absl::StrAppendFormat(&poses, "%s%.9e", (r == 0 && c == 0) ? "" : " ",
-                              m(r, c));
+        absl::StrAppendFormat(&poses, "%s%.9e", (r == 0 && c == 0) ? "" : " ", m(r, c));
       }
     }
     poses += '\n';
   }
-  if (absl::Status s = WriteTextFile(root / "times.txt", times); !s.ok())
-    return s;
-  if (absl::Status s = WriteTextFile(root / "poses.txt", poses); !s.ok())
-    return s;
+  if (absl::Status s = WriteTextFile(root / "times.txt", times); !s.ok()) return s;
+  if (absl::Status s = WriteTextFile(root / "poses.txt", poses); !s.ok()) return s;
   for (int i = 0; i < options.num_frames; ++i) {
     const StereoFrame frame = world->RenderFrame(i);
     const std::string name = absl::StrFormat("%06d.png", i);
     // PNG encoding is single-threaded: encode the two images side by side.
-    const std::array<std::string, 2> paths = {
-        (root / "image_0" / name).string(), (root / "image_1" / name).string()};
+    const std::array<std::string, 2> paths = {(root / "image_0" / name).string(),
+                                              (root / "image_1" / name).string()};
     const std::array<const cv::Mat*, 2> images = {&frame.left, &frame.right};
     std::array<std::string, 2> errors;
     cv::parallel_for_(cv::Range(0, 2), [&](const cv::Range& range) {
       for (int k = range.start; k < range.end; ++k) {
         try {
-          if (!cv::imwrite(paths[k], *images[k]))
-            errors[k] = "cannot write " + paths[k];
+          if (!cv::imwrite(paths[k], *images[k])) errors[k] = "cannot write " + paths[k];
         } catch (const cv::Exception& e) {
           errors[k] = "cannot write " + paths[k] + ": " + e.what();
         }

@@ -35,10 +35,10 @@ class ThreadPool {
   std::condition_variable work_cv_;
   std::condition_variable done_cv_;
   const std::vector<std::function<void()>>* tasks_ = nullptr;  // guarded by mu_
-  size_t next_task_ = 0;                                        // guarded by mu_
-  int pending_ = 0;                                             // guarded by mu_
-  uint64_t generation_ = 0;                                     // guarded by mu_
-  bool stop_ = false;                                           // guarded by mu_
+  size_t next_task_ = 0;                                       // guarded by mu_
+  int pending_ = 0;                                            // guarded by mu_
+  uint64_t generation_ = 0;                                    // guarded by mu_
+  bool stop_ = false;                                          // guarded by mu_
 };
 
 }  // namespace vo::internal

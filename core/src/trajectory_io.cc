@@ -50,13 +50,13 @@ absl::StatusOr<std::vector<DataLine>> SplitDataLines(absl::string_view text) {
          absl::StrSplit(line, absl::ByAnyChar(" \t\r,"), absl::SkipEmpty())) {
       double value = 0.0;
       if (!absl::SimpleAtod(token, &value)) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            "line ", line_number, ": '", token, "' is not a number"));
+        return absl::InvalidArgumentError(
+            absl::StrCat("line ", line_number, ": '", token, "' is not a number"));
       }
       if (!std::isfinite(value)) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            "line ", line_number, ": value ", data.values.size() + 1, " ('",
-            token, "') is not finite"));
+        return absl::InvalidArgumentError(absl::StrCat("line ", line_number, ": value ",
+                                                       data.values.size() + 1, " ('", token,
+                                                       "') is not finite"));
       }
       data.values.push_back(value);
     }
@@ -67,9 +67,9 @@ absl::StatusOr<std::vector<DataLine>> SplitDataLines(absl::string_view text) {
 
 absl::StatusOr<StampedPose> KittiPoseFromLine(const DataLine& line, int index) {
   if (static_cast<int>(line.values.size()) != kKittiNumbers) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "line ", line.line_number, ": expected ", kKittiNumbers,
-        " numbers (KITTI [R | t] row), found ", line.values.size()));
+    return absl::InvalidArgumentError(
+        absl::StrCat("line ", line.line_number, ": expected ", kKittiNumbers,
+                     " numbers (KITTI [R | t] row), found ", line.values.size()));
   }
   Eigen::Matrix<double, 3, 4> m;
   for (int r = 0; r < 3; ++r) {
@@ -77,14 +77,12 @@ absl::StatusOr<StampedPose> KittiPoseFromLine(const DataLine& line, int index) {
   }
   const Eigen::Matrix3d rotation = m.leftCols<3>();
   const double orthogonality =
-      (rotation.transpose() * rotation - Eigen::Matrix3d::Identity())
-          .cwiseAbs()
-          .maxCoeff();
+      (rotation.transpose() * rotation - Eigen::Matrix3d::Identity()).cwiseAbs().maxCoeff();
   if (orthogonality > kRotationTolerance || rotation.determinant() <= 0.0) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "line %d: the 3x3 block is not a rotation (|R^T R - I| = %.3g, det = "
-        "%.3g)",
-        line.line_number, orthogonality, rotation.determinant()));
+    return absl::InvalidArgumentError(
+        absl::StrFormat("line %d: the 3x3 block is not a rotation (|R^T R - I| = %.3g, det = "
+                        "%.3g)",
+                        line.line_number, orthogonality, rotation.determinant()));
   }
   StampedPose pose;
   // KITTI rows carry no time: the frame index stands in for it.
@@ -95,17 +93,17 @@ absl::StatusOr<StampedPose> KittiPoseFromLine(const DataLine& line, int index) {
 
 absl::StatusOr<StampedPose> TumPoseFromLine(const DataLine& line) {
   if (static_cast<int>(line.values.size()) != kTumNumbers) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "line ", line.line_number, ": expected ", kTumNumbers,
-        " numbers (TUM 't tx ty tz qx qy qz qw'), found ", line.values.size()));
+    return absl::InvalidArgumentError(
+        absl::StrCat("line ", line.line_number, ": expected ", kTumNumbers,
+                     " numbers (TUM 't tx ty tz qx qy qz qw'), found ", line.values.size()));
   }
   const std::vector<double>& v = line.values;
   // Eigen's constructor takes (w, x, y, z); the file stores x y z w.
   const Eigen::Quaterniond q(v[7], v[4], v[5], v[6]);
   if (std::abs(q.norm() - 1.0) > kRotationTolerance) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "line %d: quaternion has norm %.6g, expected a unit quaternion",
-        line.line_number, q.norm()));
+    return absl::InvalidArgumentError(
+        absl::StrFormat("line %d: quaternion has norm %.6g, expected a unit quaternion",
+                        line.line_number, q.norm()));
   }
   StampedPose pose;
   pose.timestamp_s = v[0];
@@ -113,8 +111,7 @@ absl::StatusOr<StampedPose> TumPoseFromLine(const DataLine& line) {
   return pose;
 }
 
-absl::StatusOr<Trajectory> ParseLines(const std::vector<DataLine>& lines,
-                                      TrajectoryFormat format) {
+absl::StatusOr<Trajectory> ParseLines(const std::vector<DataLine>& lines, TrajectoryFormat format) {
   Trajectory trajectory;
   trajectory.reserve(lines.size());
   for (const DataLine& line : lines) {
@@ -132,19 +129,17 @@ absl::StatusOr<Trajectory> ParseLines(const std::vector<DataLine>& lines,
 // so two writers of the same path never share a temporary file.
 std::string TemporaryPathFor(const std::string& path) {
   static std::atomic<int> counter{0};
-  return absl::StrCat(path, ".tmp.", static_cast<long>(::getpid()), ".",
-                      counter.fetch_add(1));
+  return absl::StrCat(path, ".tmp.", static_cast<long>(::getpid()), ".", counter.fetch_add(1));
 }
 
 }  // namespace
 
 absl::StatusOr<TrajectoryFormat> ParseTrajectoryFormat(absl::string_view name) {
-  const std::string lower =
-      absl::AsciiStrToLower(absl::StripAsciiWhitespace(name));
+  const std::string lower = absl::AsciiStrToLower(absl::StripAsciiWhitespace(name));
   if (lower == "kitti") return TrajectoryFormat::kKitti;
   if (lower == "tum") return TrajectoryFormat::kTum;
-  return absl::InvalidArgumentError(absl::StrCat(
-      "unknown trajectory format '", name, "' (expected 'kitti' or 'tum')"));
+  return absl::InvalidArgumentError(
+      absl::StrCat("unknown trajectory format '", name, "' (expected 'kitti' or 'tum')"));
 }
 
 absl::string_view ToString(TrajectoryFormat format) {
@@ -157,8 +152,7 @@ absl::string_view ToString(TrajectoryFormat format) {
   return "unknown";
 }
 
-absl::StatusOr<Trajectory> ParseTrajectory(absl::string_view text,
-                                           TrajectoryFormat format) {
+absl::StatusOr<Trajectory> ParseTrajectory(absl::string_view text, TrajectoryFormat format) {
   absl::StatusOr<std::vector<DataLine>> lines = SplitDataLines(text);
   if (!lines.ok()) return lines.status();
   return ParseLines(*lines, format);
@@ -176,10 +170,9 @@ absl::StatusOr<Trajectory> ParseTrajectoryAutoDetect(absl::string_view text) {
   } else if (static_cast<int>(first.values.size()) == kTumNumbers) {
     format = TrajectoryFormat::kTum;
   } else {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "line ", first.line_number,
-        ": cannot detect the trajectory format from ", first.values.size(),
-        " numbers (expected 12 for KITTI or 8 for TUM)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat("line ", first.line_number, ": cannot detect the trajectory format from ",
+                     first.values.size(), " numbers (expected 12 for KITTI or 8 for TUM)"));
   }
   return ParseLines(*lines, format);
 }
@@ -189,9 +182,8 @@ absl::StatusOr<Trajectory> ReadTrajectory(const std::string& path) {
   if (!text.ok()) return text.status();
   absl::StatusOr<Trajectory> trajectory = ParseTrajectoryAutoDetect(*text);
   if (!trajectory.ok()) {
-    return absl::Status(
-        trajectory.status().code(),
-        absl::StrCat("'", path, "' ", trajectory.status().message()));
+    return absl::Status(trajectory.status().code(),
+                        absl::StrCat("'", path, "' ", trajectory.status().message()));
   }
   return trajectory;
 }
@@ -212,13 +204,11 @@ std::string FormatPose(const StampedPose& pose, TrajectoryFormat format) {
   const Eigen::Quaterniond& q = pose.world_from_cam.rotation;
   // "%.9f" keeps nanoseconds of Unix-epoch timestamps (~1.3e9 s), which "%e"
   // with 9 digits would round to tenths of a second.
-  return absl::StrFormat("%.9f %.9e %.9e %.9e %.9e %.9e %.9e %.9e",
-                         pose.timestamp_s, t.x(), t.y(), t.z(), q.x(), q.y(),
-                         q.z(), q.w());
+  return absl::StrFormat("%.9f %.9e %.9e %.9e %.9e %.9e %.9e %.9e", pose.timestamp_s, t.x(), t.y(),
+                         t.z(), q.x(), q.y(), q.z(), q.w());
 }
 
-std::string FormatTrajectory(const Trajectory& trajectory,
-                             TrajectoryFormat format) {
+std::string FormatTrajectory(const Trajectory& trajectory, TrajectoryFormat format) {
   std::string text;
   for (const StampedPose& pose : trajectory) {
     text += FormatPose(pose, format);
@@ -227,12 +217,10 @@ std::string FormatTrajectory(const Trajectory& trajectory,
   return text;
 }
 
-absl::Status WriteTrajectory(const std::string& path,
-                             const Trajectory& trajectory,
+absl::Status WriteTrajectory(const std::string& path, const Trajectory& trajectory,
                              TrajectoryFormat format) {
   for (size_t i = 0; i < trajectory.size(); ++i) {
-    if (!trajectory[i].world_from_cam.IsFinite() ||
-        !std::isfinite(trajectory[i].timestamp_s)) {
+    if (!trajectory[i].world_from_cam.IsFinite() || !std::isfinite(trajectory[i].timestamp_s)) {
       return absl::InvalidArgumentError(
           absl::StrCat("pose ", i, " is not finite; not writing '", path, "'"));
     }
@@ -245,8 +233,7 @@ absl::Status WriteTrajectory(const std::string& path,
   const std::string tmp_path = TemporaryPathFor(path);
   std::FILE* file = std::fopen(tmp_path.c_str(), "wb");
   if (file == nullptr) {
-    return absl::ErrnoToStatus(
-        errno, absl::StrCat("could not create '", tmp_path, "'"));
+    return absl::ErrnoToStatus(errno, absl::StrCat("could not create '", tmp_path, "'"));
   }
   bool ok = std::fwrite(text.data(), 1, text.size(), file) == text.size();
   ok = std::fflush(file) == 0 && ok;
@@ -257,16 +244,14 @@ absl::Status WriteTrajectory(const std::string& path,
   std::error_code ec;
   if (!ok) {
     std::filesystem::remove(tmp_path, ec);
-    return absl::ErrnoToStatus(
-        write_errno, absl::StrCat("could not write '", tmp_path, "'"));
+    return absl::ErrnoToStatus(write_errno, absl::StrCat("could not write '", tmp_path, "'"));
   }
   std::filesystem::rename(tmp_path, path, ec);
   if (ec) {
     std::error_code ignored;
     std::filesystem::remove(tmp_path, ignored);
-    return absl::ErrnoToStatus(
-        ec.value(),
-        absl::StrCat("could not rename '", tmp_path, "' to '", path, "'"));
+    return absl::ErrnoToStatus(ec.value(),
+                               absl::StrCat("could not rename '", tmp_path, "' to '", path, "'"));
   }
   return absl::OkStatus();
 }
@@ -274,8 +259,7 @@ absl::Status WriteTrajectory(const std::string& path,
 std::vector<Rigid3d> PosesOf(const Trajectory& trajectory) {
   std::vector<Rigid3d> poses;
   poses.reserve(trajectory.size());
-  for (const StampedPose& pose : trajectory)
-    poses.push_back(pose.world_from_cam);
+  for (const StampedPose& pose : trajectory) poses.push_back(pose.world_from_cam);
   return poses;
 }
 

@@ -22,16 +22,14 @@ constexpr double kDegPerRad = 180.0 / M_PI;
 Eigen::Quaterniond Yaw(double angle_rad) {
   // KITTI cameras: y points down, so a yaw (turn in the x-z plane) is a
   // rotation about y.
-  return Eigen::Quaterniond(
-      Eigen::AngleAxisd(angle_rad, Eigen::Vector3d::UnitY()));
+  return Eigen::Quaterniond(Eigen::AngleAxisd(angle_rad, Eigen::Vector3d::UnitY()));
 }
 
 // Straight drive along z (the camera's forward axis), one metre per frame.
 std::vector<Rigid3d> StraightLine(int num_frames) {
   std::vector<Rigid3d> poses;
   for (int i = 0; i < num_frames; ++i) {
-    poses.emplace_back(Eigen::Quaterniond::Identity(),
-                       Eigen::Vector3d(0, 0, i));
+    poses.emplace_back(Eigen::Quaterniond::Identity(), Eigen::Vector3d(0, 0, i));
   }
   return poses;
 }
@@ -42,8 +40,7 @@ std::vector<Rigid3d> Curve(int num_frames) {
   std::vector<Rigid3d> poses;
   for (int i = 0; i < num_frames; ++i) {
     const double a = 0.02 * i;
-    poses.emplace_back(Yaw(a), Eigen::Vector3d(50 * (1 - std::cos(a)), 0.01 * i,
-                                               50 * std::sin(a)));
+    poses.emplace_back(Yaw(a), Eigen::Vector3d(50 * (1 - std::cos(a)), 0.01 * i, 50 * std::sin(a)));
   }
   return poses;
 }
@@ -83,8 +80,7 @@ TEST(EvaluateTrajectory, ScaledCopyOfGroundTruth) {
   const std::vector<Rigid3d> gt = StraightLine(50);
   std::vector<Rigid3d> est = gt;
   for (Rigid3d& pose : est) pose.translation *= 1.1;
-  const absl::StatusOr<EvaluationResult> result =
-      EvaluateTrajectory(gt, est, Lengths({10, 20}));
+  const absl::StatusOr<EvaluationResult> result = EvaluateTrajectory(gt, est, Lengths({10, 20}));
   ASSERT_TRUE(result.ok()) << result.status();
   EXPECT_EQ(result->num_segments, 7);
   EXPECT_NEAR(*result->t_err_pct, 100.0 * (4 * 0.11 + 3 * 0.105) / 7, 1e-9);
@@ -105,13 +101,12 @@ TEST(EvaluateTrajectory, WorldFrameOffsetOnlyAffectsUnalignedAte) {
   // world frame. Relative poses inv(est_a) * est_b are exactly those of the
   // ground truth, so the devkit errors vanish, as does the aligned ATE.
   const std::vector<Rigid3d> gt = Curve(150);
-  const Rigid3d offset(Yaw(0.3) * Eigen::Quaterniond(Eigen::AngleAxisd(
-                                      0.1, Eigen::Vector3d::UnitX())),
-                       Eigen::Vector3d(5, -2, 3));
+  const Rigid3d offset(
+      Yaw(0.3) * Eigen::Quaterniond(Eigen::AngleAxisd(0.1, Eigen::Vector3d::UnitX())),
+      Eigen::Vector3d(5, -2, 3));
   std::vector<Rigid3d> est;
   for (const Rigid3d& pose : gt) est.push_back(offset * pose);
-  const absl::StatusOr<EvaluationResult> result =
-      EvaluateTrajectory(gt, est, Lengths({10, 40}));
+  const absl::StatusOr<EvaluationResult> result = EvaluateTrajectory(gt, est, Lengths({10, 40}));
   ASSERT_TRUE(result.ok()) << result.status();
   EXPECT_GT(result->num_segments, 0);
   EXPECT_NEAR(*result->t_err_pct, 0.0, 1e-9);
@@ -131,10 +126,8 @@ TEST(EvaluateTrajectory, MountingYawOffsetGivesAnalyticTranslationError) {
   const double theta = 10.0 / kDegPerRad;
   const std::vector<Rigid3d> gt = StraightLine(50);
   std::vector<Rigid3d> est;
-  for (const Rigid3d& pose : gt)
-    est.push_back(pose * Rigid3d(Yaw(theta), Eigen::Vector3d::Zero()));
-  const absl::StatusOr<EvaluationResult> result =
-      EvaluateTrajectory(gt, est, Lengths({10}));
+  for (const Rigid3d& pose : gt) est.push_back(pose * Rigid3d(Yaw(theta), Eigen::Vector3d::Zero()));
+  const absl::StatusOr<EvaluationResult> result = EvaluateTrajectory(gt, est, Lengths({10}));
   ASSERT_TRUE(result.ok()) << result.status();
   EXPECT_EQ(result->num_segments, 4);
   const double expected_pct = 100.0 * 11.0 * 2.0 * std::sin(theta / 2.0) / 10.0;
@@ -152,8 +145,7 @@ TEST(EvaluateTrajectory, HeadingDriftGivesAnalyticRotationError) {
   const std::vector<Rigid3d> gt = StraightLine(50);
   std::vector<Rigid3d> est = gt;
   for (size_t i = 0; i < est.size(); ++i) est[i].rotation = Yaw(alpha * i);
-  const absl::StatusOr<EvaluationResult> result =
-      EvaluateTrajectory(gt, est, Lengths({10}));
+  const absl::StatusOr<EvaluationResult> result = EvaluateTrajectory(gt, est, Lengths({10}));
   ASSERT_TRUE(result.ok()) << result.status();
   EXPECT_EQ(result->num_segments, 4);
   EXPECT_NEAR(*result->r_err_deg_per_m, 11.0 * alpha / 10.0 * kDegPerRad, 1e-9);
@@ -163,13 +155,11 @@ TEST(EvaluateTrajectory, HeadingDriftGivesAnalyticRotationError) {
 TEST(EvaluateTrajectory, SegmentMustExceedItsLength) {
   // 0..10 m in 1 m steps: no frame lies strictly beyond 10 m from frame 0.
   const std::vector<Rigid3d> gt = StraightLine(11);
-  absl::StatusOr<EvaluationResult> result =
-      EvaluateTrajectory(gt, gt, Lengths({10}));
+  absl::StatusOr<EvaluationResult> result = EvaluateTrajectory(gt, gt, Lengths({10}));
   ASSERT_TRUE(result.ok()) << result.status();
   EXPECT_EQ(result->num_segments, 0);
   // One more frame gives exactly one segment.
-  result =
-      EvaluateTrajectory(StraightLine(12), StraightLine(12), Lengths({10}));
+  result = EvaluateTrajectory(StraightLine(12), StraightLine(12), Lengths({10}));
   ASSERT_TRUE(result.ok());
   EXPECT_EQ(result->num_segments, 1);
 }
@@ -190,8 +180,7 @@ TEST(EvaluateTrajectory, NoSegmentsGivesNoRelativeErrorsAndNoNan) {
 
   // All poses identical (a car that never moved): still finite everywhere.
   const std::vector<Rigid3d> parked(30, Rigid3d());
-  const absl::StatusOr<EvaluationResult> still =
-      EvaluateTrajectory(parked, parked, Lengths({1}));
+  const absl::StatusOr<EvaluationResult> still = EvaluateTrajectory(parked, parked, Lengths({1}));
   ASSERT_TRUE(still.ok()) << still.status();
   EXPECT_EQ(still->num_segments, 0);
   EXPECT_TRUE(std::isfinite(still->ate_aligned_rmse_m));
@@ -201,8 +190,7 @@ TEST(EvaluateTrajectory, NoSegmentsGivesNoRelativeErrorsAndNoNan) {
 TEST(EvaluateTrajectory, ShorterEstimateIsEvaluatedOnCommonFrames) {
   const std::vector<Rigid3d> gt = StraightLine(50);
   const std::vector<Rigid3d> est = StraightLine(30);
-  const absl::StatusOr<EvaluationResult> result =
-      EvaluateTrajectory(gt, est, Lengths({10}));
+  const absl::StatusOr<EvaluationResult> result = EvaluateTrajectory(gt, est, Lengths({10}));
   ASSERT_TRUE(result.ok()) << result.status();
   EXPECT_EQ(result->num_frames, 30);
   // Starts 0 and 10 (ending at 11 and 21); start 20 would need frame 31.
@@ -210,14 +198,10 @@ TEST(EvaluateTrajectory, ShorterEstimateIsEvaluatedOnCommonFrames) {
   EXPECT_EQ(result->position_error_m.size(), 30u);
 }
 
-void ExpectInvalid(const std::vector<Rigid3d>& gt,
-                   const std::vector<Rigid3d>& est,
-                   const EvaluationOptions& options,
-                   const std::string& expected) {
-  const absl::StatusOr<EvaluationResult> result =
-      EvaluateTrajectory(gt, est, options);
-  EXPECT_EQ(result.status().code(), absl::StatusCode::kInvalidArgument)
-      << expected;
+void ExpectInvalid(const std::vector<Rigid3d>& gt, const std::vector<Rigid3d>& est,
+                   const EvaluationOptions& options, const std::string& expected) {
+  const absl::StatusOr<EvaluationResult> result = EvaluateTrajectory(gt, est, options);
+  EXPECT_EQ(result.status().code(), absl::StatusCode::kInvalidArgument) << expected;
   EXPECT_THAT(std::string(result.status().message()), HasSubstr(expected));
 }
 
@@ -227,28 +211,23 @@ TEST(EvaluateTrajectory, RejectsBadInput) {
   nan_pose[7].translation.y() = std::numeric_limits<double>::quiet_NaN();
   EvaluationOptions bad_step;
   bad_step.step_frames = 0;
-  ExpectInvalid(gt, StraightLine(21), {},
-                "estimate has 21 poses but ground truth only 20");
+  ExpectInvalid(gt, StraightLine(21), {}, "estimate has 21 poses but ground truth only 20");
   ExpectInvalid(gt, StraightLine(1), {}, "at least 2 frames");
   ExpectInvalid(gt, nan_pose, {}, "estimated pose 7 is not finite");
   ExpectInvalid(nan_pose, gt, {}, "ground-truth pose 7 is not finite");
-  ExpectInvalid(gt, gt, Lengths({10, 0}),
-                "segment lengths must be finite and > 0, got 0");
+  ExpectInvalid(gt, gt, Lengths({10, 0}), "segment lengths must be finite and > 0, got 0");
   ExpectInvalid(gt, gt, Lengths({-5}), "got -5");
   ExpectInvalid(gt, gt, bad_step, "step_frames must be > 0");
 }
 
 TEST(ParseSegmentLengths, ParsesAndRejects) {
-  const absl::StatusOr<std::vector<double>> lengths =
-      ParseSegmentLengths("10, 20,30.5");
+  const absl::StatusOr<std::vector<double>> lengths = ParseSegmentLengths("10, 20,30.5");
   ASSERT_TRUE(lengths.ok()) << lengths.status();
   EXPECT_EQ(*lengths, (std::vector<double>{10, 20, 30.5}));
   for (const std::string bad : {"", "10,,20", "10,-5", "abc", "10,nan", "0"}) {
     const absl::StatusOr<std::vector<double>> parsed = ParseSegmentLengths(bad);
-    EXPECT_EQ(parsed.status().code(), absl::StatusCode::kInvalidArgument)
-        << bad;
-    EXPECT_THAT(std::string(parsed.status().message()),
-                HasSubstr("segment length"));
+    EXPECT_EQ(parsed.status().code(), absl::StatusCode::kInvalidArgument) << bad;
+    EXPECT_THAT(std::string(parsed.status().message()), HasSubstr("segment length"));
   }
 }
 
@@ -257,12 +236,10 @@ TEST(ParseSegmentLengths, ParsesAndRejects) {
 class GoldenEvaluation : public ::testing::Test {
  protected:
   void SetUp() override {
-    const std::optional<std::string> dir =
-        testing::SharedDataDir("kitti_seq00_0000-0099");
+    const std::optional<std::string> dir = testing::SharedDataDir("kitti_seq00_0000-0099");
     if (!dir) {
-      GTEST_SKIP()
-          << "../shared/data/kitti_seq00_0000-0099 not found: skipping "
-             "the devkit golden case";
+      GTEST_SKIP() << "../shared/data/kitti_seq00_0000-0099 not found: skipping "
+                      "the devkit golden case";
     }
     const absl::StatusOr<Trajectory> gt = ReadTrajectory(*dir + "/poses.txt");
     ASSERT_TRUE(gt.ok()) << gt.status();
@@ -292,8 +269,7 @@ TEST_F(GoldenEvaluation, Lengths10To80) {
   RecordProperty("t_err_pct", std::to_string(*result->t_err_pct));
   RecordProperty("r_err_deg_per_m", std::to_string(*result->r_err_deg_per_m));
   RecordProperty("ate_rmse_m", std::to_string(result->ate_rmse_m));
-  RecordProperty("ate_aligned_rmse_m",
-                 std::to_string(result->ate_aligned_rmse_m));
+  RecordProperty("ate_aligned_rmse_m", std::to_string(result->ate_aligned_rmse_m));
   RecordProperty("final_err_m", std::to_string(result->final_err_m));
 }
 

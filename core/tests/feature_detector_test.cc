@@ -1,10 +1,10 @@
 #include "feature_detector.h"
 
-#include <map>
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <map>
 #include <opencv2/imgproc.hpp>
+#include <random>
 
 namespace vo::internal {
 namespace {

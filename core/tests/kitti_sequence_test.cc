@@ -47,8 +47,7 @@ cv::Mat TestImage(const cv::Size& size, int seed, int type = CV_8UC1) {
 }
 
 // Writes a small KITTI-layout sequence of `num_frames` frames into `dir`.
-void MakeSequence(const std::string& dir, int num_frames,
-                  CameraPair camera = CameraPair::kGray) {
+void MakeSequence(const std::string& dir, int num_frames, CameraPair camera = CameraPair::kGray) {
   const bool gray = camera == CameraPair::kGray;
   const std::string left = dir + (gray ? "/image_0" : "/image_2");
   const std::string right = dir + (gray ? "/image_1" : "/image_3");
@@ -67,8 +66,7 @@ void MakeSequence(const std::string& dir, int num_frames,
 }
 
 TEST(KittiSequence, OpensTheSharedClip) {
-  const std::optional<std::string> dir =
-      testing::SharedDataDir("kitti_seq00_0000-0099");
+  const std::optional<std::string> dir = testing::SharedDataDir("kitti_seq00_0000-0099");
   if (!dir) {
     GTEST_SKIP() << "../shared/data/kitti_seq00_0000-0099 not found: skipping "
                     "the real KITTI clip";
@@ -95,8 +93,7 @@ TEST(KittiSequence, OpensTheSharedClip) {
   EXPECT_EQ(frame->left.type(), CV_8UC1);
   EXPECT_EQ(frame->left.size(), cv::Size(1241, 376));
   EXPECT_EQ(frame->right.size(), cv::Size(1241, 376));
-  EXPECT_EQ(sequence->LoadFrame(100).status().code(),
-            absl::StatusCode::kOutOfRange);
+  EXPECT_EQ(sequence->LoadFrame(100).status().code(), absl::StatusCode::kOutOfRange);
 }
 
 TEST(KittiSequence, OpensAndLoadsASyntheticSequence) {
@@ -107,8 +104,7 @@ TEST(KittiSequence, OpensAndLoadsASyntheticSequence) {
   EXPECT_EQ(sequence->num_frames(), 3);
   EXPECT_EQ(sequence->rig().image_size, kSize);
   EXPECT_DOUBLE_EQ(sequence->rig().baseline_m, 0.5);
-  EXPECT_EQ(sequence->timestamps_ns(),
-            (std::vector<int64_t>{0, 100000000, 200000000}));
+  EXPECT_EQ(sequence->timestamps_ns(), (std::vector<int64_t>{0, 100000000, 200000000}));
   EXPECT_FALSE(sequence->ground_truth_path().has_value());
 
   const absl::StatusOr<StereoFrame> frame = sequence->LoadFrame(2);
@@ -117,8 +113,7 @@ TEST(KittiSequence, OpensAndLoadsASyntheticSequence) {
   // PNG is lossless: the pixels come back exactly.
   EXPECT_EQ(cv::norm(frame->left, TestImage(kSize, 4), cv::NORM_INF), 0.0);
   EXPECT_EQ(cv::norm(frame->right, TestImage(kSize, 5), cv::NORM_INF), 0.0);
-  EXPECT_EQ(sequence->LoadFrame(-1).status().code(),
-            absl::StatusCode::kOutOfRange);
+  EXPECT_EQ(sequence->LoadFrame(-1).status().code(), absl::StatusCode::kOutOfRange);
 }
 
 TEST(KittiSequence, TimestampsAreRoundedToNanoseconds) {
@@ -127,8 +122,7 @@ TEST(KittiSequence, TimestampsAreRoundedToNanoseconds) {
   WriteText(dir + "/times.txt", "0.0000000004\n0.1037359\r\n1.0000000006\n\n");
   const absl::StatusOr<KittiSequence> sequence = KittiSequence::Open(dir);
   ASSERT_TRUE(sequence.ok()) << sequence.status();
-  EXPECT_EQ(sequence->timestamps_ns(),
-            (std::vector<int64_t>{0, 103735900, 1000000001}));
+  EXPECT_EQ(sequence->timestamps_ns(), (std::vector<int64_t>{0, 103735900, 1000000001}));
 }
 
 TEST(KittiSequence, ColorPairIsReadAsGray) {
@@ -136,8 +130,7 @@ TEST(KittiSequence, ColorPairIsReadAsGray) {
   MakeSequence(dir, 2, CameraPair::kColor);
   EXPECT_EQ(KittiSequence::Open(dir, CameraPair::kGray).status().code(),
             absl::StatusCode::kNotFound);
-  const absl::StatusOr<KittiSequence> sequence =
-      KittiSequence::Open(dir, CameraPair::kColor);
+  const absl::StatusOr<KittiSequence> sequence = KittiSequence::Open(dir, CameraPair::kColor);
   ASSERT_TRUE(sequence.ok()) << sequence.status();
   // (30 - -220) / 500 from P2 / P3.
   EXPECT_DOUBLE_EQ(sequence->rig().baseline_m, 0.5);
@@ -164,8 +157,7 @@ TEST(KittiSequence, MissingFrameFileIsNotFound) {
 
 TEST(KittiSequence, MissingFilesAndFoldersAreNotFound) {
   const std::string dir = testing::MakeTempDir("kitti");
-  EXPECT_EQ(KittiSequence::Open(dir + "/nope").status().code(),
-            absl::StatusCode::kNotFound);
+  EXPECT_EQ(KittiSequence::Open(dir + "/nope").status().code(), absl::StatusCode::kNotFound);
   MakeSequence(dir, 2);
   fs::remove(dir + "/calib.txt");
   absl::StatusOr<KittiSequence> sequence = KittiSequence::Open(dir);
@@ -211,14 +203,12 @@ TEST(KittiSequence, SizeMismatchIsInvalidArgument) {
   const absl::StatusOr<StereoFrame> frame1 = sequence->LoadFrame(1);
   EXPECT_EQ(frame1.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(std::string(frame1.status().message()),
-              HasSubstr("right image '" + right +
-                        "' is 300x120, but the left image is 320x120"));
+              HasSubstr("right image '" + right + "' is 300x120, but the left image is 320x120"));
 
   const absl::StatusOr<StereoFrame> frame2 = sequence->LoadFrame(2);
   EXPECT_EQ(frame2.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(std::string(frame2.status().message()),
-              HasSubstr("left image '" + left +
-                        "' is 320x100, calibration expects 320x120"));
+              HasSubstr("left image '" + left + "' is 320x100, calibration expects 320x120"));
 }
 
 TEST(KittiSequence, BadTimesTxtNamesTheLine) {
@@ -227,28 +217,23 @@ TEST(KittiSequence, BadTimesTxtNamesTheLine) {
   WriteText(dir + "/times.txt", "0.0\n0.1\nabc\n");
   absl::StatusOr<KittiSequence> sequence = KittiSequence::Open(dir);
   EXPECT_EQ(sequence.status().code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_THAT(std::string(sequence.status().message()),
-              HasSubstr("times.txt' line 3: 'abc'"));
+  EXPECT_THAT(std::string(sequence.status().message()), HasSubstr("times.txt' line 3: 'abc'"));
 
   WriteText(dir + "/times.txt", "0.0\n0.2\n0.1\n");
   sequence = KittiSequence::Open(dir);
   EXPECT_EQ(sequence.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(std::string(sequence.status().message()), HasSubstr("line 3"));
-  EXPECT_THAT(std::string(sequence.status().message()),
-              HasSubstr("does not increase"));
+  EXPECT_THAT(std::string(sequence.status().message()), HasSubstr("does not increase"));
 
   WriteText(dir + "/times.txt", "0.0\n\n0.2\n");
-  EXPECT_EQ(KittiSequence::Open(dir).status().code(),
-            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(KittiSequence::Open(dir).status().code(), absl::StatusCode::kInvalidArgument);
   WriteText(dir + "/times.txt", "\n");
-  EXPECT_THAT(std::string(KittiSequence::Open(dir).status().message()),
-              HasSubstr("no timestamps"));
+  EXPECT_THAT(std::string(KittiSequence::Open(dir).status().message()), HasSubstr("no timestamps"));
   // More timestamps than images: frame 3 is missing.
   WriteText(dir + "/times.txt", "0\n0.1\n0.2\n0.3\n");
   sequence = KittiSequence::Open(dir);
   EXPECT_EQ(sequence.status().code(), absl::StatusCode::kNotFound);
-  EXPECT_THAT(std::string(sequence.status().message()),
-              HasSubstr("000003.png"));
+  EXPECT_THAT(std::string(sequence.status().message()), HasSubstr("000003.png"));
 }
 
 TEST(KittiSequence, BadCalibrationNamesTheFile) {
@@ -258,8 +243,7 @@ TEST(KittiSequence, BadCalibrationNamesTheFile) {
   const absl::StatusOr<KittiSequence> sequence = KittiSequence::Open(dir);
   EXPECT_EQ(sequence.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(std::string(sequence.status().message()), HasSubstr("calib.txt"));
-  EXPECT_THAT(std::string(sequence.status().message()),
-              HasSubstr("no 'P1:' row"));
+  EXPECT_THAT(std::string(sequence.status().message()), HasSubstr("no 'P1:' row"));
 }
 
 TEST(KittiSequence, FindsGroundTruthBesideOrInKittiLayout) {
@@ -271,13 +255,10 @@ TEST(KittiSequence, FindsGroundTruthBesideOrInKittiLayout) {
   WriteText(kitti_gt, "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1 1\n");
 
   for (const std::string& spelling : {dir, dir + "/", dir + "/../07"}) {
-    const absl::StatusOr<KittiSequence> sequence =
-        KittiSequence::Open(spelling);
+    const absl::StatusOr<KittiSequence> sequence = KittiSequence::Open(spelling);
     ASSERT_TRUE(sequence.ok()) << sequence.status();
     ASSERT_TRUE(sequence->ground_truth_path().has_value()) << spelling;
-    EXPECT_EQ(fs::canonical(*sequence->ground_truth_path()),
-              fs::canonical(kitti_gt))
-        << spelling;
+    EXPECT_EQ(fs::canonical(*sequence->ground_truth_path()), fs::canonical(kitti_gt)) << spelling;
   }
 
   // A poses.txt beside the images wins.
@@ -285,8 +266,7 @@ TEST(KittiSequence, FindsGroundTruthBesideOrInKittiLayout) {
   const absl::StatusOr<KittiSequence> sequence = KittiSequence::Open(dir);
   ASSERT_TRUE(sequence.ok()) << sequence.status();
   ASSERT_TRUE(sequence->ground_truth_path().has_value());
-  EXPECT_EQ(fs::canonical(*sequence->ground_truth_path()),
-            fs::canonical(dir + "/poses.txt"));
+  EXPECT_EQ(fs::canonical(*sequence->ground_truth_path()), fs::canonical(dir + "/poses.txt"));
 }
 
 TEST(ReadFileToString, ReadsBytesAndReportsMissingFiles) {
@@ -300,22 +280,19 @@ TEST(ReadFileToString, ReadsBytesAndReportsMissingFiles) {
 
   const absl::StatusOr<std::string> missing = ReadFileToString(dir + "/absent");
   EXPECT_EQ(missing.status().code(), absl::StatusCode::kNotFound);
-  EXPECT_THAT(std::string(missing.status().message()),
-              HasSubstr(dir + "/absent"));
+  EXPECT_THAT(std::string(missing.status().message()), HasSubstr(dir + "/absent"));
   EXPECT_EQ(ReadFileToString(dir).status().code(), absl::StatusCode::kNotFound);
 }
 
 TEST(DecodeGrayImage, DecodesGrayAndColorAndRejectsGarbage) {
   std::vector<uint8_t> png;
   ASSERT_TRUE(cv::imencode(".png", TestImage(kSize, 3), png));
-  absl::StatusOr<cv::Mat> image =
-      DecodeGrayImage(std::string(png.begin(), png.end()), "gray.png");
+  absl::StatusOr<cv::Mat> image = DecodeGrayImage(std::string(png.begin(), png.end()), "gray.png");
   ASSERT_TRUE(image.ok()) << image.status();
   EXPECT_EQ(image->type(), CV_8UC1);
   EXPECT_EQ(cv::norm(*image, TestImage(kSize, 3), cv::NORM_INF), 0.0);
 
-  ASSERT_TRUE(cv::imencode(
-      ".png", cv::Mat(kSize, CV_8UC3, cv::Scalar(10, 20, 30)), png));
+  ASSERT_TRUE(cv::imencode(".png", cv::Mat(kSize, CV_8UC3, cv::Scalar(10, 20, 30)), png));
   image = DecodeGrayImage(std::string(png.begin(), png.end()), "color.png");
   ASSERT_TRUE(image.ok()) << image.status();
   EXPECT_EQ(image->type(), CV_8UC1);
@@ -323,12 +300,10 @@ TEST(DecodeGrayImage, DecodesGrayAndColorAndRejectsGarbage) {
 
   // Truncated PNG: a valid header but the data cut short.
   const std::string truncated(png.begin(), png.begin() + png.size() / 2);
-  for (const std::string& bytes :
-       {std::string("not an image"), std::string(), truncated}) {
+  for (const std::string& bytes : {std::string("not an image"), std::string(), truncated}) {
     image = DecodeGrayImage(bytes, "camera 0 frame 12");
     EXPECT_EQ(image.status().code(), absl::StatusCode::kInvalidArgument);
-    EXPECT_THAT(std::string(image.status().message()),
-                HasSubstr("camera 0 frame 12"));
+    EXPECT_THAT(std::string(image.status().message()), HasSubstr("camera 0 frame 12"));
   }
 }
 

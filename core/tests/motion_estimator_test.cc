@@ -1,5 +1,10 @@
 #include "motion_estimator.h"
 
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -8,11 +13,6 @@
 #include <random>
 #include <string>
 #include <vector>
-
-#include <Eigen/Eigenvalues>
-#include <Eigen/Geometry>
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 
 #include "test_support.h"
 #include "vo/core/options.h"
@@ -46,13 +46,10 @@ StereoRig KittiRig() {
 // yaw (about y, the KITTI down axis) and a pitch (about x).
 Rigid3d MotionCurrFromRef(double forward_m, double yaw_deg, double pitch_deg) {
   const Eigen::Quaterniond rotation =
-      Eigen::Quaterniond(
-          Eigen::AngleAxisd(yaw_deg * kDegToRad, Eigen::Vector3d::UnitY())) *
-      Eigen::Quaterniond(
-          Eigen::AngleAxisd(pitch_deg * kDegToRad, Eigen::Vector3d::UnitX()));
-  const Rigid3d ref_from_curr(
-      rotation,
-      Eigen::Vector3d(0.03 * forward_m, -0.01 * forward_m, forward_m));
+      Eigen::Quaterniond(Eigen::AngleAxisd(yaw_deg * kDegToRad, Eigen::Vector3d::UnitY())) *
+      Eigen::Quaterniond(Eigen::AngleAxisd(pitch_deg * kDegToRad, Eigen::Vector3d::UnitX()));
+  const Rigid3d ref_from_curr(rotation,
+                              Eigen::Vector3d(0.03 * forward_m, -0.01 * forward_m, forward_m));
   return ref_from_curr.Inverse();
 }
 
@@ -73,8 +70,7 @@ struct Scene {
 };
 
 bool InImage(const StereoRig& rig, double u, double v) {
-  return u >= 0.0 && v >= 0.0 && u < rig.image_size.width &&
-         v < rig.image_size.height;
+  return u >= 0.0 && v >= 0.0 && u < rig.image_size.width && v < rig.image_size.height;
 }
 
 // Points drawn in the current left image with a depth in [min, max], kept
@@ -82,13 +78,11 @@ bool InImage(const StereoRig& rig, double u, double v) {
 // pixel noise; outliers get a random left pixel and a right pixel on the same
 // row at a random disparity, the way a wrong temporal match looks after a
 // correct stereo match.
-Scene MakeScene(const StereoRig& rig, const Rigid3d& curr_from_ref,
-                const SceneOptions& options) {
+Scene MakeScene(const StereoRig& rig, const Rigid3d& curr_from_ref, const SceneOptions& options) {
   std::mt19937_64 rng(options.seed);
   std::uniform_real_distribution<double> u_dist(0.0, rig.image_size.width);
   std::uniform_real_distribution<double> v_dist(0.0, rig.image_size.height);
-  std::uniform_real_distribution<double> z_dist(options.min_depth_m,
-                                                options.max_depth_m);
+  std::uniform_real_distribution<double> z_dist(options.min_depth_m, options.max_depth_m);
   std::uniform_real_distribution<double> disparity_dist(0.5, 100.0);
   std::normal_distribution<double> noise(0.0, 1.0);
   const Rigid3d ref_from_curr = curr_from_ref.Inverse();
@@ -98,20 +92,17 @@ Scene MakeScene(const StereoRig& rig, const Rigid3d& curr_from_ref,
     const double u = u_dist(rng);
     const double v = v_dist(rng);
     const double z = z_dist(rng);
-    const Eigen::Vector3d point_in_curr((u - rig.cx) / rig.fx * z,
-                                        (v - rig.cy) / rig.fy * z, z);
+    const Eigen::Vector3d point_in_curr((u - rig.cx) / rig.fx * z, (v - rig.cy) / rig.fy * z, z);
     const Eigen::Vector3d point_in_ref = ref_from_curr * point_in_curr;
     const double z_ref = point_in_ref.z();
     if (z_ref < 1.0 || !InImage(rig, u - fxb / z, v)) continue;
     const double u_ref = rig.fx * point_in_ref.x() / z_ref + rig.cx;
     const double v_ref = rig.fy * point_in_ref.y() / z_ref + rig.cy;
-    if (!InImage(rig, u_ref, v_ref) ||
-        !InImage(rig, u_ref - fxb / z_ref, v_ref)) {
+    if (!InImage(rig, u_ref, v_ref) || !InImage(rig, u_ref - fxb / z_ref, v_ref)) {
       continue;
     }
     const int index = static_cast<int>(scene.observations.size());
-    const bool outlier =
-        (index % 10) < std::lround(10 * options.outlier_fraction);
+    const bool outlier = (index % 10) < std::lround(10 * options.outlier_fraction);
     StereoObservation obs;
     obs.point_in_ref = point_in_ref;
     if (outlier) {
@@ -130,8 +121,7 @@ Scene MakeScene(const StereoRig& rig, const Rigid3d& curr_from_ref,
 }
 
 bool IsAllFinite(const MotionEstimate& e) {
-  return e.curr_from_ref.IsFinite() && std::isfinite(e.rmse_px) &&
-         e.information.allFinite();
+  return e.curr_from_ref.IsFinite() && std::isfinite(e.rmse_px) && e.information.allFinite();
 }
 
 // Perturbs curr_from_ref by Exp(delta) on the left, delta = (v, w), built from
@@ -157,8 +147,7 @@ TEST(StereoReprojectionResidual, MatchesProjectionFormula) {
   const Eigen::Vector3d p = pose * obs.point_in_ref;
   EXPECT_NEAR(residual(0), rig.fx * p.x() / p.z() + rig.cx - 700.0, 1e-9);
   EXPECT_NEAR(residual(1), rig.fy * p.y() / p.z() + rig.cy - 150.0, 1e-9);
-  EXPECT_NEAR(residual(2),
-              rig.fx * (p.x() - rig.baseline_m) / p.z() + rig.cx - 680.0, 1e-9);
+  EXPECT_NEAR(residual(2), rig.fx * (p.x() - rig.baseline_m) / p.z() + rig.cx - 680.0, 1e-9);
   EXPECT_NEAR(residual(3), rig.fy * p.y() / p.z() + rig.cy - 151.0, 1e-9);
 }
 
@@ -168,11 +157,9 @@ TEST(StereoReprojectionResidual, AnalyticJacobianMatchesCentralDifferences) {
   std::uniform_real_distribution<double> unit(-1.0, 1.0);
   constexpr double kStep = 1e-5;
   for (int trial = 0; trial < 50; ++trial) {
-    const Rigid3d pose =
-        MotionCurrFromRef(2.0 * unit(rng), 10.0 * unit(rng), 3.0 * unit(rng));
+    const Rigid3d pose = MotionCurrFromRef(2.0 * unit(rng), 10.0 * unit(rng), 3.0 * unit(rng));
     StereoObservation obs;
-    obs.point_in_ref = Eigen::Vector3d(8.0 * unit(rng), 2.0 * unit(rng),
-                                       20.0 + 17.0 * unit(rng));
+    obs.point_in_ref = Eigen::Vector3d(8.0 * unit(rng), 2.0 * unit(rng), 20.0 + 17.0 * unit(rng));
     obs.left_px = Eigen::Vector2d(600.0 + 300.0 * unit(rng), 180.0);
     obs.right_px = obs.left_px - Eigen::Vector2d(20.0, 0.0);
     Eigen::Vector4d residual;
@@ -183,16 +170,13 @@ TEST(StereoReprojectionResidual, AnalyticJacobianMatchesCentralDifferences) {
       Eigen::Matrix<double, 6, 1> delta = Eigen::Matrix<double, 6, 1>::Zero();
       delta(k) = kStep;
       Eigen::Vector4d plus, minus;
-      StereoReprojectionResidual(obs, rig, PerturbLeft(pose, delta), &plus,
-                                 nullptr);
-      StereoReprojectionResidual(obs, rig, PerturbLeft(pose, -delta), &minus,
-                                 nullptr);
+      StereoReprojectionResidual(obs, rig, PerturbLeft(pose, delta), &plus, nullptr);
+      StereoReprojectionResidual(obs, rig, PerturbLeft(pose, -delta), &minus, nullptr);
       numeric.col(k) = (plus - minus) / (2.0 * kStep);
     }
     for (int r = 0; r < 4; ++r) {
       for (int c = 0; c < 6; ++c) {
-        EXPECT_NEAR(analytic(r, c), numeric(r, c),
-                    1e-6 * std::max(1.0, std::abs(numeric(r, c))))
+        EXPECT_NEAR(analytic(r, c), numeric(r, c), 1e-6 * std::max(1.0, std::abs(numeric(r, c))))
             << "trial " << trial << " row " << r << " col " << c;
       }
     }
@@ -215,18 +199,16 @@ TEST(EstimateMotion, RecoversMotionWithNoiseAndOutliers) {
   const StereoRig rig = KittiRig();
   const Rigid3d truth = MotionCurrFromRef(1.0, 2.0, 0.5);
   const Scene scene = MakeScene(rig, truth, SceneOptions());
-  const MotionEstimate e =
-      EstimateMotion(scene.observations, rig, RansacOptions(),
-                     RefinementOptions(), Rigid3d(), /*min_inliers=*/12);
+  const MotionEstimate e = EstimateMotion(scene.observations, rig, RansacOptions(),
+                                          RefinementOptions(), Rigid3d(), /*min_inliers=*/12);
   ASSERT_TRUE(e.success) << e.message;
   EXPECT_THAT(e.message, IsEmpty());
   EXPECT_THAT(e.curr_from_ref, Rigid3dNear(truth, 0.05, 0.01));
   int true_positives = 0;
   for (const int i : e.inlier_indices) true_positives += scene.is_inlier[i];
-  const int num_true_inliers = static_cast<int>(
-      std::count(scene.is_inlier.begin(), scene.is_inlier.end(), true));
-  const double precision =
-      static_cast<double>(true_positives) / e.inlier_indices.size();
+  const int num_true_inliers =
+      static_cast<int>(std::count(scene.is_inlier.begin(), scene.is_inlier.end(), true));
+  const double precision = static_cast<double>(true_positives) / e.inlier_indices.size();
   const double recall = static_cast<double>(true_positives) / num_true_inliers;
   EXPECT_GT(precision, 0.95);
   EXPECT_GT(recall, 0.9);
@@ -251,8 +233,7 @@ TEST(EstimateMotion, RecoversExactDataExactly) {
   options.outlier_fraction = 0.0;
   const Scene scene = MakeScene(rig, truth, options);
   const MotionEstimate e =
-      EstimateMotion(scene.observations, rig, RansacOptions(),
-                     RefinementOptions(), Rigid3d(), 12);
+      EstimateMotion(scene.observations, rig, RansacOptions(), RefinementOptions(), Rigid3d(), 12);
   ASSERT_TRUE(e.success) << e.message;
   EXPECT_LT(RotationErrorDeg(e.curr_from_ref, truth), 1e-6);
   EXPECT_LT(TranslationError(e.curr_from_ref, truth), 1e-6);
@@ -266,8 +247,8 @@ TEST(EstimateMotion, RecoversExactDataExactlyDespiteOutliers) {
   SceneOptions options;
   options.noise_px = 0.0;
   const Scene scene = MakeScene(rig, truth, options);
-  const MotionEstimate e = EstimateMotion(
-      scene.observations, rig, RansacOptions(), RefinementOptions(), truth, 12);
+  const MotionEstimate e =
+      EstimateMotion(scene.observations, rig, RansacOptions(), RefinementOptions(), truth, 12);
   ASSERT_TRUE(e.success) << e.message;
   EXPECT_LT(RotationErrorDeg(e.curr_from_ref, truth), 1e-6);
   EXPECT_LT(TranslationError(e.curr_from_ref, truth), 1e-6);
@@ -279,8 +260,7 @@ TEST(EstimateMotion, ConvergesFromIdentityPriorForLargeMotion) {
   ASSERT_NEAR(truth.AngleRad() / kDegToRad, 5.1, 0.1);
   const Scene scene = MakeScene(rig, truth, SceneOptions());
   const MotionEstimate e =
-      EstimateMotion(scene.observations, rig, RansacOptions(),
-                     RefinementOptions(), Rigid3d(), 12);
+      EstimateMotion(scene.observations, rig, RansacOptions(), RefinementOptions(), Rigid3d(), 12);
   ASSERT_TRUE(e.success) << e.message;
   EXPECT_THAT(e.curr_from_ref, Rigid3dNear(truth, 0.05, 0.01));
 }
@@ -290,8 +270,8 @@ TEST(EstimateMotion, IgnoresAWildlyWrongPrior) {
   const Rigid3d truth = MotionCurrFromRef(1.0, 2.0, 0.5);
   const Scene scene = MakeScene(rig, truth, SceneOptions());
   const Rigid3d prior = MotionCurrFromRef(-3.0, -20.0, 5.0);
-  const MotionEstimate e = EstimateMotion(
-      scene.observations, rig, RansacOptions(), RefinementOptions(), prior, 12);
+  const MotionEstimate e =
+      EstimateMotion(scene.observations, rig, RansacOptions(), RefinementOptions(), prior, 12);
   ASSERT_TRUE(e.success) << e.message;
   EXPECT_THAT(e.curr_from_ref, Rigid3dNear(truth, 0.05, 0.01));
 }
@@ -303,8 +283,8 @@ TEST(EstimateMotion, FailsWithTooFewObservations) {
   options.num_points = 2;
   options.outlier_fraction = 0.0;
   const Scene two = MakeScene(rig, truth, options);
-  const MotionEstimate e = EstimateMotion(
-      two.observations, rig, RansacOptions(), RefinementOptions(), truth, 0);
+  const MotionEstimate e =
+      EstimateMotion(two.observations, rig, RansacOptions(), RefinementOptions(), truth, 0);
   EXPECT_FALSE(e.success);
   EXPECT_THAT(e.message, HasSubstr("valid observations"));
   EXPECT_TRUE(IsAllFinite(e));
@@ -312,8 +292,8 @@ TEST(EstimateMotion, FailsWithTooFewObservations) {
 
   options.num_points = 10;
   const Scene ten = MakeScene(rig, truth, options);
-  const MotionEstimate e10 = EstimateMotion(
-      ten.observations, rig, RansacOptions(), RefinementOptions(), truth, 12);
+  const MotionEstimate e10 =
+      EstimateMotion(ten.observations, rig, RansacOptions(), RefinementOptions(), truth, 12);
   EXPECT_FALSE(e10.success);
   EXPECT_THAT(e10.message, HasSubstr("need 12"));
 
@@ -330,8 +310,8 @@ TEST(EstimateMotion, FailsWhenAllObservationsAreOutliers) {
   SceneOptions options;
   options.outlier_fraction = 1.0;
   const Scene scene = MakeScene(rig, truth, options);
-  const MotionEstimate e = EstimateMotion(
-      scene.observations, rig, RansacOptions(), RefinementOptions(), truth, 12);
+  const MotionEstimate e =
+      EstimateMotion(scene.observations, rig, RansacOptions(), RefinementOptions(), truth, 12);
   EXPECT_FALSE(e.success);
   EXPECT_THAT(e.message, HasSubstr("RANSAC found"));
   EXPECT_EQ(e.num_ransac_iterations, RansacOptions().max_iterations);
@@ -351,14 +331,14 @@ TEST(EstimateMotion, FailsWhenAllPointsAreOnOneSpot) {
   // With the true motion as prior every observation is an inlier, so only the
   // conditioning check can refuse; with identity, nothing can be sampled.
   for (const Rigid3d& prior : {truth, Rigid3d()}) {
-    const MotionEstimate e = EstimateMotion(same, rig, RansacOptions(),
-                                            RefinementOptions(), prior, 12);
+    const MotionEstimate e =
+        EstimateMotion(same, rig, RansacOptions(), RefinementOptions(), prior, 12);
     EXPECT_FALSE(e.success);
     EXPECT_THAT(e.message, Not(IsEmpty()));
     EXPECT_TRUE(IsAllFinite(e));
   }
-  const MotionEstimate e = EstimateMotion(same, rig, RansacOptions(),
-                                          RefinementOptions(), truth, 12);
+  const MotionEstimate e =
+      EstimateMotion(same, rig, RansacOptions(), RefinementOptions(), truth, 12);
   EXPECT_THAT(e.message, HasSubstr("degenerate"));
 }
 
@@ -367,21 +347,18 @@ TEST(EstimateMotion, FailsWhenAllPointsAreOnOneLine) {
   const StereoRig rig = KittiRig();
   const Rigid3d truth = MotionCurrFromRef(1.0, 2.0, 0.5);
   const Eigen::Vector3d start(-4.0, 1.0, 8.0);
-  const Eigen::Vector3d direction =
-      Eigen::Vector3d(1.0, -0.1, 0.6).normalized();
+  const Eigen::Vector3d direction = Eigen::Vector3d(1.0, -0.1, 0.6).normalized();
   std::vector<StereoObservation> line;
   for (int i = 0; i < 100; ++i) {
     StereoObservation obs;
     obs.point_in_ref = start + 0.08 * i * direction;
     const Eigen::Vector3d p = truth * obs.point_in_ref;
-    obs.left_px = Eigen::Vector2d(rig.fx * p.x() / p.z() + rig.cx,
-                                  rig.fy * p.y() / p.z() + rig.cy);
-    obs.right_px =
-        obs.left_px - Eigen::Vector2d(rig.fx * rig.baseline_m / p.z(), 0.0);
+    obs.left_px = Eigen::Vector2d(rig.fx * p.x() / p.z() + rig.cx, rig.fy * p.y() / p.z() + rig.cy);
+    obs.right_px = obs.left_px - Eigen::Vector2d(rig.fx * rig.baseline_m / p.z(), 0.0);
     line.push_back(obs);
   }
-  const MotionEstimate e = EstimateMotion(line, rig, RansacOptions(),
-                                          RefinementOptions(), truth, 12);
+  const MotionEstimate e =
+      EstimateMotion(line, rig, RansacOptions(), RefinementOptions(), truth, 12);
   EXPECT_FALSE(e.success);
   EXPECT_THAT(e.message, HasSubstr("degenerate"));
   EXPECT_TRUE(IsAllFinite(e));
@@ -392,8 +369,7 @@ TEST(EstimateMotion, FailsOnInvalidRig) {
   rig.baseline_m = 0.0;
   const Scene scene = MakeScene(KittiRig(), Rigid3d(), SceneOptions());
   const MotionEstimate e =
-      EstimateMotion(scene.observations, rig, RansacOptions(),
-                     RefinementOptions(), Rigid3d(), 12);
+      EstimateMotion(scene.observations, rig, RansacOptions(), RefinementOptions(), Rigid3d(), 12);
   EXPECT_FALSE(e.success);
   EXPECT_THAT(e.message, HasSubstr("baseline_m=0"));
 }
@@ -410,8 +386,7 @@ TEST(EstimateMotion, IgnoresNonFiniteAndUnweightedObservations) {
   scene.observations[6].weight = nan;
   scene.observations[7].weight = 0.0;
   const MotionEstimate e =
-      EstimateMotion(scene.observations, rig, RansacOptions(),
-                     RefinementOptions(), Rigid3d(), 12);
+      EstimateMotion(scene.observations, rig, RansacOptions(), RefinementOptions(), Rigid3d(), 12);
   ASSERT_TRUE(e.success) << e.message;
   EXPECT_TRUE(IsAllFinite(e));
   EXPECT_THAT(e.curr_from_ref, Rigid3dNear(truth, 0.05, 0.01));
@@ -425,23 +400,18 @@ TEST(EstimateMotion, IsBitIdenticalOnRepeatedCalls) {
   const Rigid3d truth = MotionCurrFromRef(1.0, 2.0, 0.5);
   const Scene scene = MakeScene(rig, truth, SceneOptions());
   const MotionEstimate a =
-      EstimateMotion(scene.observations, rig, RansacOptions(),
-                     RefinementOptions(), Rigid3d(), 12);
+      EstimateMotion(scene.observations, rig, RansacOptions(), RefinementOptions(), Rigid3d(), 12);
   const MotionEstimate b =
-      EstimateMotion(scene.observations, rig, RansacOptions(),
-                     RefinementOptions(), Rigid3d(), 12);
+      EstimateMotion(scene.observations, rig, RansacOptions(), RefinementOptions(), Rigid3d(), 12);
   ASSERT_TRUE(a.success);
   EXPECT_EQ(a.success, b.success);
-  EXPECT_EQ(
-      std::memcmp(a.curr_from_ref.rotation.coeffs().data(),
-                  b.curr_from_ref.rotation.coeffs().data(), 4 * sizeof(double)),
-      0);
-  EXPECT_EQ(std::memcmp(a.curr_from_ref.translation.data(),
-                        b.curr_from_ref.translation.data(), 3 * sizeof(double)),
+  EXPECT_EQ(std::memcmp(a.curr_from_ref.rotation.coeffs().data(),
+                        b.curr_from_ref.rotation.coeffs().data(), 4 * sizeof(double)),
             0);
-  EXPECT_EQ(std::memcmp(a.information.data(), b.information.data(),
-                        36 * sizeof(double)),
+  EXPECT_EQ(std::memcmp(a.curr_from_ref.translation.data(), b.curr_from_ref.translation.data(),
+                        3 * sizeof(double)),
             0);
+  EXPECT_EQ(std::memcmp(a.information.data(), b.information.data(), 36 * sizeof(double)), 0);
   EXPECT_EQ(std::memcmp(&a.rmse_px, &b.rmse_px, sizeof(double)), 0);
   EXPECT_EQ(a.inlier_indices, b.inlier_indices);
   EXPECT_EQ(a.num_ransac_iterations, b.num_ransac_iterations);
@@ -450,8 +420,8 @@ TEST(EstimateMotion, IsBitIdenticalOnRepeatedCalls) {
   // A different seed samples differently but agrees on the motion.
   RansacOptions other_seed;
   other_seed.seed = 1234;
-  const MotionEstimate c = EstimateMotion(scene.observations, rig, other_seed,
-                                          RefinementOptions(), Rigid3d(), 12);
+  const MotionEstimate c =
+      EstimateMotion(scene.observations, rig, other_seed, RefinementOptions(), Rigid3d(), 12);
   ASSERT_TRUE(c.success);
   EXPECT_THAT(c.curr_from_ref, Rigid3dNear(a.curr_from_ref, 1e-3, 1e-4));
 }

@@ -1,13 +1,13 @@
 // SaveState / RestoreState: a restored engine continues bit for bit like the
 // original, and a bad snapshot is refused without touching the engine.
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <cstdint>
 #include <cstring>
 #include <limits>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "test_support.h"
 #include "vo/core/kitti_sequence.h"
@@ -151,8 +151,7 @@ TEST_F(OdometryStateTest, TruncatedOrCorruptStateIsRefusedAndChangesNothing) {
   TrackRange(target.get(), 0, 2);
   const std::string before = target->SaveState();
 
-  std::vector<size_t> cuts = {0, 1, 4, 8, 20, 40, 100, 200, state.size() / 2,
-                              state.size() - 1};
+  std::vector<size_t> cuts = {0, 1, 4, 8, 20, 40, 100, 200, state.size() / 2, state.size() - 1};
   for (size_t cut : cuts) {
     const absl::Status s = target->RestoreState(state.substr(0, cut));
     EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << "cut at " << cut;

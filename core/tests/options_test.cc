@@ -18,7 +18,8 @@ TEST(StereoOdometryOptions, BadFieldIsNamed) {
     void (*mutate)(StereoOdometryOptions*);
   };
   const Case cases[] = {
-      {"features.bucket_width_px", [](StereoOdometryOptions* o) { o->features.bucket_width_px = 0; }},
+      {"features.bucket_width_px",
+       [](StereoOdometryOptions* o) { o->features.bucket_width_px = 0; }},
       {"features.max_features_per_bucket",
        [](StereoOdometryOptions* o) { o->features.max_features_per_bucket = 0; }},
       {"stereo.max_disparity_px", [](StereoOdometryOptions* o) { o->stereo.max_disparity_px = 0; }},
@@ -32,12 +33,14 @@ TEST(StereoOdometryOptions, BadFieldIsNamed) {
        [](StereoOdometryOptions* o) { o->keyframe.min_rotation_deg = INFINITY; }},
       {"min_inliers", [](StereoOdometryOptions* o) { o->min_inliers = 2; }},
       {"num_threads", [](StereoOdometryOptions* o) { o->num_threads = 0; }},
-      {"temporal.matcher", [](StereoOdometryOptions* o) {
+      {"temporal.matcher",
+       [](StereoOdometryOptions* o) {
          o->temporal.matcher = TemporalMatcher::kDescriptor;  // with FAST: no descriptors
        }},
       // Valid for SGBM, refused by OpenCV's StereoBM at every frame (found by
       // tests/fuzz/fuzz_session_config).
-      {"dense.block_size", [](StereoOdometryOptions* o) {
+      {"dense.block_size",
+       [](StereoOdometryOptions* o) {
          o->depth = DepthSource::kStereoBm;
          o->dense.block_size = 3;
        }},
@@ -52,7 +55,8 @@ TEST(StereoOdometryOptions, BadFieldIsNamed) {
 }
 
 TEST(OptionNames, RoundTripAndUnknownNamesListChoices) {
-  for (auto d : {DetectorType::kFast, DetectorType::kGftt, DetectorType::kOrb, DetectorType::kSift}) {
+  for (auto d :
+       {DetectorType::kFast, DetectorType::kGftt, DetectorType::kOrb, DetectorType::kSift}) {
     EXPECT_EQ(*ParseDetectorType(ToString(d)), d);
   }
   for (auto d : {DepthSource::kSparse, DepthSource::kStereoBm, DepthSource::kStereoSgbm}) {

@@ -1,11 +1,11 @@
 // Online estimation of the rig's disparity offset (SelfCalibrationOptions) on
 // a rendered drive whose right camera is slightly off.
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <iostream>
-#include <vector>
-
-#include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
+#include <vector>
 
 #include "vo/core/evaluation.h"
 #include "vo/core/stereo_odometry.h"
@@ -43,7 +43,7 @@ struct RunResult {
 };
 
 RunResult Track(const SyntheticWorld& world, const std::vector<StereoFrame>& frames,
-          const StereoOdometryOptions& options) {
+                const StereoOdometryOptions& options) {
   RunResult run;
   auto odo = StereoOdometry::Create(world.rig(), options);
   EXPECT_TRUE(odo.ok()) << odo.status();

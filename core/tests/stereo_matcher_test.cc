@@ -1,14 +1,14 @@
 #include "stereo_matcher.h"
 
-#include <algorithm>
-#include <cmath>
-#include <random>
-#include <vector>
-
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
+#include <random>
+#include <vector>
 
 #include "thread_pool.h"
 

@@ -1,15 +1,15 @@
 #include "vo/core/stereo_odometry.h"
 
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <cstdint>
 #include <iostream>
 #include <limits>
 #include <memory>
-#include <vector>
-
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 #include <opencv2/imgproc.hpp>
+#include <vector>
 
 #include "stereo_matcher.h"
 #include "test_support.h"
@@ -35,7 +35,7 @@ std::vector<StereoFrame> RenderAll(const SyntheticWorld& world, int num_frames) 
 }
 
 RunOutput RunEngine(const StereoRig& rig, const std::vector<StereoFrame>& frames,
-              const StereoOdometryOptions& options) {
+                    const StereoOdometryOptions& options) {
   RunOutput out;
   auto odo = StereoOdometry::Create(rig, options);
   EXPECT_TRUE(odo.ok()) << odo.status();
@@ -401,7 +401,8 @@ TEST(StereoOdometry, NonFiniteNegativeOrHugeClientDisparityIsNoDepth) {
 
 TEST(StereoOdometry, SharedKittiClipStaysAccurate) {
   const auto dir = testing::SharedDataDir("kitti_seq00_0000-0099");
-  if (!dir) GTEST_SKIP() << "../shared/data/kitti_seq00_0000-0099 not found: skipping KITTI accuracy";
+  if (!dir)
+    GTEST_SKIP() << "../shared/data/kitti_seq00_0000-0099 not found: skipping KITTI accuracy";
   auto seq = KittiSequence::Open(*dir);
   ASSERT_TRUE(seq.ok()) << seq.status();
   auto odo = StereoOdometry::Create(seq->rig(), {});

@@ -55,10 +55,8 @@ TEST(StereoRig, RejectsBadFields) {
     const char* expected;
   };
   const Case cases[] = {
-      {[](StereoRig* r) { r->fx = std::numeric_limits<double>::quiet_NaN(); },
-       "fx is not finite"},
-      {[](StereoRig* r) { r->cy = std::numeric_limits<double>::infinity(); },
-       "cy is not finite"},
+      {[](StereoRig* r) { r->fx = std::numeric_limits<double>::quiet_NaN(); }, "fx is not finite"},
+      {[](StereoRig* r) { r->cy = std::numeric_limits<double>::infinity(); }, "cy is not finite"},
       {[](StereoRig* r) { r->fx = 0.0; }, "fx must be > 0"},
       {[](StereoRig* r) { r->fy = -1.0; }, "fy must be > 0"},
       {[](StereoRig* r) { r->baseline_m = 0.0; }, "baseline_m must be > 0"},
@@ -97,8 +95,7 @@ TEST(ParseKittiCalibration, GrayPairOfSequence00) {
 }
 
 TEST(ParseKittiCalibration, MatchesSharedCalibFileWhenPresent) {
-  const std::optional<std::string> dir =
-      testing::SharedDataDir("kitti_seq00_0000-0099");
+  const std::optional<std::string> dir = testing::SharedDataDir("kitti_seq00_0000-0099");
   if (!dir) {
     GTEST_SKIP() << "../shared/data/kitti_seq00_0000-0099 not found: skipping "
                     "the check against the real calib.txt";
@@ -142,18 +139,14 @@ TEST(ParseKittiCalibration, ColorPairUsesP2AndP3) {
 }
 
 TEST(ParseKittiCalibration, GrayPairIgnoresOtherRowsAndCrLf) {
-  const std::string text =
-      absl::StrReplaceAll(FullCalibText(), {{"\n", "\r\n"}});
-  const absl::StatusOr<StereoRig> rig =
-      ParseKittiCalibration(text, CameraPair::kGray, kKittiSize);
+  const std::string text = absl::StrReplaceAll(FullCalibText(), {{"\n", "\r\n"}});
+  const absl::StatusOr<StereoRig> rig = ParseKittiCalibration(text, CameraPair::kGray, kKittiSize);
   ASSERT_TRUE(rig.ok()) << rig.status();
   EXPECT_DOUBLE_EQ(rig->baseline_m, 386.1448 / 718.856);
 }
 
-void ExpectInvalid(const std::string& text, CameraPair pair,
-                   const std::string& what) {
-  const absl::StatusOr<StereoRig> rig =
-      ParseKittiCalibration(text, pair, kKittiSize);
+void ExpectInvalid(const std::string& text, CameraPair pair, const std::string& what) {
+  const absl::StatusOr<StereoRig> rig = ParseKittiCalibration(text, pair, kKittiSize);
   ASSERT_FALSE(rig.ok()) << "expected an error containing '" << what << "'";
   EXPECT_EQ(rig.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(std::string(rig.status().message()), HasSubstr(what));
@@ -162,30 +155,26 @@ void ExpectInvalid(const std::string& text, CameraPair pair,
 TEST(ParseKittiCalibration, RejectsBadInput) {
   const std::string calib = kKitti00Calib;
   // Missing P1 row.
-  ExpectInvalid(calib.substr(0, calib.find("P1:")), CameraPair::kGray,
-                "no 'P1:' row");
+  ExpectInvalid(calib.substr(0, calib.find("P1:")), CameraPair::kGray, "no 'P1:' row");
   // The colour rows are absent from this two-camera file.
   ExpectInvalid(calib, CameraPair::kColor, "no 'P2:' row");
   // Short row: drop the last number of P1.
-  ExpectInvalid(
-      absl::StrReplaceAll(calib, {{"1.000000000000e+00 0.000000000000e+00\n",
-                                   "1.000000000000e+00\n"}}),
-      CameraPair::kGray, "has 11 numbers, expected 12");
+  ExpectInvalid(absl::StrReplaceAll(
+                    calib, {{"1.000000000000e+00 0.000000000000e+00\n", "1.000000000000e+00\n"}}),
+                CameraPair::kGray, "has 11 numbers, expected 12");
   // NaN and garbage.
-  ExpectInvalid(absl::StrReplaceAll(calib, {{"-3.861448000000e+02", "nan"}}),
-                CameraPair::kGray, "'P1:' value 4 ('nan') is not finite");
-  ExpectInvalid(absl::StrReplaceAll(calib, {{"-3.861448000000e+02", "abc"}}),
-                CameraPair::kGray, "'P1:' value 4 ('abc') is not a number");
+  ExpectInvalid(absl::StrReplaceAll(calib, {{"-3.861448000000e+02", "nan"}}), CameraPair::kGray,
+                "'P1:' value 4 ('nan') is not finite");
+  ExpectInvalid(absl::StrReplaceAll(calib, {{"-3.861448000000e+02", "abc"}}), CameraPair::kGray,
+                "'P1:' value 4 ('abc') is not a number");
   // Zero and negative baselines (a swapped pair).
-  ExpectInvalid(absl::StrReplaceAll(calib, {{"-3.861448000000e+02", "0"}}),
-                CameraPair::kGray, "baseline_m must be > 0");
-  ExpectInvalid(
-      absl::StrReplaceAll(calib, {{"-3.861448000000e+02", "386.1448"}}),
-      CameraPair::kGray, "baseline_m must be > 0, got -0.537");
+  ExpectInvalid(absl::StrReplaceAll(calib, {{"-3.861448000000e+02", "0"}}), CameraPair::kGray,
+                "baseline_m must be > 0");
+  ExpectInvalid(absl::StrReplaceAll(calib, {{"-3.861448000000e+02", "386.1448"}}),
+                CameraPair::kGray, "baseline_m must be > 0, got -0.537");
   // fx of 0 would divide by zero.
-  ExpectInvalid(
-      absl::StrReplaceAll(calib, {{"P1: 7.188560000000e+02", "P1: 0"}}),
-      CameraPair::kGray, "fx > 0");
+  ExpectInvalid(absl::StrReplaceAll(calib, {{"P1: 7.188560000000e+02", "P1: 0"}}),
+                CameraPair::kGray, "fx > 0");
   // No image size.
   const absl::StatusOr<StereoRig> no_size =
       ParseKittiCalibration(calib, CameraPair::kGray, cv::Size());
@@ -198,19 +187,16 @@ TEST(LoadKittiCalibration, MissingFileIsNotFound) {
   const absl::StatusOr<StereoRig> rig =
       LoadKittiCalibration(dir + "/calib.txt", CameraPair::kGray, kKittiSize);
   EXPECT_EQ(rig.status().code(), absl::StatusCode::kNotFound);
-  EXPECT_THAT(std::string(rig.status().message()),
-              HasSubstr(dir + "/calib.txt"));
+  EXPECT_THAT(std::string(rig.status().message()), HasSubstr(dir + "/calib.txt"));
 }
 
 TEST(LoadKittiCalibration, ErrorNamesTheFile) {
   const std::string path = testing::MakeTempDir("calib") + "/calib.txt";
   std::ofstream(path) << "P0: 1 2 3\n";
-  const absl::StatusOr<StereoRig> rig =
-      LoadKittiCalibration(path, CameraPair::kGray, kKittiSize);
+  const absl::StatusOr<StereoRig> rig = LoadKittiCalibration(path, CameraPair::kGray, kKittiSize);
   EXPECT_EQ(rig.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(std::string(rig.status().message()), HasSubstr(path));
-  EXPECT_THAT(std::string(rig.status().message()),
-              HasSubstr("'P0:' has 3 numbers"));
+  EXPECT_THAT(std::string(rig.status().message()), HasSubstr("'P0:' has 3 numbers"));
 }
 
 // A raw stereo pair with distortion and a slightly rotated right camera.
@@ -233,26 +219,22 @@ TEST(RawStereoCalibration, Validate) {
   {
     RawStereoCalibration calib = SyntheticRawCalibration();
     calib.K1(0, 0) = std::numeric_limits<double>::quiet_NaN();
-    EXPECT_THAT(std::string(calib.Validate().message()),
-                HasSubstr("K1 has a non-finite"));
+    EXPECT_THAT(std::string(calib.Validate().message()), HasSubstr("K1 has a non-finite"));
   }
   {
     RawStereoCalibration calib = SyntheticRawCalibration();
     calib.R(0, 0) = 2.0;
-    EXPECT_THAT(std::string(calib.Validate().message()),
-                HasSubstr("R is not a rotation"));
+    EXPECT_THAT(std::string(calib.Validate().message()), HasSubstr("R is not a rotation"));
   }
   {
     RawStereoCalibration calib = SyntheticRawCalibration();
     calib.T = cv::Vec3d(0, 0, 0);
-    EXPECT_THAT(std::string(calib.Validate().message()),
-                HasSubstr("T must be non-zero"));
+    EXPECT_THAT(std::string(calib.Validate().message()), HasSubstr("T must be non-zero"));
   }
   {
     RawStereoCalibration calib = SyntheticRawCalibration();
     calib.D2 = cv::Mat::zeros(1, 3, CV_64F);
-    EXPECT_THAT(std::string(calib.Validate().message()),
-                HasSubstr("D2 must be a vector"));
+    EXPECT_THAT(std::string(calib.Validate().message()), HasSubstr("D2 must be a vector"));
   }
   {
     RawStereoCalibration calib = SyntheticRawCalibration();
@@ -261,8 +243,8 @@ TEST(RawStereoCalibration, Validate) {
   }
 }
 
-void WriteYaml(const std::string& path, const RawStereoCalibration& calib,
-               bool size_as_pair, bool with_t = true) {
+void WriteYaml(const std::string& path, const RawStereoCalibration& calib, bool size_as_pair,
+               bool with_t = true) {
   cv::FileStorage fs(path, cv::FileStorage::WRITE);
   fs << "K1" << cv::Mat(calib.K1) << "D1" << calib.D1;
   fs << "K2" << cv::Mat(calib.K2) << "D2" << calib.D2;
@@ -271,8 +253,7 @@ void WriteYaml(const std::string& path, const RawStereoCalibration& calib,
   if (size_as_pair) {
     fs << "image_size" << calib.image_size;
   } else {
-    fs << "image_width" << calib.image_size.width << "image_height"
-       << calib.image_size.height;
+    fs << "image_width" << calib.image_size.width << "image_height" << calib.image_size.height;
   }
 }
 
@@ -282,8 +263,7 @@ TEST(LoadStereoCalibrationYaml, ReadsAllKeys) {
   for (const bool size_as_pair : {false, true}) {
     const std::string path = dir + (size_as_pair ? "/pair.yaml" : "/wh.yaml");
     WriteYaml(path, expected, size_as_pair);
-    const absl::StatusOr<RawStereoCalibration> calib =
-        LoadStereoCalibrationYaml(path);
+    const absl::StatusOr<RawStereoCalibration> calib = LoadStereoCalibrationYaml(path);
     ASSERT_TRUE(calib.ok()) << calib.status();
     EXPECT_EQ(calib->image_size, expected.image_size);
     EXPECT_LT(cv::norm(calib->K1 - expected.K1, cv::NORM_INF), 1e-12);
@@ -302,16 +282,13 @@ TEST(LoadStereoCalibrationYaml, Errors) {
 
   const std::string no_t = dir + "/no_t.yaml";
   WriteYaml(no_t, SyntheticRawCalibration(), false, /*with_t=*/false);
-  const absl::StatusOr<RawStereoCalibration> missing =
-      LoadStereoCalibrationYaml(no_t);
+  const absl::StatusOr<RawStereoCalibration> missing = LoadStereoCalibrationYaml(no_t);
   EXPECT_EQ(missing.status().code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_THAT(std::string(missing.status().message()),
-              HasSubstr("no matrix 'T'"));
+  EXPECT_THAT(std::string(missing.status().message()), HasSubstr("no matrix 'T'"));
 
   const std::string garbage = dir + "/garbage.yaml";
   std::ofstream(garbage) << "%YAML:1.0\nK1: [unterminated\n";
-  EXPECT_EQ(LoadStereoCalibrationYaml(garbage).status().code(),
-            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(LoadStereoCalibrationYaml(garbage).status().code(), absl::StatusCode::kInvalidArgument);
 }
 
 // Inputs found by tests/fuzz/fuzz_stereo_yaml that used to end the process
@@ -339,7 +316,8 @@ TEST(LoadStereoCalibrationYaml, HostileFilesAreInvalidArgument) {
       {"empty_key", "%YAML:1.0\n   s: 5\n   :", "does not parse"},
       {"huge_rows",
        "%YAML:1.0\nK1: !!opencv-matrix\n   rows: 100000000\n   cols: 1000\n"
-       "   dt: d\n   data: [ 1. ]\n" + valid_rest,
+       "   dt: d\n   data: [ 1. ]\n" +
+           valid_rest,
        "claims more than 16 entries"},
       // A 3-channel K1 passed every check and then failed the CV_Assert of
       // the cv::Matx33d conversion, outside any try.
@@ -354,8 +332,7 @@ TEST(LoadStereoCalibrationYaml, HostileFilesAreInvalidArgument) {
     SCOPED_TRACE(c.name);
     const std::string path = dir + "/" + c.name + ".yaml";
     std::ofstream(path, std::ios::binary) << c.text;
-    const absl::StatusOr<RawStereoCalibration> calib =
-        LoadStereoCalibrationYaml(path);
+    const absl::StatusOr<RawStereoCalibration> calib = LoadStereoCalibrationYaml(path);
     ASSERT_FALSE(calib.ok());
     EXPECT_EQ(calib.status().code(), absl::StatusCode::kInvalidArgument);
     EXPECT_THAT(std::string(calib.status().message()), HasSubstr(c.message));
@@ -383,15 +360,12 @@ TEST(LoadStereoCalibrationYaml, FuzzRegressionCorpus) {
 cv::Mat BlobImage(const cv::Size& size, const cv::Point2d& center) {
   cv::Mat image(size, CV_8UC1, cv::Scalar(0));
   constexpr double kSigma = 1.5;
-  for (int v = static_cast<int>(center.y) - 6;
-       v <= static_cast<int>(center.y) + 6; ++v) {
-    for (int u = static_cast<int>(center.x) - 6;
-         u <= static_cast<int>(center.x) + 6; ++u) {
+  for (int v = static_cast<int>(center.y) - 6; v <= static_cast<int>(center.y) + 6; ++v) {
+    for (int u = static_cast<int>(center.x) - 6; u <= static_cast<int>(center.x) + 6; ++u) {
       if (u < 0 || v < 0 || u >= size.width || v >= size.height) continue;
-      const double r2 =
-          (u - center.x) * (u - center.x) + (v - center.y) * (v - center.y);
-      image.at<uint8_t>(v, u) = cv::saturate_cast<uint8_t>(
-          250.0 * std::exp(-r2 / (2 * kSigma * kSigma)));
+      const double r2 = (u - center.x) * (u - center.x) + (v - center.y) * (v - center.y);
+      image.at<uint8_t>(v, u) =
+          cv::saturate_cast<uint8_t>(250.0 * std::exp(-r2 / (2 * kSigma * kSigma)));
     }
   }
   return image;
@@ -406,8 +380,7 @@ cv::Point2d Centroid(const cv::Mat& image) {
 
 TEST(StereoRectifier, RectifiedPointsShareRowsAndBaselineIsNormOfT) {
   const RawStereoCalibration calib = SyntheticRawCalibration();
-  const absl::StatusOr<StereoRectifier> rectifier =
-      StereoRectifier::Create(calib);
+  const absl::StatusOr<StereoRectifier> rectifier = StereoRectifier::Create(calib);
   ASSERT_TRUE(rectifier.ok()) << rectifier.status();
   const StereoRig& rig = rectifier->rig();
   ASSERT_TRUE(rig.Validate().ok());
@@ -425,16 +398,14 @@ TEST(StereoRectifier, RectifiedPointsShareRowsAndBaselineIsNormOfT) {
   std::vector<cv::Point2d> left_px, right_px;
   cv::Mat rvec;
   cv::Rodrigues(cv::Mat(calib.R), rvec);
-  cv::projectPoints(points, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0),
-                    cv::Mat(calib.K1), calib.D1, left_px);
-  cv::projectPoints(points, rvec, cv::Mat(calib.T), cv::Mat(calib.K2), calib.D2,
-                    right_px);
+  cv::projectPoints(points, cv::Vec3d(0, 0, 0), cv::Vec3d(0, 0, 0), cv::Mat(calib.K1), calib.D1,
+                    left_px);
+  cv::projectPoints(points, rvec, cv::Mat(calib.T), cv::Mat(calib.K2), calib.D2, right_px);
 
   // The raw rows differ by several pixels, so the test is not trivially met.
   double max_raw_row_offset = 0.0;
   for (size_t i = 0; i < points.size(); ++i) {
-    max_raw_row_offset =
-        std::max(max_raw_row_offset, std::abs(left_px[i].y - right_px[i].y));
+    max_raw_row_offset = std::max(max_raw_row_offset, std::abs(left_px[i].y - right_px[i].y));
   }
   EXPECT_GT(max_raw_row_offset, 3.0);
 
@@ -453,10 +424,8 @@ TEST(StereoRectifier, RectifiedPointsShareRowsAndBaselineIsNormOfT) {
     const double disparity = l.x - r.x;
     ASSERT_GT(disparity, 0.0);
     const double z = rig.fx * rig.baseline_m / disparity;
-    const cv::Point3d in_rectified((l.x - rig.cx) / rig.fx * z,
-                                   (l.y - rig.cy) / rig.fy * z, z);
-    EXPECT_NEAR(cv::norm(in_rectified), cv::norm(points[i]),
-                0.01 * cv::norm(points[i]))
+    const cv::Point3d in_rectified((l.x - rig.cx) / rig.fx * z, (l.y - rig.cy) / rig.fy * z, z);
+    EXPECT_NEAR(cv::norm(in_rectified), cv::norm(points[i]), 0.01 * cv::norm(points[i]))
         << "point " << i;
   }
 }
@@ -476,8 +445,7 @@ TEST(StereoRectifier, RejectsWrongImages) {
 
   status = rectifier->Rectify(good, cv::Mat(480, 640, CV_8UC3), &left, &right);
   EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_THAT(std::string(status.message()),
-              HasSubstr("right image must be 8-bit grey"));
+  EXPECT_THAT(std::string(status.message()), HasSubstr("right image must be 8-bit grey"));
 
   status = rectifier->Rectify(good, cv::Mat(), &left, &right);
   EXPECT_THAT(std::string(status.message()), HasSubstr("right image is empty"));
@@ -496,8 +464,7 @@ TEST(StereoRectifier, RejectsSwappedAndVerticalPairs) {
   swapped.T = -swapped.T;
   const absl::StatusOr<StereoRectifier> a = StereoRectifier::Create(swapped);
   EXPECT_EQ(a.status().code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_THAT(std::string(a.status().message()),
-              HasSubstr("baseline_m must be > 0"));
+  EXPECT_THAT(std::string(a.status().message()), HasSubstr("baseline_m must be > 0"));
 
   RawStereoCalibration vertical = SyntheticRawCalibration();
   vertical.T = cv::Vec3d(0.001, -0.3, 0.0);

@@ -46,8 +46,7 @@ SyntheticWorld MakeWorld(const SyntheticSequenceOptions& options) {
 }
 
 bool SameImage(const cv::Mat& a, const cv::Mat& b) {
-  return a.size() == b.size() && a.type() == b.type() &&
-         cv::norm(a, b, cv::NORM_INF) == 0.0;
+  return a.size() == b.size() && a.type() == b.type() && cv::norm(a, b, cv::NORM_INF) == 0.0;
 }
 
 // Bilinear sample of an 8-bit image (the caller keeps (x, y) inside).
@@ -55,9 +54,7 @@ double SampleBilinear(const cv::Mat& image, double x, double y) {
   const int x0 = static_cast<int>(std::floor(x));
   const int y0 = static_cast<int>(std::floor(y));
   const double fx = x - x0, fy = y - y0;
-  auto at = [&](int yy, int xx) {
-    return static_cast<double>(image.at<uchar>(yy, xx));
-  };
+  auto at = [&](int yy, int xx) { return static_cast<double>(image.at<uchar>(yy, xx)); };
   return (1 - fy) * ((1 - fx) * at(y0, x0) + fx * at(y0, x0 + 1)) +
          fy * ((1 - fx) * at(y0 + 1, x0) + fx * at(y0 + 1, x0 + 1));
 }
@@ -78,17 +75,14 @@ double Ncc(const std::vector<double>& a, const std::vector<double>& b) {
 
 double Percentile(std::vector<double> v, double q) {
   std::sort(v.begin(), v.end());
-  return v.empty()
-             ? 0.0
-             : v[std::min(v.size() - 1, static_cast<size_t>(q * v.size()))];
+  return v.empty() ? 0.0 : v[std::min(v.size() - 1, static_cast<size_t>(q * v.size()))];
 }
 
 double Median(const std::vector<double>& v) { return Percentile(v, 0.5); }
 
 // Heading (yaw about the camera y axis) of a world_from_cam pose.
 double HeadingRad(const Rigid3d& world_from_cam) {
-  const Eigen::Vector3d forward =
-      world_from_cam.rotation * Eigen::Vector3d::UnitZ();
+  const Eigen::Vector3d forward = world_from_cam.rotation * Eigen::Vector3d::UnitZ();
   return std::atan2(forward.x(), forward.z());
 }
 
@@ -96,8 +90,7 @@ double WrapAngle(double a) { return std::remainder(a, 2.0 * M_PI); }
 
 // Ground speed between consecutive frames (the camera also bounces by a
 // centimetre or so, which is not driving).
-std::vector<double> SpeedsMps(const std::vector<Rigid3d>& poses,
-                              double rate_hz) {
+std::vector<double> SpeedsMps(const std::vector<Rigid3d>& poses, double rate_hz) {
   std::vector<double> speeds;
   for (size_t i = 1; i < poses.size(); ++i) {
     const Eigen::Vector3d d = poses[i].translation - poses[i - 1].translation;
@@ -109,9 +102,8 @@ std::vector<double> SpeedsMps(const std::vector<Rigid3d>& poses,
 int LongestStill(const std::vector<Rigid3d>& poses) {
   int best = 0, run = 0;
   for (size_t i = 1; i < poses.size(); ++i) {
-    const bool still =
-        (poses[i].translation - poses[i - 1].translation).norm() < 1e-9 &&
-        (poses[i - 1].Inverse() * poses[i]).AngleRad() < 1e-9;
+    const bool still = (poses[i].translation - poses[i - 1].translation).norm() < 1e-9 &&
+                       (poses[i - 1].Inverse() * poses[i]).AngleRad() < 1e-9;
     run = still ? run + 1 : 0;
     best = std::max(best, run);
   }
@@ -143,13 +135,10 @@ TEST(SyntheticSequenceOptions, RejectsBadFieldsNamingThem) {
       {"fx", [](SyntheticSequenceOptions* o) { o->fx = 0.0; }},
       {"fx", [](SyntheticSequenceOptions* o) { o->fx = std::nan(""); }},
       {"baseline_m", [](SyntheticSequenceOptions* o) { o->baseline_m = -0.5; }},
-      {"frame_rate_hz",
-       [](SyntheticSequenceOptions* o) { o->frame_rate_hz = 0.0; }},
-      {"noise_sigma",
-       [](SyntheticSequenceOptions* o) { o->noise_sigma = -1.0; }},
+      {"frame_rate_hz", [](SyntheticSequenceOptions* o) { o->frame_rate_hz = 0.0; }},
+      {"noise_sigma", [](SyntheticSequenceOptions* o) { o->noise_sigma = -1.0; }},
       {"blur_sigma", [](SyntheticSequenceOptions* o) { o->blur_sigma = -0.1; }},
-      {"blur_sigma",
-       [](SyntheticSequenceOptions* o) { o->blur_sigma = INFINITY; }},
+      {"blur_sigma", [](SyntheticSequenceOptions* o) { o->blur_sigma = INFINITY; }},
   };
   for (const Case& c : cases) {
     SyntheticSequenceOptions options;
@@ -157,25 +146,20 @@ TEST(SyntheticSequenceOptions, RejectsBadFieldsNamingThem) {
     const absl::Status status = options.Validate();
     EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument) << c.field;
     EXPECT_THAT(std::string(status.message()), HasSubstr(c.field));
-    EXPECT_EQ(SyntheticWorld::Create(options).status().code(),
-              absl::StatusCode::kInvalidArgument);
+    EXPECT_EQ(SyntheticWorld::Create(options).status().code(), absl::StatusCode::kInvalidArgument);
   }
 }
 
 TEST(SyntheticTrajectory, NamesRoundTrip) {
-  EXPECT_EQ(SyntheticTrajectoryNames(),
-            "mixed, straight, turns, stop, accelerate");
+  EXPECT_EQ(SyntheticTrajectoryNames(), "mixed, straight, turns, stop, accelerate");
   for (const SyntheticTrajectory t :
-       {SyntheticTrajectory::kMixed, SyntheticTrajectory::kStraight,
-        SyntheticTrajectory::kTurns, SyntheticTrajectory::kStop,
-        SyntheticTrajectory::kAccelerate}) {
-    const absl::StatusOr<SyntheticTrajectory> parsed =
-        ParseSyntheticTrajectory(ToString(t));
+       {SyntheticTrajectory::kMixed, SyntheticTrajectory::kStraight, SyntheticTrajectory::kTurns,
+        SyntheticTrajectory::kStop, SyntheticTrajectory::kAccelerate}) {
+    const absl::StatusOr<SyntheticTrajectory> parsed = ParseSyntheticTrajectory(ToString(t));
     ASSERT_TRUE(parsed.ok()) << parsed.status();
     EXPECT_EQ(*parsed, t);
   }
-  const absl::StatusOr<SyntheticTrajectory> bad =
-      ParseSyntheticTrajectory("loop");
+  const absl::StatusOr<SyntheticTrajectory> bad = ParseSyntheticTrajectory("loop");
   EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(std::string(bad.status().message()), HasSubstr("loop"));
   EXPECT_THAT(std::string(bad.status().message()), HasSubstr("accelerate"));
@@ -231,9 +215,8 @@ TEST(SyntheticWorld, MixedTrajectoryHasStopTurnsAndRealisticSpeeds) {
 
 TEST(SyntheticWorld, EveryTrajectoryIsSmoothAndWithinLimits) {
   for (const SyntheticTrajectory t :
-       {SyntheticTrajectory::kMixed, SyntheticTrajectory::kStraight,
-        SyntheticTrajectory::kTurns, SyntheticTrajectory::kStop,
-        SyntheticTrajectory::kAccelerate}) {
+       {SyntheticTrajectory::kMixed, SyntheticTrajectory::kStraight, SyntheticTrajectory::kTurns,
+        SyntheticTrajectory::kStop, SyntheticTrajectory::kAccelerate}) {
     SCOPED_TRACE(std::string(ToString(t)));
     // The paths alone: no images are needed.
     SyntheticSequenceOptions options;
@@ -246,12 +229,11 @@ TEST(SyntheticWorld, EveryTrajectoryIsSmoothAndWithinLimits) {
     for (size_t i = 1; i < speeds.size(); ++i) {
       EXPECT_GE(speeds[i], 0.0);
       EXPECT_LE(speeds[i], 15.0 + 1e-6);
-      EXPECT_LT(std::abs(speeds[i] - speeds[i - 1]) * 10.0, 6.0)
-          << "frame " << i;
+      EXPECT_LT(std::abs(speeds[i] - speeds[i - 1]) * 10.0, 6.0) << "frame " << i;
     }
     for (size_t i = 1; i < path.world_from_cam.size(); ++i) {
-      const double d = WrapAngle(HeadingRad(path.world_from_cam[i]) -
-                                 HeadingRad(path.world_from_cam[i - 1]));
+      const double d =
+          WrapAngle(HeadingRad(path.world_from_cam[i]) - HeadingRad(path.world_from_cam[i - 1]));
       EXPECT_LT(std::abs(d) * 10.0 * kRadToDeg, 60.0) << "frame " << i;
       total_turn += std::abs(d);
       net_turn += d;
@@ -363,8 +345,7 @@ TEST(SyntheticSensor, NoiseHasTheRequestedSigmaAndChangesWithSeed) {
   const si::SyntheticScene scene(options, path.centre_line);
   const SyntheticWorld world = MakeWorld(options);
   const cv::Mat radiance =
-      scene.Render(path.world_from_cam[3], world.rig(), si::Camera::kLeft)
-          .radiance;
+      scene.Render(path.world_from_cam[3], world.rig(), si::Camera::kLeft).radiance;
   const cv::Mat clean = si::ApplySensorEffects(radiance, 0.0, 0.0, 0);
   const uint64_t seed_a = si::NoiseSeed(1, 3, si::Camera::kLeft);
   const uint64_t seed_b = si::NoiseSeed(2, 3, si::Camera::kLeft);
@@ -403,8 +384,7 @@ TEST(SyntheticSensor, BlurMatchesOpenCvGaussian) {
   for (const double sigma : {0.6, 1.5}) {
     const cv::Mat ours = si::ApplySensorEffects(radiance, sigma, 0.0, 0);
     cv::Mat reference;
-    cv::GaussianBlur(radiance, reference, cv::Size(0, 0), sigma, sigma,
-                     cv::BORDER_REFLECT_101);
+    cv::GaussianBlur(radiance, reference, cv::Size(0, 0), sigma, sigma, cv::BORDER_REFLECT_101);
     cv::Mat reference8;
     reference.convertTo(reference8, CV_8U);
     // Kernel truncation differs a little (ours at 3 sigma): within 1 grey
@@ -421,15 +401,13 @@ TEST(SyntheticScene, RenderImageEqualsRenderThenSensorEffects) {
   const SyntheticWorld world = MakeWorld(options);
   for (const si::Camera camera : {si::Camera::kLeft, si::Camera::kRight}) {
     const uint64_t seed = si::NoiseSeed(options.seed, 7, camera);
-    const cv::Mat fused = scene.RenderImage(path.world_from_cam[7], world.rig(),
-                                            camera, 0.6, 2.0, seed);
+    const cv::Mat fused =
+        scene.RenderImage(path.world_from_cam[7], world.rig(), camera, 0.6, 2.0, seed);
     const cv::Mat separate = si::ApplySensorEffects(
-        scene.Render(path.world_from_cam[7], world.rig(), camera).radiance, 0.6,
-        2.0, seed);
+        scene.Render(path.world_from_cam[7], world.rig(), camera).radiance, 0.6, 2.0, seed);
     EXPECT_TRUE(SameImage(fused, separate));
     const StereoFrame frame = world.RenderFrame(7);
-    EXPECT_TRUE(SameImage(
-        fused, camera == si::Camera::kLeft ? frame.left : frame.right));
+    EXPECT_TRUE(SameImage(fused, camera == si::Camera::kLeft ? frame.left : frame.right));
   }
 }
 
@@ -449,8 +427,7 @@ TEST(SyntheticScene, RendererAgreesWithBruteForceRayCaster) {
   double worst_rel_depth = 0.0;
   for (const int frame : {0, 45, 70, 105, 160, 199}) {
     for (const si::Camera camera : {si::Camera::kLeft, si::Camera::kRight}) {
-      const si::RenderedView view =
-          scene.Render(path.world_from_cam[frame], rig, camera);
+      const si::RenderedView view = scene.Render(path.world_from_cam[frame], rig, camera);
       for (int k = 0; k < 600; ++k) {
         const int u = rng.uniform(0, rig.image_size.width);
         const int v = rng.uniform(0, rig.image_size.height);
@@ -465,8 +442,7 @@ TEST(SyntheticScene, RendererAgreesWithBruteForceRayCaster) {
         if (hit->surface_id == id) ++same_surface;
         if (hit->surface_id >= 2) ++boxes;
         worst_rel_depth = std::max(
-            worst_rel_depth,
-            std::abs(view.depth.at<float>(v, u) - hit->depth_m) / hit->depth_m);
+            worst_rel_depth, std::abs(view.depth.at<float>(v, u) - hit->depth_m) / hit->depth_m);
       }
     }
   }
@@ -486,15 +462,13 @@ struct PatchMatch {
 // finds where every patch pixel is seen in `image_b` (camera `camera_b` of
 // frame `frame_b`) by casting rays, and compares the patches. nullopt when
 // the patch straddles a depth edge, leaves the image or is occluded in b.
-std::optional<PatchMatch> MatchPatch(
-    const si::SyntheticScene& scene, const StereoRig& rig,
-    const std::vector<Rigid3d>& poses, int frame_a, si::Camera camera_a,
-    const cv::Mat& image_a, int frame_b, si::Camera camera_b,
-    const cv::Mat& image_b, int u, int v, int radius) {
-  const Rigid3d world_from_a =
-      si::WorldFromCamera(poses[frame_a], rig, camera_a);
-  const Rigid3d b_from_world =
-      si::WorldFromCamera(poses[frame_b], rig, camera_b).Inverse();
+std::optional<PatchMatch> MatchPatch(const si::SyntheticScene& scene, const StereoRig& rig,
+                                     const std::vector<Rigid3d>& poses, int frame_a,
+                                     si::Camera camera_a, const cv::Mat& image_a, int frame_b,
+                                     si::Camera camera_b, const cv::Mat& image_b, int u, int v,
+                                     int radius) {
+  const Rigid3d world_from_a = si::WorldFromCamera(poses[frame_a], rig, camera_a);
+  const Rigid3d b_from_world = si::WorldFromCamera(poses[frame_b], rig, camera_b).Inverse();
   std::vector<double> patch_a;
   std::vector<Eigen::Vector2d> in_b;
   std::vector<double> depth;
@@ -502,12 +476,10 @@ std::optional<PatchMatch> MatchPatch(
   for (int dy = -radius; dy <= radius; ++dy) {
     for (int dx = -radius; dx <= radius; ++dx) {
       const int ua = u + dx, va = v + dy;
-      const std::optional<si::RayHit> hit =
-          scene.CastRay(poses[frame_a], rig, camera_a, ua, va);
+      const std::optional<si::RayHit> hit = scene.CastRay(poses[frame_a], rig, camera_a, ua, va);
       if (!hit) return std::nullopt;
       const Eigen::Vector3d point_a(hit->depth_m * (ua - rig.cx) / rig.fx,
-                                    hit->depth_m * (va - rig.cy) / rig.fy,
-                                    hit->depth_m);
+                                    hit->depth_m * (va - rig.cy) / rig.fy, hit->depth_m);
       const Eigen::Vector3d point_b = b_from_world * (world_from_a * point_a);
       if (point_b.z() < 0.5) return std::nullopt;
       const Eigen::Vector2d uv_b(rig.fx * point_b.x() / point_b.z() + rig.cx,
@@ -529,12 +501,10 @@ std::optional<PatchMatch> MatchPatch(
   }
   // No depth edge inside: neighbours within 5% (slanted planes pass).
   for (int i = 0; i < side * side; ++i) {
-    if (i % side + 1 < side &&
-        std::abs(depth[i] - depth[i + 1]) > 0.05 * depth[i]) {
+    if (i % side + 1 < side && std::abs(depth[i] - depth[i + 1]) > 0.05 * depth[i]) {
       return std::nullopt;
     }
-    if (i + side < side * side &&
-        std::abs(depth[i] - depth[i + side]) > 0.05 * depth[i]) {
+    if (i + side < side * side && std::abs(depth[i] - depth[i + side]) > 0.05 * depth[i]) {
       return std::nullopt;
     }
   }
@@ -561,12 +531,10 @@ std::vector<cv::Point> Corners(const cv::Mat& image, int max_count) {
   std::vector<cv::KeyPoint> keypoints;
   cv::FAST(image, keypoints, 20, true);
   std::vector<cv::Point> points;
-  const int step =
-      std::max<int>(1, static_cast<int>(keypoints.size()) / max_count);
+  const int step = std::max<int>(1, static_cast<int>(keypoints.size()) / max_count);
   for (size_t i = 0; i < keypoints.size(); i += step) {
     const cv::Point p(cvRound(keypoints[i].pt.x), cvRound(keypoints[i].pt.y));
-    if (p.x >= 8 && p.y >= 8 && p.x < image.cols - 8 && p.y < image.rows - 8)
-      points.push_back(p);
+    if (p.x >= 8 && p.y >= 8 && p.x < image.cols - 8 && p.y < image.rows - 8) points.push_back(p);
   }
   return points;
 }
@@ -583,9 +551,9 @@ TEST(SyntheticWorld, StereoPairIsGeometricallyConsistent) {
   for (const int frame : {0, 50, 100, 150, 199}) {
     const StereoFrame images = world.RenderFrame(frame);
     for (const cv::Point& p : Corners(images.left, 60)) {
-      const std::optional<PatchMatch> m = MatchPatch(
-          scene, world.rig(), world.world_from_cam(), frame, si::Camera::kLeft,
-          images.left, frame, si::Camera::kRight, images.right, p.x, p.y, 4);
+      const std::optional<PatchMatch> m =
+          MatchPatch(scene, world.rig(), world.world_from_cam(), frame, si::Camera::kLeft,
+                     images.left, frame, si::Camera::kRight, images.right, p.x, p.y, 4);
       if (!m) continue;
       ncc_true.push_back(m->ncc_true);
       ncc_shifted.push_back(m->ncc_shifted);
@@ -614,9 +582,9 @@ TEST(SyntheticWorld, ConsecutiveFramesAreGeometricallyConsistent) {
     const StereoFrame a = world.RenderFrame(frame);
     const StereoFrame b = world.RenderFrame(frame + 1);
     for (const cv::Point& p : Corners(a.left, 60)) {
-      const std::optional<PatchMatch> m = MatchPatch(
-          scene, world.rig(), world.world_from_cam(), frame, si::Camera::kLeft,
-          a.left, frame + 1, si::Camera::kLeft, b.left, p.x, p.y, 4);
+      const std::optional<PatchMatch> m =
+          MatchPatch(scene, world.rig(), world.world_from_cam(), frame, si::Camera::kLeft, a.left,
+                     frame + 1, si::Camera::kLeft, b.left, p.x, p.y, 4);
       if (!m) continue;
       ncc_true.push_back(m->ncc_true);
       ncc_shifted.push_back(m->ncc_shifted);
@@ -665,15 +633,13 @@ TEST(SyntheticWorld, RepetitiveStretchIsStereoAmbiguous) {
       if (z > 30.0 || u - d < 30) continue;
       std::vector<double> left;
       for (int dy = -3; dy <= 3; ++dy) {
-        for (int dx = -3; dx <= 3; ++dx)
-          left.push_back(images.left.at<uchar>(v + dy, u + dx));
+        for (int dx = -3; dx <= 3; ++dx) left.push_back(images.left.at<uchar>(v + dy, u + dx));
       }
       auto ncc = [&](double disparity) {
         std::vector<double> right;
         for (int dy = -3; dy <= 3; ++dy) {
           for (int dx = -3; dx <= 3; ++dx) {
-            right.push_back(
-                SampleBilinear(images.right, u + dx - disparity, v + dy));
+            right.push_back(SampleBilinear(images.right, u + dx - disparity, v + dy));
           }
         }
         return Ncc(left, right);
@@ -709,8 +675,8 @@ TEST(SyntheticWorld, ImagesAreRichInCornersEverywhere) {
         const int cy = std::min(3, static_cast<int>(k.pt.y * 4 / image->rows));
         ++cells[cy * 8 + cx];
       }
-      const int covered = static_cast<int>(std::count_if(
-          cells.begin(), cells.end(), [](int n) { return n >= 5; }));
+      const int covered =
+          static_cast<int>(std::count_if(cells.begin(), cells.end(), [](int n) { return n >= 5; }));
       EXPECT_GT(covered, 0.6 * 32) << "frame " << frame;
     }
   }
@@ -753,14 +719,12 @@ TEST(WriteSyntheticSequence, WritesKittiLayout) {
     for (int i = 0; i < 4; ++i) {
       char name[16];
       std::snprintf(name, sizeof(name), "%06d.png", i);
-      const cv::Mat image = cv::imread((fs::path(dir) / sub / name).string(),
-                                       cv::IMREAD_UNCHANGED);
+      const cv::Mat image = cv::imread((fs::path(dir) / sub / name).string(), cv::IMREAD_UNCHANGED);
       ASSERT_FALSE(image.empty()) << name;
       EXPECT_EQ(image.type(), CV_8UC1);
       EXPECT_EQ(image.size(), cv::Size(320, 120));
       const StereoFrame frame = world.RenderFrame(i);
-      EXPECT_TRUE(SameImage(
-          image, std::string(sub) == "image_0" ? frame.left : frame.right));
+      EXPECT_TRUE(SameImage(image, std::string(sub) == "image_0" ? frame.left : frame.right));
     }
   }
 

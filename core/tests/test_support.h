@@ -1,10 +1,10 @@
 #ifndef VO_CORE_TESTS_TEST_SUPPORT_H_
 #define VO_CORE_TESTS_TEST_SUPPORT_H_
 
+#include <gmock/gmock.h>
+
 #include <optional>
 #include <string>
-
-#include <gmock/gmock.h>
 
 #include "vo/core/rigid3.h"
 

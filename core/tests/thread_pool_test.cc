@@ -1,10 +1,10 @@
 #include "thread_pool.h"
 
+#include <gtest/gtest.h>
+
 #include <atomic>
 #include <numeric>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 namespace vo::internal {
 namespace {

@@ -31,9 +31,8 @@ Trajectory RandomTrajectory(int num_poses) {
     StampedPose pose;
     pose.timestamp_s = 1305031102.175304 + 0.1 * i;
     const Eigen::Quaterniond q(unit(rng), unit(rng), unit(rng), unit(rng));
-    pose.world_from_cam = Rigid3d(
-        q.normalized(),
-        Eigen::Vector3d(300 * unit(rng), 10 * unit(rng), 500 * unit(rng)));
+    pose.world_from_cam =
+        Rigid3d(q.normalized(), Eigen::Vector3d(300 * unit(rng), 10 * unit(rng), 500 * unit(rng)));
     trajectory.push_back(pose);
   }
   // The identity and tiny values exercise "%.9e" at zero and near it.
@@ -58,16 +57,14 @@ void ExpectNearRelative(const Eigen::MatrixXd& a, const Eigen::MatrixXd& b) {
 TEST(TrajectoryIo, KittiRoundTrip) {
   const Trajectory original = RandomTrajectory(50);
   const std::string text = FormatTrajectory(original, TrajectoryFormat::kKitti);
-  const std::vector<std::string> lines =
-      absl::StrSplit(text, '\n', absl::SkipEmpty());
+  const std::vector<std::string> lines = absl::StrSplit(text, '\n', absl::SkipEmpty());
   ASSERT_EQ(lines.size(), 50u);
   EXPECT_EQ(lines[0],
             "1.000000000e+00 0.000000000e+00 0.000000000e+00 0.000000000e+00 "
             "0.000000000e+00 1.000000000e+00 0.000000000e+00 0.000000000e+00 "
             "0.000000000e+00 0.000000000e+00 1.000000000e+00 0.000000000e+00");
 
-  const absl::StatusOr<Trajectory> parsed =
-      ParseTrajectory(text, TrajectoryFormat::kKitti);
+  const absl::StatusOr<Trajectory> parsed = ParseTrajectory(text, TrajectoryFormat::kKitti);
   ASSERT_TRUE(parsed.ok()) << parsed.status();
   ASSERT_EQ(parsed->size(), original.size());
   for (size_t i = 0; i < original.size(); ++i) {
@@ -81,13 +78,11 @@ TEST(TrajectoryIo, KittiRoundTrip) {
 TEST(TrajectoryIo, TumRoundTrip) {
   const Trajectory original = RandomTrajectory(50);
   const std::string text = FormatTrajectory(original, TrajectoryFormat::kTum);
-  const absl::StatusOr<Trajectory> parsed =
-      ParseTrajectory(text, TrajectoryFormat::kTum);
+  const absl::StatusOr<Trajectory> parsed = ParseTrajectory(text, TrajectoryFormat::kTum);
   ASSERT_TRUE(parsed.ok()) << parsed.status();
   ASSERT_EQ(parsed->size(), original.size());
   for (size_t i = 0; i < original.size(); ++i) {
-    EXPECT_NEAR((*parsed)[i].timestamp_s, original[i].timestamp_s,
-                1e-9 * original[i].timestamp_s);
+    EXPECT_NEAR((*parsed)[i].timestamp_s, original[i].timestamp_s, 1e-9 * original[i].timestamp_s);
     // Within a nanosecond, not just relatively.
     EXPECT_NEAR((*parsed)[i].timestamp_s, original[i].timestamp_s, 1e-9);
     ExpectNearRelative((*parsed)[i].world_from_cam.ToMatrix3x4(),
@@ -100,17 +95,14 @@ TEST(TrajectoryIo, TumLineLayout) {
   pose.timestamp_s = 1.5;
   // 90 degrees about z: q = (w, x, y, z) = (cos 45, 0, 0, sin 45).
   pose.world_from_cam =
-      Rigid3d(Eigen::Quaterniond(std::sqrt(0.5), 0, 0, std::sqrt(0.5)),
-              Eigen::Vector3d(1, 2, 3));
+      Rigid3d(Eigen::Quaterniond(std::sqrt(0.5), 0, 0, std::sqrt(0.5)), Eigen::Vector3d(1, 2, 3));
   EXPECT_EQ(FormatPose(pose, TrajectoryFormat::kTum),
             "1.500000000 1.000000000e+00 2.000000000e+00 3.000000000e+00 "
             "0.000000000e+00 0.000000000e+00 7.071067812e-01 7.071067812e-01");
-  const absl::StatusOr<Trajectory> parsed =
-      ParseTrajectory("2.0 1 2 3 0 0 0.7071067811865476 0.7071067811865476\n",
-                      TrajectoryFormat::kTum);
+  const absl::StatusOr<Trajectory> parsed = ParseTrajectory(
+      "2.0 1 2 3 0 0 0.7071067811865476 0.7071067811865476\n", TrajectoryFormat::kTum);
   ASSERT_TRUE(parsed.ok()) << parsed.status();
-  const Eigen::Vector3d x_rotated =
-      (*parsed)[0].world_from_cam.rotation * Eigen::Vector3d::UnitX();
+  const Eigen::Vector3d x_rotated = (*parsed)[0].world_from_cam.rotation * Eigen::Vector3d::UnitX();
   EXPECT_NEAR(x_rotated.y(), 1.0, 1e-12);
   EXPECT_DOUBLE_EQ((*parsed)[0].timestamp_s, 2.0);
 }
@@ -122,8 +114,7 @@ TEST(TrajectoryIo, SkipsCommentsAndBlankLinesAndCountsThem) {
       "1 0 0 0 0 1 0 0 0 0 1 0\r\n"
       "   \n"
       "1 0 0 5 0 1 0 0 0 0 1 7\n";
-  const absl::StatusOr<Trajectory> parsed =
-      ParseTrajectory(text, TrajectoryFormat::kKitti);
+  const absl::StatusOr<Trajectory> parsed = ParseTrajectory(text, TrajectoryFormat::kKitti);
   ASSERT_TRUE(parsed.ok()) << parsed.status();
   ASSERT_EQ(parsed->size(), 2u);
   EXPECT_EQ((*parsed)[1].world_from_cam.translation, Eigen::Vector3d(5, 0, 7));
@@ -133,9 +124,8 @@ TEST(TrajectoryIo, SkipsCommentsAndBlankLinesAndCountsThem) {
   const absl::StatusOr<Trajectory> bad =
       ParseTrajectory(text + "1 0 0\n", TrajectoryFormat::kKitti);
   EXPECT_EQ(bad.status().code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_THAT(
-      std::string(bad.status().message()),
-      HasSubstr("line 6: expected 12 numbers (KITTI [R | t] row), found 3"));
+  EXPECT_THAT(std::string(bad.status().message()),
+              HasSubstr("line 6: expected 12 numbers (KITTI [R | t] row), found 3"));
 }
 
 TEST(TrajectoryIo, ParseErrorsNameTheLine) {
@@ -148,8 +138,8 @@ TEST(TrajectoryIo, ParseErrorsNameTheLine) {
   const Case cases[] = {
       {identity + "1 0 0 x 0 1 0 0 0 0 1 0\n", TrajectoryFormat::kKitti,
        "line 2: 'x' is not a number"},
-      {identity + identity + "1 0 0 nan 0 1 0 0 0 0 1 0\n",
-       TrajectoryFormat::kKitti, "line 3: value 4 ('nan') is not finite"},
+      {identity + identity + "1 0 0 nan 0 1 0 0 0 0 1 0\n", TrajectoryFormat::kKitti,
+       "line 3: value 4 ('nan') is not finite"},
       {identity + "1 0 0 0 0 1 0 0 0 0 1 inf\n", TrajectoryFormat::kKitti,
        "line 2: value 12 ('inf') is not finite"},
       {identity + "2 0 0 0 0 1 0 0 0 0 1 0\n", TrajectoryFormat::kKitti,
@@ -158,46 +148,37 @@ TEST(TrajectoryIo, ParseErrorsNameTheLine) {
        "line 1: the 3x3 block is not a rotation"},
       {"0 1 2 3 0 0 0 1\n0 1 2 3 0 0 0\n", TrajectoryFormat::kTum,
        "line 2: expected 8 numbers (TUM 't tx ty tz qx qy qz qw'), found 7"},
-      {"0 1 2 3 0 0 0 2\n", TrajectoryFormat::kTum,
-       "line 1: quaternion has norm 2"},
-      {"0 1 2 3 0 0 0 0\n", TrajectoryFormat::kTum,
-       "line 1: quaternion has norm 0"},
-      {"0 1 NaN 3 0 0 0 1\n", TrajectoryFormat::kTum,
-       "line 1: value 3 ('NaN') is not finite"},
+      {"0 1 2 3 0 0 0 2\n", TrajectoryFormat::kTum, "line 1: quaternion has norm 2"},
+      {"0 1 2 3 0 0 0 0\n", TrajectoryFormat::kTum, "line 1: quaternion has norm 0"},
+      {"0 1 NaN 3 0 0 0 1\n", TrajectoryFormat::kTum, "line 1: value 3 ('NaN') is not finite"},
   };
   for (const Case& c : cases) {
     const absl::StatusOr<Trajectory> parsed = ParseTrajectory(c.text, c.format);
-    EXPECT_EQ(parsed.status().code(), absl::StatusCode::kInvalidArgument)
-        << c.expected;
+    EXPECT_EQ(parsed.status().code(), absl::StatusCode::kInvalidArgument) << c.expected;
     EXPECT_THAT(std::string(parsed.status().message()), HasSubstr(c.expected));
   }
 }
 
 TEST(TrajectoryIo, AutoDetect) {
   const Trajectory original = RandomTrajectory(3);
-  for (const TrajectoryFormat format :
-       {TrajectoryFormat::kKitti, TrajectoryFormat::kTum}) {
-    const absl::StatusOr<Trajectory> parsed = ParseTrajectoryAutoDetect(
-        "# header\n" + FormatTrajectory(original, format));
+  for (const TrajectoryFormat format : {TrajectoryFormat::kKitti, TrajectoryFormat::kTum}) {
+    const absl::StatusOr<Trajectory> parsed =
+        ParseTrajectoryAutoDetect("# header\n" + FormatTrajectory(original, format));
     ASSERT_TRUE(parsed.ok()) << parsed.status();
     ASSERT_EQ(parsed->size(), 3u);
     ExpectNearRelative((*parsed)[2].world_from_cam.ToMatrix3x4(),
                        original[2].world_from_cam.ToMatrix3x4());
   }
-  const absl::StatusOr<Trajectory> unknown =
-      ParseTrajectoryAutoDetect("\n1 2 3 4 5 6 7\n");
+  const absl::StatusOr<Trajectory> unknown = ParseTrajectoryAutoDetect("\n1 2 3 4 5 6 7\n");
   EXPECT_EQ(unknown.status().code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_THAT(
-      std::string(unknown.status().message()),
-      HasSubstr("line 2: cannot detect the trajectory format from 7 numbers"));
+  EXPECT_THAT(std::string(unknown.status().message()),
+              HasSubstr("line 2: cannot detect the trajectory format from 7 numbers"));
   // The first line decides: a TUM line after KITTI lines is an error.
   const absl::StatusOr<Trajectory> mixed =
       ParseTrajectoryAutoDetect("1 0 0 0 0 1 0 0 0 0 1 0\n0 1 2 3 0 0 0 1\n");
-  EXPECT_THAT(std::string(mixed.status().message()),
-              HasSubstr("line 2: expected 12"));
+  EXPECT_THAT(std::string(mixed.status().message()), HasSubstr("line 2: expected 12"));
 
-  const absl::StatusOr<Trajectory> empty =
-      ParseTrajectoryAutoDetect("# nothing\n");
+  const absl::StatusOr<Trajectory> empty = ParseTrajectoryAutoDetect("# nothing\n");
   ASSERT_TRUE(empty.ok());
   EXPECT_TRUE(empty->empty());
 }
@@ -208,8 +189,7 @@ TEST(TrajectoryIo, WriteAndReadFile) {
   const Trajectory original = RandomTrajectory(20);
   // Writing over an existing file replaces it.
   std::ofstream(path) << "old contents\n";
-  for (const TrajectoryFormat format :
-       {TrajectoryFormat::kKitti, TrajectoryFormat::kTum}) {
+  for (const TrajectoryFormat format : {TrajectoryFormat::kKitti, TrajectoryFormat::kTum}) {
     ASSERT_TRUE(WriteTrajectory(path, original, format).ok());
     const absl::StatusOr<std::string> text = ReadFileToString(path);
     ASSERT_TRUE(text.ok());
@@ -228,27 +208,23 @@ TEST(TrajectoryIo, WriteAndReadFile) {
   }
   EXPECT_EQ(num_files, 1);
   EXPECT_EQ(PosesOf(original).size(), original.size());
-  EXPECT_EQ(PosesOf(original)[3].translation,
-            original[3].world_from_cam.translation);
+  EXPECT_EQ(PosesOf(original)[3].translation, original[3].world_from_cam.translation);
 }
 
 TEST(TrajectoryIo, WriteErrors) {
   const std::string dir = testing::MakeTempDir("trajectory");
   const Trajectory original = RandomTrajectory(3);
-  const absl::Status missing_dir = WriteTrajectory(
-      dir + "/no/such/folder.txt", original, TrajectoryFormat::kKitti);
+  const absl::Status missing_dir =
+      WriteTrajectory(dir + "/no/such/folder.txt", original, TrajectoryFormat::kKitti);
   EXPECT_EQ(missing_dir.code(), absl::StatusCode::kNotFound);
-  EXPECT_THAT(std::string(missing_dir.message()),
-              HasSubstr(dir + "/no/such/folder.txt"));
+  EXPECT_THAT(std::string(missing_dir.message()), HasSubstr(dir + "/no/such/folder.txt"));
 
   // A non-finite pose is refused and the existing file stays as it was.
   const std::string path = dir + "/keep.txt";
   ASSERT_TRUE(WriteTrajectory(path, original, TrajectoryFormat::kKitti).ok());
   Trajectory bad = original;
-  bad[2].world_from_cam.translation.x() =
-      std::numeric_limits<double>::quiet_NaN();
-  const absl::Status status =
-      WriteTrajectory(path, bad, TrajectoryFormat::kKitti);
+  bad[2].world_from_cam.translation.x() = std::numeric_limits<double>::quiet_NaN();
+  const absl::Status status = WriteTrajectory(path, bad, TrajectoryFormat::kKitti);
   EXPECT_EQ(status.code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(std::string(status.message()), HasSubstr("pose 2 is not finite"));
   const absl::StatusOr<std::string> kept = ReadFileToString(path);
@@ -260,8 +236,7 @@ TEST(TrajectoryIo, WriteErrors) {
   std::ofstream(dir + "/bad.txt") << "1 0 0 0 0 1 0 0 0 0 1 0\n1 2\n";
   const absl::StatusOr<Trajectory> bad_file = ReadTrajectory(dir + "/bad.txt");
   EXPECT_EQ(bad_file.status().code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_THAT(std::string(bad_file.status().message()),
-              HasSubstr("bad.txt' line 2"));
+  EXPECT_THAT(std::string(bad_file.status().message()), HasSubstr("bad.txt' line 2"));
 }
 
 TEST(TrajectoryFormat, ParseAndPrint) {

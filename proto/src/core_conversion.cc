@@ -16,11 +16,11 @@ absl::Status CheckFinite(double value, absl::string_view field) {
   return absl::OkStatus();
 }
 
-absl::StatusOr<cv::Matx33d> Matrix3FromProto(
-    const google::protobuf::RepeatedField<double>& values, absl::string_view field) {
+absl::StatusOr<cv::Matx33d> Matrix3FromProto(const google::protobuf::RepeatedField<double>& values,
+                                             absl::string_view field) {
   if (values.size() != 9) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        field, " has ", values.size(), " values, expected 9 (3x3 row-major)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, " has ", values.size(), " values, expected 9 (3x3 row-major)"));
   }
   cv::Matx33d m;
   for (int i = 0; i < 9; ++i) {
@@ -30,12 +30,12 @@ absl::StatusOr<cv::Matx33d> Matrix3FromProto(
   return m;
 }
 
-absl::StatusOr<cv::Mat> DistortionFromProto(
-    const google::protobuf::RepeatedField<double>& values, absl::string_view field) {
+absl::StatusOr<cv::Mat> DistortionFromProto(const google::protobuf::RepeatedField<double>& values,
+                                            absl::string_view field) {
   const int n = values.size();
   if (n != 0 && n != 4 && n != 5 && n != 8 && n != 12 && n != 14) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        field, " has ", n, " values, expected 0, 4, 5, 8, 12 or 14 (OpenCV order)"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(field, " has ", n, " values, expected 0, 4, 5, 8, 12 or 14 (OpenCV order)"));
   }
   if (n == 0) return cv::Mat();
   cv::Mat d(1, n, CV_64F);
@@ -62,12 +62,22 @@ void DistortionToProto(const cv::Mat& d, google::protobuf::RepeatedField<double>
 
 absl::Status DetectorFromProto(v1::Detector proto, DetectorType* out) {
   switch (proto) {
-    case v1::DETECTOR_UNSPECIFIED: return absl::OkStatus();
-    case v1::DETECTOR_FAST: *out = DetectorType::kFast; return absl::OkStatus();
-    case v1::DETECTOR_GFTT: *out = DetectorType::kGftt; return absl::OkStatus();
-    case v1::DETECTOR_ORB: *out = DetectorType::kOrb; return absl::OkStatus();
-    case v1::DETECTOR_SIFT: *out = DetectorType::kSift; return absl::OkStatus();
-    default: break;
+    case v1::DETECTOR_UNSPECIFIED:
+      return absl::OkStatus();
+    case v1::DETECTOR_FAST:
+      *out = DetectorType::kFast;
+      return absl::OkStatus();
+    case v1::DETECTOR_GFTT:
+      *out = DetectorType::kGftt;
+      return absl::OkStatus();
+    case v1::DETECTOR_ORB:
+      *out = DetectorType::kOrb;
+      return absl::OkStatus();
+    case v1::DETECTOR_SIFT:
+      *out = DetectorType::kSift;
+      return absl::OkStatus();
+    default:
+      break;
   }
   return absl::InvalidArgumentError(
       absl::StrCat("options.features.detector has unknown value ", static_cast<int>(proto)));
@@ -75,21 +85,33 @@ absl::Status DetectorFromProto(v1::Detector proto, DetectorType* out) {
 
 v1::Detector DetectorToProto(DetectorType type) {
   switch (type) {
-    case DetectorType::kFast: return v1::DETECTOR_FAST;
-    case DetectorType::kGftt: return v1::DETECTOR_GFTT;
-    case DetectorType::kOrb: return v1::DETECTOR_ORB;
-    case DetectorType::kSift: return v1::DETECTOR_SIFT;
+    case DetectorType::kFast:
+      return v1::DETECTOR_FAST;
+    case DetectorType::kGftt:
+      return v1::DETECTOR_GFTT;
+    case DetectorType::kOrb:
+      return v1::DETECTOR_ORB;
+    case DetectorType::kSift:
+      return v1::DETECTOR_SIFT;
   }
   return v1::DETECTOR_UNSPECIFIED;
 }
 
 absl::Status DepthFromProto(v1::DepthSource proto, DepthSource* out) {
   switch (proto) {
-    case v1::DEPTH_SOURCE_UNSPECIFIED: return absl::OkStatus();
-    case v1::DEPTH_SOURCE_SPARSE: *out = DepthSource::kSparse; return absl::OkStatus();
-    case v1::DEPTH_SOURCE_STEREO_BM: *out = DepthSource::kStereoBm; return absl::OkStatus();
-    case v1::DEPTH_SOURCE_STEREO_SGBM: *out = DepthSource::kStereoSgbm; return absl::OkStatus();
-    default: break;
+    case v1::DEPTH_SOURCE_UNSPECIFIED:
+      return absl::OkStatus();
+    case v1::DEPTH_SOURCE_SPARSE:
+      *out = DepthSource::kSparse;
+      return absl::OkStatus();
+    case v1::DEPTH_SOURCE_STEREO_BM:
+      *out = DepthSource::kStereoBm;
+      return absl::OkStatus();
+    case v1::DEPTH_SOURCE_STEREO_SGBM:
+      *out = DepthSource::kStereoSgbm;
+      return absl::OkStatus();
+    default:
+      break;
   }
   return absl::InvalidArgumentError(
       absl::StrCat("options.depth has unknown value ", static_cast<int>(proto)));
@@ -97,43 +119,51 @@ absl::Status DepthFromProto(v1::DepthSource proto, DepthSource* out) {
 
 v1::DepthSource DepthToProto(DepthSource depth) {
   switch (depth) {
-    case DepthSource::kSparse: return v1::DEPTH_SOURCE_SPARSE;
-    case DepthSource::kStereoBm: return v1::DEPTH_SOURCE_STEREO_BM;
-    case DepthSource::kStereoSgbm: return v1::DEPTH_SOURCE_STEREO_SGBM;
+    case DepthSource::kSparse:
+      return v1::DEPTH_SOURCE_SPARSE;
+    case DepthSource::kStereoBm:
+      return v1::DEPTH_SOURCE_STEREO_BM;
+    case DepthSource::kStereoSgbm:
+      return v1::DEPTH_SOURCE_STEREO_SGBM;
   }
   return v1::DEPTH_SOURCE_UNSPECIFIED;
 }
 
 absl::Status MatcherFromProto(v1::TemporalMatcher proto, TemporalMatcher* out) {
   switch (proto) {
-    case v1::TEMPORAL_MATCHER_UNSPECIFIED: return absl::OkStatus();
-    case v1::TEMPORAL_MATCHER_KLT: *out = TemporalMatcher::kKlt; return absl::OkStatus();
+    case v1::TEMPORAL_MATCHER_UNSPECIFIED:
+      return absl::OkStatus();
+    case v1::TEMPORAL_MATCHER_KLT:
+      *out = TemporalMatcher::kKlt;
+      return absl::OkStatus();
     case v1::TEMPORAL_MATCHER_DESCRIPTOR:
       *out = TemporalMatcher::kDescriptor;
       return absl::OkStatus();
-    default: break;
+    default:
+      break;
   }
-  return absl::InvalidArgumentError(absl::StrCat(
-      "options.temporal.matcher has unknown value ", static_cast<int>(proto)));
+  return absl::InvalidArgumentError(
+      absl::StrCat("options.temporal.matcher has unknown value ", static_cast<int>(proto)));
 }
 
 v1::TemporalMatcher MatcherToProto(TemporalMatcher matcher) {
   switch (matcher) {
-    case TemporalMatcher::kKlt: return v1::TEMPORAL_MATCHER_KLT;
-    case TemporalMatcher::kDescriptor: return v1::TEMPORAL_MATCHER_DESCRIPTOR;
+    case TemporalMatcher::kKlt:
+      return v1::TEMPORAL_MATCHER_KLT;
+    case TemporalMatcher::kDescriptor:
+      return v1::TEMPORAL_MATCHER_DESCRIPTOR;
   }
   return v1::TEMPORAL_MATCHER_UNSPECIFIED;
 }
 
 }  // namespace
 
-absl::StatusOr<cv::Size> SizeFromProto(uint32_t width, uint32_t height,
-                                       absl::string_view what) {
+absl::StatusOr<cv::Size> SizeFromProto(uint32_t width, uint32_t height, absl::string_view what) {
   // int32 range: OpenCV sizes are int; anything near it is refused later by
   // the pixel limit anyway.
   if (width == 0 || height == 0 || width > (1u << 20) || height > (1u << 20)) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        what, " size ", width, "x", height, " is empty or out of range"));
+    return absl::InvalidArgumentError(
+        absl::StrCat(what, " size ", width, "x", height, " is empty or out of range"));
   }
   return cv::Size(static_cast<int>(width), static_cast<int>(height));
 }
@@ -213,13 +243,12 @@ void RawCalibrationToProto(const RawStereoCalibration& calib, v1::RawCalibration
   proto->set_height(static_cast<uint32_t>(calib.image_size.height));
 }
 
-
 // --- Options ---------------------------------------------------------------
 
 // Copies one optional field when it is set: VO_APPLY(proto.features(),
 // fast_threshold, options->features) -> options->features.fast_threshold.
-#define VO_APPLY(msg, field, dst)              \
-  do {                                         \
+#define VO_APPLY(msg, field, dst)                         \
+  do {                                                    \
     if ((msg).has_##field()) (dst).field = (msg).field(); \
   } while (0)
 
@@ -355,9 +384,9 @@ absl::StatusOr<Rigid3d> Rigid3FromProto(const v1::Rigid3& proto, absl::string_vi
     const v1::Quaternion& r = proto.rotation();
     q = Eigen::Quaterniond(r.w(), r.x(), r.y(), r.z());
     if (!q.coeffs().allFinite() || q.norm() < 1e-9) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          what, ".rotation (", r.w(), ", ", r.x(), ", ", r.y(), ", ", r.z(),
-          ") is not a finite non-zero quaternion"));
+      return absl::InvalidArgumentError(absl::StrCat(what, ".rotation (", r.w(), ", ", r.x(), ", ",
+                                                     r.y(), ", ", r.z(),
+                                                     ") is not a finite non-zero quaternion"));
     }
   }
   const Eigen::Vector3d t(proto.translation().x(), proto.translation().y(),
@@ -388,18 +417,24 @@ void Rigid3ToProto(const Rigid3d& pose, v1::Rigid3* proto) {
 
 v1::TrackingState TrackingStateToProto(TrackingState state) {
   switch (state) {
-    case TrackingState::kInitializing: return v1::TRACKING_STATE_INITIALIZING;
-    case TrackingState::kTracking: return v1::TRACKING_STATE_TRACKING;
-    case TrackingState::kLost: return v1::TRACKING_STATE_LOST;
+    case TrackingState::kInitializing:
+      return v1::TRACKING_STATE_INITIALIZING;
+    case TrackingState::kTracking:
+      return v1::TRACKING_STATE_TRACKING;
+    case TrackingState::kLost:
+      return v1::TRACKING_STATE_LOST;
   }
   return v1::TRACKING_STATE_UNSPECIFIED;
 }
 
 TrackingState TrackingStateFromProto(v1::TrackingState state) {
   switch (state) {
-    case v1::TRACKING_STATE_INITIALIZING: return TrackingState::kInitializing;
-    case v1::TRACKING_STATE_TRACKING: return TrackingState::kTracking;
-    default: break;
+    case v1::TRACKING_STATE_INITIALIZING:
+      return TrackingState::kInitializing;
+    case v1::TRACKING_STATE_TRACKING:
+      return TrackingState::kTracking;
+    default:
+      break;
   }
   return TrackingState::kLost;
 }

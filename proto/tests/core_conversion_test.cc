@@ -3,11 +3,11 @@
 
 #include "vo/wire/core_conversion.h"
 
-#include <cmath>
-#include <cstring>
-
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+
+#include <cmath>
+#include <cstring>
 
 namespace vo::wire {
 namespace {

@@ -1,12 +1,12 @@
 #include "auth.h"
 
+#include <openssl/crypto.h>
+#include <openssl/sha.h>
+
 #include <fstream>
 #include <set>
 #include <sstream>
 #include <utility>
-
-#include <openssl/crypto.h>
-#include <openssl/sha.h>
 
 #include "absl/status/status.h"
 #include "absl/strings/ascii.h"
@@ -47,15 +47,14 @@ absl::StatusOr<TokenTable> TokenTable::Parse(absl::string_view text) {
         absl::StrSplit(line, absl::ByAnyChar(" \t"), absl::SkipEmpty());
     // Messages name the line and the principal, never the token.
     if (fields.size() != 2) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("line ", line_number, ": expected 'principal token', got ",
-                       fields.size(), " fields"));
+      return absl::InvalidArgumentError(absl::StrCat(
+          "line ", line_number, ": expected 'principal token', got ", fields.size(), " fields"));
     }
     const absl::string_view principal = fields[0];
     const absl::string_view token = fields[1];
     if (!IsPrintableAscii(principal) || !IsPrintableAscii(token)) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "line ", line_number, ": principal and token must be printable ASCII"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("line ", line_number, ": principal and token must be printable ASCII"));
     }
     if (token.size() < kMinTokenLength) {
       return absl::InvalidArgumentError(
@@ -64,9 +63,9 @@ absl::StatusOr<TokenTable> TokenTable::Parse(absl::string_view text) {
     }
     Digest digest = Sha256(token);
     if (!seen.insert(digest).second) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "line ", line_number, ": the token of principal '", principal,
-          "' is already used on an earlier line (a token must name one principal)"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("line ", line_number, ": the token of principal '", principal,
+                       "' is already used on an earlier line (a token must name one principal)"));
     }
     table.entries_.push_back(Entry{std::string(principal), digest});
   }
@@ -92,11 +91,9 @@ absl::StatusOr<std::string> TokenTable::Authenticate(absl::string_view authoriza
   constexpr absl::string_view kScheme = "bearer ";
   if (authorization.size() <= kScheme.size() ||
       !absl::EqualsIgnoreCase(authorization.substr(0, kScheme.size()), kScheme)) {
-    return absl::UnauthenticatedError(
-        "the authorization metadata is not 'Bearer <token>'");
+    return absl::UnauthenticatedError("the authorization metadata is not 'Bearer <token>'");
   }
-  const absl::string_view token =
-      absl::StripAsciiWhitespace(authorization.substr(kScheme.size()));
+  const absl::string_view token = absl::StripAsciiWhitespace(authorization.substr(kScheme.size()));
   const Digest digest = Sha256(token);
   // Compare against every entry and remember the match without branching on
   // secret data, so the time does not depend on which entry (if any)

@@ -157,8 +157,7 @@ std::string EncodeTrajectoryEntry(const TrajectoryEntry& e) {
   Put(&payload, static_cast<int32_t>(r.state));
   PutRigid(&payload, r.prev_from_curr);
   PutRigid(&payload, r.world_from_cam);
-  for (int32_t v : {r.num_features, r.num_stereo_matches, r.num_temporal_matches,
-                    r.num_inliers}) {
+  for (int32_t v : {r.num_features, r.num_stereo_matches, r.num_temporal_matches, r.num_inliers}) {
     Put(&payload, v);
   }
   Put(&payload, r.reprojection_rmse_px);
@@ -166,8 +165,8 @@ std::string EncodeTrajectoryEntry(const TrajectoryEntry& e) {
   Put(&payload, static_cast<uint32_t>(r.message.size()));
   payload.append(r.message);
   const StageTimings& t = r.timings;
-  for (double v : {t.pyramid_ms, t.detect_ms, t.stereo_ms, t.temporal_ms, t.motion_ms,
-                   t.total_ms, e.timings.queue_ms, e.timings.decode_ms, e.timings.total_ms}) {
+  for (double v : {t.pyramid_ms, t.detect_ms, t.stereo_ms, t.temporal_ms, t.motion_ms, t.total_ms,
+                   e.timings.queue_ms, e.timings.decode_ms, e.timings.total_ms}) {
     Put(&payload, v);
   }
   Put(&payload, r.disparity_offset_px);
@@ -218,9 +217,9 @@ bool DecodeTrajectoryEntry(absl::string_view* data, TrajectoryEntry* e) {
   r.message = std::string(payload.substr(0, message_size));
   payload.remove_prefix(message_size);
   StageTimings& t = r.timings;
-  for (double* v : {&t.pyramid_ms, &t.detect_ms, &t.stereo_ms, &t.temporal_ms, &t.motion_ms,
-                    &t.total_ms, &e->timings.queue_ms, &e->timings.decode_ms,
-                    &e->timings.total_ms}) {
+  for (double* v :
+       {&t.pyramid_ms, &t.detect_ms, &t.stereo_ms, &t.temporal_ms, &t.motion_ms, &t.total_ms,
+        &e->timings.queue_ms, &e->timings.decode_ms, &e->timings.total_ms}) {
     if (!Get(&payload, v)) return false;
   }
   // Records written before the self-calibration end here (offset 0).
@@ -284,8 +283,7 @@ absl::Status CheckpointStore::AddSession(const std::string& id, const std::strin
 
   auto files = std::make_shared<OpenFiles>();
   const std::string path = dir + "/trajectory.bin";
-  files->trajectory_fd =
-      ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0600);
+  files->trajectory_fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0600);
   if (files->trajectory_fd < 0) return ErrnoError("cannot open", path);
   SyncDir(dir);
   SyncDir(dir_);
@@ -308,8 +306,8 @@ absl::Status CheckpointStore::SaveFrame(const std::string& id, const TrajectoryE
   const std::string dir = SessionDir(id);
   const absl::Time now = absl::Now();
   const bool sync = now - files->last_sync >= fsync_interval_;
-  if (absl::Status s = WriteAll(files->trajectory_fd, EncodeTrajectoryEntry(entry),
-                                dir + "/trajectory.bin");
+  if (absl::Status s =
+          WriteAll(files->trajectory_fd, EncodeTrajectoryEntry(entry), dir + "/trajectory.bin");
       !s.ok()) {
     return s;
   }

@@ -1,6 +1,7 @@
 // vo_server: the gRPC stereo visual odometry service. Parses flags, starts
 // VoServer, and shuts it down gracefully on SIGTERM/SIGINT (exit 0).
 
+#include <glog/logging.h>
 #include <pthread.h>
 #include <signal.h>
 
@@ -8,12 +9,10 @@
 #include <cstdlib>
 #include <fstream>
 #include <iostream>
+#include <opencv2/core.hpp>
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <glog/logging.h>
-#include <opencv2/core.hpp>
 
 #include "absl/flags/flag.h"
 #include "absl/flags/parse.h"

@@ -1,10 +1,10 @@
 #include "metrics.h"
 
+#include <httplib.h>
+
 #include <chrono>
 #include <thread>
 #include <utility>
-
-#include <httplib.h>
 
 #include "absl/status/status.h"
 #include "absl/strings/numbers.h"
@@ -14,15 +14,19 @@
 namespace vo::server {
 namespace {
 
-constexpr const char* kStageNames[kNumStages] = {
-    "queue", "decode", "pyramid", "detect", "stereo", "temporal", "motion", "track", "server_total"};
+constexpr const char* kStageNames[kNumStages] = {"queue",  "decode", "pyramid",
+                                                 "detect", "stereo", "temporal",
+                                                 "motion", "track",  "server_total"};
 constexpr const char* kStateNames[3] = {"initializing", "tracking", "lost"};
 
 int StateIndex(TrackingState state) {
   switch (state) {
-    case TrackingState::kInitializing: return 0;
-    case TrackingState::kTracking: return 1;
-    case TrackingState::kLost: return 2;
+    case TrackingState::kInitializing:
+      return 0;
+    case TrackingState::kTracking:
+      return 1;
+    case TrackingState::kLost:
+      return 2;
   }
   return 2;
 }
@@ -49,8 +53,8 @@ Metrics::Metrics()
 void Metrics::SessionCreated() { sessions_created_.fetch_add(1, std::memory_order_relaxed); }
 
 void Metrics::SessionEnded(SessionEndReason reason) {
-  sessions_ended_[reason == SessionEndReason::kClosed ? 0 : 1].fetch_add(
-      1, std::memory_order_relaxed);
+  sessions_ended_[reason == SessionEndReason::kClosed ? 0 : 1].fetch_add(1,
+                                                                         std::memory_order_relaxed);
 }
 
 void Metrics::SessionCreateFailed(absl::StatusCode code) {
@@ -115,8 +119,8 @@ std::string Metrics::RenderPrometheus() const {
   absl::StrAppend(&out, "vo_sessions_created_total ", sessions_created_.load(), "\n");
   header("vo_sessions_ended_total", "counter", "Sessions closed by a client or evicted when idle.");
   absl::StrAppend(&out, "vo_sessions_ended_total{reason=\"closed\"} ", sessions_ended_[0].load(),
-                  "\n", "vo_sessions_ended_total{reason=\"evicted\"} ",
-                  sessions_ended_[1].load(), "\n");
+                  "\n", "vo_sessions_ended_total{reason=\"evicted\"} ", sessions_ended_[1].load(),
+                  "\n");
   header("vo_session_create_errors_total", "counter", "CreateSession calls refused, by code.");
   for (int c = 1; c < kNumCodes; ++c) {
     const uint64_t v = session_create_errors_[c].load();
@@ -124,7 +128,8 @@ std::string Metrics::RenderPrometheus() const {
     absl::StrAppend(&out, "vo_session_create_errors_total{code=\"",
                     absl::StatusCodeToString(static_cast<absl::StatusCode>(c)), "\"} ", v, "\n");
   }
-  header("vo_frames_processed_total", "counter", "Frames run through the engine, by tracking state.");
+  header("vo_frames_processed_total", "counter",
+         "Frames run through the engine, by tracking state.");
   for (int i = 0; i < 3; ++i) {
     absl::StrAppend(&out, "vo_frames_processed_total{state=\"", kStateNames[i], "\"} ",
                     frames_processed_[i].load(), "\n");
@@ -141,8 +146,7 @@ std::string Metrics::RenderPrometheus() const {
   }
   header("vo_streams_active", "gauge", "Open streaming RPCs, by method.");
   absl::StrAppend(&out, "vo_streams_active{method=\"Track\"} ", streams_active_[0].load(), "\n",
-                  "vo_streams_active{method=\"WatchSession\"} ", streams_active_[1].load(),
-                  "\n");
+                  "vo_streams_active{method=\"WatchSession\"} ", streams_active_[1].load(), "\n");
 
   header("vo_stage_duration_seconds", "histogram", "Per-frame time by stage.");
   std::lock_guard<std::mutex> lock(histogram_mu_);
@@ -151,8 +155,8 @@ std::string Metrics::RenderPrometheus() const {
     uint64_t cumulative = 0;
     for (size_t i = 0; i < bucket_bounds_s_.size(); ++i) {
       cumulative += h.bucket_counts[i];
-      absl::StrAppend(&out, "vo_stage_duration_seconds_bucket{stage=\"", kStageNames[s],
-                      "\",le=\"", Num(bucket_bounds_s_[i]), "\"} ", cumulative, "\n");
+      absl::StrAppend(&out, "vo_stage_duration_seconds_bucket{stage=\"", kStageNames[s], "\",le=\"",
+                      Num(bucket_bounds_s_[i]), "\"} ", cumulative, "\n");
     }
     absl::StrAppend(&out, "vo_stage_duration_seconds_bucket{stage=\"", kStageNames[s],
                     "\",le=\"+Inf\"} ", h.count, "\n");
@@ -167,8 +171,7 @@ std::string Metrics::RenderPrometheus() const {
 absl::Status SplitHostPort(const std::string& address, std::string* host, int* port) {
   const size_t colon = address.rfind(':');
   if (colon == std::string::npos || colon == 0 || colon + 1 == address.size()) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("address '", address, "' is not HOST:PORT"));
+    return absl::InvalidArgumentError(absl::StrCat("address '", address, "' is not HOST:PORT"));
   }
   std::string h = address.substr(0, colon);
   if (h.size() >= 2 && h.front() == '[' && h.back() == ']') h = h.substr(1, h.size() - 2);

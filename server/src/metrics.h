@@ -17,9 +17,9 @@ namespace vo::server {
 
 // Per-frame stages with a latency histogram.
 enum class Stage {
-  kQueue,        // waiting behind earlier frames of the session
-  kDecode,       // image decode + rectification
-  kPyramid,      // engine stages (TrackResult::timings) ...
+  kQueue,    // waiting behind earlier frames of the session
+  kDecode,   // image decode + rectification
+  kPyramid,  // engine stages (TrackResult::timings) ...
   kDetect,
   kStereo,
   kTemporal,
@@ -84,7 +84,7 @@ class MetricsHttpServer {
   // `listen` is HOST:PORT (port 0 picks a free one). InvalidArgument for a bad
   // address, Unavailable when it cannot bind.
   static absl::StatusOr<std::unique_ptr<MetricsHttpServer>> Start(const std::string& listen,
-                                                                   const Metrics* metrics);
+                                                                  const Metrics* metrics);
   ~MetricsHttpServer();  // stops and joins
 
   int port() const { return port_; }

@@ -2,10 +2,9 @@
 
 #include <cmath>
 #include <cstring>
+#include <opencv2/core.hpp>
 #include <string>
 #include <utility>
-
-#include <opencv2/core.hpp>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -22,8 +21,7 @@ std::string SizeText(cv::Size size) { return absl::StrCat(size.width, "x", size.
 // --- images ----------------------------------------------------------------
 
 uint32_t ReadBigEndian32(const unsigned char* p) {
-  return (uint32_t{p[0]} << 24) | (uint32_t{p[1]} << 16) | (uint32_t{p[2]} << 8) |
-         uint32_t{p[3]};
+  return (uint32_t{p[0]} << 24) | (uint32_t{p[1]} << 16) | (uint32_t{p[2]} << 8) | uint32_t{p[3]};
 }
 
 absl::StatusOr<cv::Size> PeekPngSize(const std::string& bytes) {
@@ -56,8 +54,8 @@ absl::StatusOr<cv::Size> PeekJpegSize(const std::string& bytes) {
     if (i + 2 > n) break;
     const size_t length = (size_t{p[i]} << 8) | p[i + 1];
     if (length < 2) return absl::InvalidArgumentError("corrupt JPEG segment length");
-    const bool is_sof = marker >= 0xc0 && marker <= 0xcf && marker != 0xc4 &&
-                        marker != 0xc8 && marker != 0xcc;
+    const bool is_sof =
+        marker >= 0xc0 && marker <= 0xcf && marker != 0xc4 && marker != 0xc8 && marker != 0xcc;
     if (is_sof) {
       // length (2), precision (1), height (2), width (2).
       if (i + 7 > n) break;
@@ -73,8 +71,8 @@ absl::StatusOr<cv::Size> PeekJpegSize(const std::string& bytes) {
 absl::Status CheckImage(const v1::Image& image, absl::string_view what, cv::Size expected) {
   const cv::Size declared(static_cast<int>(image.width()), static_cast<int>(image.height()));
   auto mismatch = [&](cv::Size actual) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        what, " is ", SizeText(actual), ", calibration expects ", SizeText(expected)));
+    return absl::InvalidArgumentError(
+        absl::StrCat(what, " is ", SizeText(actual), ", calibration expects ", SizeText(expected)));
   };
   switch (image.encoding()) {
     case v1::IMAGE_ENCODING_GRAY8: {
@@ -84,9 +82,9 @@ absl::Status CheckImage(const v1::Image& image, absl::string_view what, cv::Size
       }
       const size_t want = static_cast<size_t>(expected.area());
       if (image.data().size() != want) {
-        return absl::InvalidArgumentError(absl::StrCat(
-            what, " (GRAY8 ", SizeText(expected), ") has ", image.data().size(),
-            " bytes, expected ", want));
+        return absl::InvalidArgumentError(absl::StrCat(what, " (GRAY8 ", SizeText(expected),
+                                                       ") has ", image.data().size(),
+                                                       " bytes, expected ", want));
       }
       return absl::OkStatus();
     }
@@ -109,22 +107,22 @@ absl::Status CheckImage(const v1::Image& image, absl::string_view what, cv::Size
     default:
       break;
   }
-  return absl::InvalidArgumentError(absl::StrCat(
-      what, " has unknown encoding ", static_cast<int>(image.encoding())));
+  return absl::InvalidArgumentError(
+      absl::StrCat(what, " has unknown encoding ", static_cast<int>(image.encoding())));
 }
 
 absl::Status CheckDisparity(const v1::DisparityMap& disparity, cv::Size expected) {
   const cv::Size declared(static_cast<int>(disparity.width()),
                           static_cast<int>(disparity.height()));
   if (declared != expected) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "disparity map is ", SizeText(declared), ", calibration expects ", SizeText(expected)));
+    return absl::InvalidArgumentError(absl::StrCat("disparity map is ", SizeText(declared),
+                                                   ", calibration expects ", SizeText(expected)));
   }
   const size_t want = static_cast<size_t>(expected.area()) * sizeof(float);
   if (disparity.data().size() != want) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "disparity map has ", disparity.data().size(), " bytes, expected ", want,
-        " (float32 per pixel)"));
+    return absl::InvalidArgumentError(absl::StrCat("disparity map has ", disparity.data().size(),
+                                                   " bytes, expected ", want,
+                                                   " (float32 per pixel)"));
   }
   return absl::OkStatus();
 }
@@ -139,9 +137,8 @@ absl::StatusOr<cv::Mat> DecodeImage(const v1::Image& image, const std::string& w
   absl::StatusOr<cv::Mat> decoded = DecodeGrayImage(image.data(), what);
   if (!decoded.ok()) return decoded.status();
   if (decoded->size() != expected || decoded->type() != CV_8UC1) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        what, " decodes to ", SizeText(decoded->size()), ", calibration expects ",
-        SizeText(expected)));
+    return absl::InvalidArgumentError(absl::StrCat(what, " decodes to ", SizeText(decoded->size()),
+                                                   ", calibration expects ", SizeText(expected)));
   }
   return decoded;
 }
@@ -167,18 +164,20 @@ google::protobuf::Timestamp ToTimestamp(absl::Time t) {
 absl::StatusOr<cv::Size> PeekEncodedImageSize(const std::string& bytes,
                                               v1::ImageEncoding encoding) {
   switch (encoding) {
-    case v1::IMAGE_ENCODING_PNG: return PeekPngSize(bytes);
-    case v1::IMAGE_ENCODING_JPEG: return PeekJpegSize(bytes);
-    default: break;
+    case v1::IMAGE_ENCODING_PNG:
+      return PeekPngSize(bytes);
+    case v1::IMAGE_ENCODING_JPEG:
+      return PeekJpegSize(bytes);
+    default:
+      break;
   }
   return absl::InvalidArgumentError("only PNG and JPEG carry a header to read");
 }
 
 absl::Status PrecheckFrame(const v1::Frame& frame, cv::Size image_size) {
   if (!frame.has_left() || !frame.has_right()) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "frame ", frame.frame_index(), " lacks the ", frame.has_left() ? "right" : "left",
-        " image"));
+    return absl::InvalidArgumentError(absl::StrCat("frame ", frame.frame_index(), " lacks the ",
+                                                   frame.has_left() ? "right" : "left", " image"));
   }
   if (absl::Status s = CheckImage(frame.left(), "left image", image_size); !s.ok()) return s;
   if (absl::Status s = CheckImage(frame.right(), "right image", image_size); !s.ok()) return s;

@@ -8,9 +8,8 @@
 // vo/wire/core_conversion.h, shared with the client.
 
 #include <cstdint>
-#include <string>
-
 #include <opencv2/core.hpp>
+#include <string>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"

@@ -1,12 +1,12 @@
 #include "session.h"
 
+#include <glog/logging.h>
+
 #include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <exception>
 #include <utility>
-
-#include <glog/logging.h>
 
 #include "absl/strings/str_cat.h"
 #include "proto_conversion.h"
@@ -67,9 +67,9 @@ struct Session::PendingFrame {
   FrameDone done;
   // Written before `ready` is set (under mu_), read after it is seen.
   bool ready = false;
-  absl::Status status;   // precheck or decode error
-  vo::v1::Frame proto;   // the encoded frame, until decoded
-  StereoFrame frame;     // decoded and rectified
+  absl::Status status;  // precheck or decode error
+  vo::v1::Frame proto;  // the encoded frame, until decoded
+  StereoFrame frame;    // decoded and rectified
   double decode_ms = 0.0;
 };
 
@@ -218,9 +218,11 @@ vo::v1::PoseUpdate Session::Process(PendingFrame& pending) {
   if (last.has_value() && pending.index <= *last) {
     std::optional<TrajectoryEntry> entry = trajectory_.Find(pending.index);
     if (!entry.has_value()) {
-      return reject(absl::FailedPreconditionError(absl::StrCat(
-          "frame ", pending.index, " was not processed by this session (it was skipped or "
-          "rejected) and cannot be replayed; new frames need an index above ", *last)));
+      return reject(absl::FailedPreconditionError(
+          absl::StrCat("frame ", pending.index,
+                       " was not processed by this session (it was skipped or "
+                       "rejected) and cannot be replayed; new frames need an index above ",
+                       *last)));
     }
     {
       std::lock_guard<std::mutex> lock(mu_);
@@ -235,8 +237,8 @@ vo::v1::PoseUpdate Session::Process(PendingFrame& pending) {
     result = engine_->Track(pending.frame);
   } catch (const std::exception& e) {
     // The engine should not throw; if it does, only this frame fails.
-    LOG(ERROR) << "session " << ShortSessionId(id_) << ": engine threw on frame "
-               << pending.index << ": " << e.what();
+    LOG(ERROR) << "session " << ShortSessionId(id_) << ": engine threw on frame " << pending.index
+               << ": " << e.what();
     result = absl::InternalError(absl::StrCat("engine failed on this frame: ", e.what()));
   }
   pending.frame = StereoFrame();  // free the images

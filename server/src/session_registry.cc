@@ -1,14 +1,13 @@
 #include "session_registry.h"
 
+#include <glog/logging.h>
+#include <openssl/sha.h>
 #include <sys/random.h>
 
 #include <algorithm>
 #include <cerrno>
 #include <cstdio>
 #include <utility>
-
-#include <glog/logging.h>
-#include <openssl/sha.h>
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/escaping.h"
@@ -63,15 +62,15 @@ bool IsPrintableAddress(absl::string_view s) {
 std::string ReplicaTag(absl::string_view address) {
   unsigned char digest[SHA256_DIGEST_LENGTH];
   SHA256(reinterpret_cast<const unsigned char*>(address.data()), address.size(), digest);
-  return absl::BytesToHexString(absl::string_view(reinterpret_cast<const char*>(digest),
-                                                  kReplicaTagLength / 2));
+  return absl::BytesToHexString(
+      absl::string_view(reinterpret_cast<const char*>(digest), kReplicaTagLength / 2));
 }
 
 absl::StatusOr<std::string> GenerateSessionId(absl::string_view replica_tag) {
   if (!replica_tag.empty() &&
       (replica_tag.size() != kReplicaTagLength || !IsLowerHex(replica_tag))) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "replica tag '", replica_tag, "' is not ", kReplicaTagLength, " lowercase hex digits"));
+    return absl::InvalidArgumentError(absl::StrCat("replica tag '", replica_tag, "' is not ",
+                                                   kReplicaTagLength, " lowercase hex digits"));
   }
   unsigned char buf[kSessionIdBytes];
   if (!FillFromGetrandom(buf, sizeof(buf)) && !FillFromUrandom(buf, sizeof(buf))) {
@@ -84,8 +83,7 @@ absl::StatusOr<std::string> GenerateSessionId(absl::string_view replica_tag) {
 }
 
 absl::string_view SessionIdReplicaTag(absl::string_view id) {
-  if (id.size() != kReplicaTagLength + 1 + kRandomSessionIdLength ||
-      id[kReplicaTagLength] != '-') {
+  if (id.size() != kReplicaTagLength + 1 + kRandomSessionIdLength || id[kReplicaTagLength] != '-') {
     return {};
   }
   const absl::string_view tag = id.substr(0, kReplicaTagLength);
@@ -150,9 +148,9 @@ absl::Status SessionRegistry::CheckCapacityLocked(absl::string_view principal) c
     return absl::UnavailableError("server is shutting down; no new sessions");
   }
   if (static_cast<int>(sessions_.size()) >= options_.max_sessions) {
-    return absl::ResourceExhaustedError(absl::StrCat(
-        "server holds ", sessions_.size(), " sessions, the limit (--max_sessions) is ",
-        options_.max_sessions, "; close a session or retry later"));
+    return absl::ResourceExhaustedError(
+        absl::StrCat("server holds ", sessions_.size(), " sessions, the limit (--max_sessions) is ",
+                     options_.max_sessions, "; close a session or retry later"));
   }
   if (options_.max_sessions_per_principal > 0) {
     // A few dozen sessions at most: counting beats keeping a second index
@@ -162,10 +160,10 @@ absl::Status SessionRegistry::CheckCapacityLocked(absl::string_view principal) c
       if (entry.session->config().principal == principal) ++owned;
     }
     if (owned >= options_.max_sessions_per_principal) {
-      return absl::ResourceExhaustedError(absl::StrCat(
-          "principal '", principal, "' holds ", owned,
-          " sessions, the limit (--max_sessions_per_principal) is ",
-          options_.max_sessions_per_principal, "; close one of them first"));
+      return absl::ResourceExhaustedError(
+          absl::StrCat("principal '", principal, "' holds ", owned,
+                       " sessions, the limit (--max_sessions_per_principal) is ",
+                       options_.max_sessions_per_principal, "; close one of them first"));
     }
   }
   return absl::OkStatus();

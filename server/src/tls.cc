@@ -1,13 +1,13 @@
 #include "tls.h"
 
-#include <fstream>
-#include <sstream>
-
 #include <grpcpp/security/server_credentials.h>
 #include <openssl/bio.h>
 #include <openssl/evp.h>
 #include <openssl/pem.h>
 #include <openssl/x509.h>
+
+#include <fstream>
+#include <sstream>
 
 #include "absl/status/status.h"
 #include "absl/strings/str_cat.h"
@@ -56,8 +56,8 @@ absl::Status CheckCertificateAndKey(const TlsFiles& files, const std::string& ce
   EVP_PKEY* key = ParsePrivateKey(key_pem);
   absl::Status status;
   if (key == nullptr) {
-    status = absl::InvalidArgumentError(absl::StrCat(
-        "--tls_key: '", files.key_file, "' holds no unencrypted PEM private key"));
+    status = absl::InvalidArgumentError(
+        absl::StrCat("--tls_key: '", files.key_file, "' holds no unencrypted PEM private key"));
   } else if (X509_check_private_key(cert, key) != 1) {
     status = absl::InvalidArgumentError(absl::StrCat("--tls_key: '", files.key_file,
                                                      "' is not the key of the certificate in '",
@@ -88,8 +88,8 @@ absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> MakeServerTlsCredential
     if (!roots.ok()) return roots.status();
     X509* root = ParseCertificate(*roots);
     if (root == nullptr) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "--tls_client_ca: '", files.client_ca_file, "' holds no PEM certificate"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("--tls_client_ca: '", files.client_ca_file, "' holds no PEM certificate"));
     }
     X509_free(root);
     options.pem_root_certs = *roots;

@@ -4,10 +4,10 @@
 // Server TLS credentials from PEM files (--tls_cert, --tls_key,
 // --tls_client_ca).
 
+#include <grpcpp/security/server_credentials.h>
+
 #include <memory>
 #include <string>
-
-#include <grpcpp/security/server_credentials.h>
 
 #include "absl/status/statusor.h"
 

@@ -27,9 +27,9 @@ inline std::string ShortSessionId(absl::string_view id) {
 
 // Limits every stream of every session obeys (from the vo_server flags).
 struct StreamLimits {
-  int max_frames_in_flight = 4;          // per Track stream
-  int64_t max_image_pixels = 1 << 22;    // width * height of one image
-  int64_t max_message_bytes = 0;         // largest Frame accepted by gRPC
+  int max_frames_in_flight = 4;        // per Track stream
+  int64_t max_image_pixels = 1 << 22;  // width * height of one image
+  int64_t max_message_bytes = 0;       // largest Frame accepted by gRPC
   int session_idle_timeout_s = 300;
 };
 

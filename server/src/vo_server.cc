@@ -1,5 +1,9 @@
 #include "vo/server/vo_server.h"
 
+#include <glog/logging.h>
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/grpcpp.h>
+#include <grpcpp/health_check_service_interface.h>
 #include <malloc.h>
 
 #include <algorithm>
@@ -9,11 +13,6 @@
 #include <mutex>
 #include <thread>
 #include <utility>
-
-#include <glog/logging.h>
-#include <grpcpp/ext/proto_server_reflection_plugin.h>
-#include <grpcpp/grpcpp.h>
-#include <grpcpp/health_check_service_interface.h>
 
 #include "absl/strings/str_cat.h"
 #include "auth.h"
@@ -54,7 +53,8 @@ absl::Status VoServerOptions::Validate() const {
   };
   if (listen.empty()) return absl::InvalidArgumentError("listen is empty, expected HOST:PORT");
   if (workers < 0 || workers > 1024) return bad("workers", workers, "0 (one per core) .. 1024");
-  if (engine_threads < 1 || engine_threads > 64) return bad("engine_threads", engine_threads, "1..64");
+  if (engine_threads < 1 || engine_threads > 64)
+    return bad("engine_threads", engine_threads, "1..64");
   if (max_sessions < 1) return bad("max_sessions", max_sessions, ">= 1");
   if (session_idle_timeout_s < 1) {
     return bad("session_idle_timeout_s", session_idle_timeout_s, ">= 1");
@@ -89,8 +89,8 @@ absl::Status VoServerOptions::Validate() const {
     std::string host;
     int port = 0;
     if (!SplitHostPort(address, &host, &port).ok() || host.empty() || port == 0) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          field, " has '", address, "', expected HOST:PORT with a port in 1..65535"));
+      return absl::InvalidArgumentError(
+          absl::StrCat(field, " has '", address, "', expected HOST:PORT with a port in 1..65535"));
     }
     return absl::OkStatus();
   };
@@ -229,8 +229,8 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
     impl.checkpoints = *std::move(store);
     service_options.checkpoints = impl.checkpoints.get();
   }
-  impl.service = std::make_unique<VoService>(service_options, impl.registry.get(),
-                                             impl.pool.get(), impl.metrics.get());
+  impl.service = std::make_unique<VoService>(service_options, impl.registry.get(), impl.pool.get(),
+                                             impl.metrics.get());
   if (impl.checkpoints != nullptr) {
     const int restored = impl.service->RestoreCheckpoints();
     LOG(INFO) << "checkpoints in " << options.checkpoint_dir << ": " << restored
@@ -240,9 +240,9 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
   EnableHealthAndReflectionOnce();
   grpc::ServerBuilder builder;
   int port = 0;
-  builder.AddListeningPort(
-      options.listen, credentials != nullptr ? credentials : grpc::InsecureServerCredentials(),
-      &port);
+  builder.AddListeningPort(options.listen,
+                           credentials != nullptr ? credentials : grpc::InsecureServerCredentials(),
+                           &port);
   builder.RegisterService(impl.service.get());
   builder.SetMaxReceiveMessageSize(static_cast<int>(max_message_bytes));
   builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIME_MS, kKeepaliveTimeMs);
@@ -275,16 +275,15 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
     impl.metrics_http = *std::move(http);
   }
 
-  impl.reaper = std::thread([&impl, timeout = registry_options.idle_timeout] {
-    impl.ReaperLoop(timeout);
-  });
-  LOG(INFO) << "vo_server listening on " << options.listen << " (port " << port << "), "
-            << workers << " workers, " << options.engine_threads << " engine threads, "
+  impl.reaper =
+      std::thread([&impl, timeout = registry_options.idle_timeout] { impl.ReaperLoop(timeout); });
+  LOG(INFO) << "vo_server listening on " << options.listen << " (port " << port << "), " << workers
+            << " workers, " << options.engine_threads << " engine threads, "
             << "max " << options.max_sessions << " sessions, " << options.max_frames_in_flight
             << " frames in flight, messages up to " << max_message_bytes << " bytes, "
-            << (credentials == nullptr                  ? "plaintext"
+            << (credentials == nullptr               ? "plaintext"
                 : options.tls_client_ca_file.empty() ? "TLS"
-                                                      : "mutual TLS")
+                                                     : "mutual TLS")
             << (tokens != nullptr
                     ? absl::StrCat(", bearer-token auth (", tokens->size(), " tokens)")
                     : std::string(", no auth"))

@@ -1,5 +1,8 @@
 #include "vo_service.h"
 
+#include <glog/logging.h>
+#include <grpcpp/alarm.h>
+
 #include <algorithm>
 #include <deque>
 #include <iterator>
@@ -8,9 +11,6 @@
 #include <string>
 #include <utility>
 #include <vector>
-
-#include <glog/logging.h>
-#include <grpcpp/alarm.h>
 
 #include "absl/strings/str_cat.h"
 #include "proto_conversion.h"
@@ -188,8 +188,8 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
         write_in_flight_ = true;
         a.write = true;
       }
-      const size_t in_window = static_cast<size_t>(frames_outstanding_) + answers_.size() +
-                               (write_in_flight_ ? 1 : 0);
+      const size_t in_window =
+          static_cast<size_t>(frames_outstanding_) + answers_.size() + (write_in_flight_ ? 1 : 0);
       if (!read_in_flight_ && !reads_done_ && !final_status_.has_value() && !cancelled_ &&
           in_window < static_cast<size_t>(window_)) {
         read_in_flight_ = true;
@@ -211,9 +211,8 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
   }
 
   bool CanFinishLocked() const {
-    return final_status_.has_value() && !finish_called_ && pins_ == 0 &&
-           frames_outstanding_ == 0 && !write_in_flight_ &&
-           (answers_.empty() || cancelled_ || write_failed_);
+    return final_status_.has_value() && !finish_called_ && pins_ == 0 && frames_outstanding_ == 0 &&
+           !write_in_flight_ && (answers_.empty() || cancelled_ || write_failed_);
   }
 
   // From gRPC's executor: `fired` when the stream reached its maximum
@@ -285,8 +284,8 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
     }
     if (session == nullptr) {
       if (frame.session_id().empty()) {
-        return FailStream(absl::InvalidArgumentError(
-            "the first frame of a Track stream must carry session_id"));
+        return FailStream(
+            absl::InvalidArgumentError("the first frame of a Track stream must carry session_id"));
       }
       absl::StatusOr<std::shared_ptr<Session>> found =
           service_->registry()->Get(frame.session_id());
@@ -303,13 +302,13 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
       std::lock_guard<std::mutex> lock(mu_);
       session_ = session;
     } else if (!frame.session_id().empty() && frame.session_id() != session->id()) {
-      return FailStream(absl::InvalidArgumentError(absl::StrCat(
-          "frame ", frame.frame_index(), " names session '", frame.session_id(),
-          "' but this stream belongs to session '", session->id(), "'")));
+      return FailStream(absl::InvalidArgumentError(
+          absl::StrCat("frame ", frame.frame_index(), " names session '", frame.session_id(),
+                       "' but this stream belongs to session '", session->id(), "'")));
     }
     if (session->closed()) {
-      return FailStream(absl::NotFoundError(
-          absl::StrCat("session '", session->id(), "' was closed")));
+      return FailStream(
+          absl::NotFoundError(absl::StrCat("session '", session->id(), "' was closed")));
     }
 
     const uint64_t index = frame.frame_index();
@@ -355,8 +354,8 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
   grpc::Alarm alarm_;                   // --max_stream_duration_s, when set
 
   std::mutex mu_;
-  v1::Frame request_;       // gRPC's between StartRead and OnReadDone
-  v1::PoseUpdate response_;  // gRPC's between StartWrite and OnWriteDone
+  v1::Frame request_;                 // gRPC's between StartRead and OnReadDone
+  v1::PoseUpdate response_;           // gRPC's between StartWrite and OnWriteDone
   std::shared_ptr<Session> session_;  // bound by the first frame
   std::deque<v1::PoseUpdate> answers_;
   std::optional<absl::Status> final_status_;
@@ -385,8 +384,7 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::PoseUpdate>,
                            public SessionWatcher {
  public:
   WatchReactor(VoService* service, grpc::CallbackServerContext* context,
-               const absl::StatusOr<std::string>& principal,
-               const v1::WatchSessionRequest& request)
+               const absl::StatusOr<std::string>& principal, const v1::WatchSessionRequest& request)
       : service_(service) {
     service_->metrics()->StreamStarted(StreamKind::kWatch);
     absl::Status error;
@@ -488,8 +486,7 @@ class WatchReactor final : public grpc::ServerWriteReactor<v1::PoseUpdate>,
 
   Actions NextActionsLocked() {
     Actions a;
-    if (!finish_called_ && !write_in_flight_ && !final_status_.has_value() &&
-        session_ != nullptr) {
+    if (!finish_called_ && !write_in_flight_ && !final_status_.has_value() && session_ != nullptr) {
       // Lock order: our lock -> the trajectory's (a leaf) / the session's.
       std::optional<TrajectoryEntry> entry = session_->trajectory().FirstAtOrAfter(next_index_);
       if (entry.has_value()) {
@@ -584,12 +581,11 @@ absl::StatusOr<std::string> VoService::Authenticate(
   if (std::next(begin) != end) {
     return absl::UnauthenticatedError("more than one authorization metadata entry");
   }
-  return options_.tokens->Authenticate(absl::string_view(begin->second.data(),
-                                                         begin->second.size()));
+  return options_.tokens->Authenticate(
+      absl::string_view(begin->second.data(), begin->second.size()));
 }
 
-absl::Status VoService::AnswerForMissingSession(absl::string_view id,
-                                                const absl::Status& not_found,
+absl::Status VoService::AnswerForMissingSession(absl::string_view id, const absl::Status& not_found,
                                                 grpc::CallbackServerContext* context) const {
   if (not_found.code() != absl::StatusCode::kNotFound) return not_found;
   const ReplicaMap::Owner owner = options_.replicas.OwnerOf(id);
@@ -599,16 +595,15 @@ absl::Status VoService::AnswerForMissingSession(absl::string_view id,
     case ReplicaMap::Owner::Kind::kUnknownTag:
       return absl::NotFoundError(absl::StrCat(
           "unknown session id '", id, "': its replica tag ", owner.tag,
-          " is neither this replica's (", options_.replicas.self_tag().empty()
-                                              ? std::string("none")
-                                              : options_.replicas.self_tag(),
+          " is neither this replica's (",
+          options_.replicas.self_tag().empty() ? std::string("none") : options_.replicas.self_tag(),
           ") nor one of --peer_addresses; the owner may have been replaced"));
     case ReplicaMap::Owner::Kind::kPeer:
       break;
   }
   if (context != nullptr) context->AddTrailingMetadata(kOwnerMetadataKey, owner.address);
-  VLOG(1) << "session " << ShortId(std::string(id)) << " belongs to replica " << owner.tag
-          << " at " << owner.address << ": redirecting";
+  VLOG(1) << "session " << ShortId(std::string(id)) << " belongs to replica " << owner.tag << " at "
+          << owner.address << ": redirecting";
   return absl::UnavailableError(absl::StrCat(
       "session is owned by replica ", owner.tag, " at ", owner.address, ", not by this one (",
       options_.replicas.self_address(), "); reconnect to ", owner.address,
@@ -619,8 +614,8 @@ absl::Status VoService::CheckOwner(const Session& session, absl::string_view pri
   if (session.config().principal == principal) return absl::OkStatus();
   // Said outright rather than NOT_FOUND: ids are 128 random bits, so naming
   // one proves the caller was given it, and the code tells them why.
-  return absl::PermissionDeniedError(absl::StrCat(
-      "session '", session.id(), "' belongs to another principal"));
+  return absl::PermissionDeniedError(
+      absl::StrCat("session '", session.id(), "' belongs to another principal"));
 }
 
 bool VoService::RegisterStream(DrainableStream* stream) {
@@ -683,13 +678,12 @@ grpc::ServerUnaryReactor* VoService::CreateSession(grpc::CallbackServerContext* 
 }
 
 absl::StatusOr<std::shared_ptr<Session>> VoService::BuildSession(
-    const v1::CreateSessionRequest& request, const std::string& principal,
-    const std::string& id) {
+    const v1::CreateSessionRequest& request, const std::string& principal, const std::string& id) {
   SessionConfig config;
   config.principal = principal;
   if (request.label().size() > kMaxLabelBytes) {
-    return absl::InvalidArgumentError(absl::StrCat(
-        "label has ", request.label().size(), " bytes, at most ", kMaxLabelBytes, " allowed"));
+    return absl::InvalidArgumentError(absl::StrCat("label has ", request.label().size(),
+                                                   " bytes, at most ", kMaxLabelBytes, " allowed"));
   }
   config.label = request.label();
 
@@ -698,10 +692,10 @@ absl::StatusOr<std::shared_ptr<Session>> VoService::BuildSession(
   const auto check_pixels = [this](cv::Size size) -> absl::Status {
     const int64_t pixels = static_cast<int64_t>(size.width) * size.height;
     if (pixels > options_.limits.max_image_pixels) {
-      return absl::InvalidArgumentError(absl::StrCat(
-          "images of ", size.width, "x", size.height, " have ", pixels,
-          " pixels, the server allows at most ", options_.limits.max_image_pixels,
-          " (--max_image_pixels)"));
+      return absl::InvalidArgumentError(
+          absl::StrCat("images of ", size.width, "x", size.height, " have ", pixels,
+                       " pixels, the server allows at most ", options_.limits.max_image_pixels,
+                       " (--max_image_pixels)"));
     }
     return absl::OkStatus();
   };
@@ -734,7 +728,8 @@ absl::StatusOr<std::shared_ptr<Session>> VoService::BuildSession(
   }
 
   StereoOdometryOptions engine_options = options_.engine_defaults;
-  if (absl::Status s = wire::ApplyOptionsProto(request.options(), &engine_options); !s.ok()) return s;
+  if (absl::Status s = wire::ApplyOptionsProto(request.options(), &engine_options); !s.ok())
+    return s;
   engine_options.num_threads = options_.engine_defaults.num_threads;
   if (absl::Status s = engine_options.Validate(); !s.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("options: ", s.message()));
@@ -743,7 +738,8 @@ absl::StatusOr<std::shared_ptr<Session>> VoService::BuildSession(
 
   Rigid3d world_from_cam0;
   if (request.has_world_from_cam0()) {
-    absl::StatusOr<Rigid3d> pose = wire::Rigid3FromProto(request.world_from_cam0(), "world_from_cam0");
+    absl::StatusOr<Rigid3d> pose =
+        wire::Rigid3FromProto(request.world_from_cam0(), "world_from_cam0");
     if (!pose.ok()) return pose.status();
     world_from_cam0 = *pose;
   }
@@ -785,8 +781,7 @@ absl::Status VoService::CreateSessionOnWorker(const v1::CreateSessionRequest& re
       static_cast<uint32_t>(std::max(1, options_.limits.max_frames_in_flight)));
   limits->set_max_image_pixels(static_cast<uint64_t>(options_.limits.max_image_pixels));
   limits->set_max_message_bytes(static_cast<uint64_t>(options_.limits.max_message_bytes));
-  limits->set_session_idle_timeout_s(
-      static_cast<uint32_t>(options_.limits.session_idle_timeout_s));
+  limits->set_session_idle_timeout_s(static_cast<uint32_t>(options_.limits.session_idle_timeout_s));
   LOG(INFO) << "session " << ShortId(*id) << " created: " << session->config().input_size.width
             << "x" << session->config().input_size.height
             << (session->config().rectifier.has_value() ? " raw" : " rectified")
@@ -850,8 +845,8 @@ grpc::ServerUnaryReactor* VoService::GetTrajectory(grpc::CallbackServerContext* 
   }
   absl::StatusOr<std::shared_ptr<Session>> session = registry_->Get(request->session_id());
   if (!session.ok()) {
-    reactor->Finish(ToGrpcStatus(
-        AnswerForMissingSession(request->session_id(), session.status(), context)));
+    reactor->Finish(
+        ToGrpcStatus(AnswerForMissingSession(request->session_id(), session.status(), context)));
     return reactor;
   }
   if (absl::Status s = CheckOwner(**session, *principal); !s.ok()) {
@@ -860,9 +855,14 @@ grpc::ServerUnaryReactor* VoService::GetTrajectory(grpc::CallbackServerContext* 
   }
   std::optional<TrajectoryFormat> format;
   switch (request->text_format()) {
-    case v1::TRAJECTORY_FORMAT_UNSPECIFIED: break;
-    case v1::TRAJECTORY_FORMAT_KITTI: format = TrajectoryFormat::kKitti; break;
-    case v1::TRAJECTORY_FORMAT_TUM: format = TrajectoryFormat::kTum; break;
+    case v1::TRAJECTORY_FORMAT_UNSPECIFIED:
+      break;
+    case v1::TRAJECTORY_FORMAT_KITTI:
+      format = TrajectoryFormat::kKitti;
+      break;
+    case v1::TRAJECTORY_FORMAT_TUM:
+      format = TrajectoryFormat::kTum;
+      break;
     default:
       reactor->Finish(ToGrpcStatus(absl::InvalidArgumentError(absl::StrCat(
           "text_format has unknown value ", static_cast<int>(request->text_format())))));
@@ -920,8 +920,8 @@ grpc::ServerUnaryReactor* VoService::CloseSession(grpc::CallbackServerContext* c
   }
   absl::StatusOr<std::shared_ptr<Session>> session = registry_->Remove(request->session_id());
   if (!session.ok()) {
-    reactor->Finish(ToGrpcStatus(
-        AnswerForMissingSession(request->session_id(), session.status(), context)));
+    reactor->Finish(
+        ToGrpcStatus(AnswerForMissingSession(request->session_id(), session.status(), context)));
     return reactor;
   }
   SessionInfoToProto((*session)->Info(), response->mutable_session());

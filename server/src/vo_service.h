@@ -1,13 +1,13 @@
 #ifndef VO_SERVER_SRC_VO_SERVICE_H_
 #define VO_SERVER_SRC_VO_SERVICE_H_
 
+#include <grpcpp/grpcpp.h>
+
 #include <condition_variable>
-#include <mutex>
 #include <memory>
+#include <mutex>
 #include <set>
 #include <string>
-
-#include <grpcpp/grpcpp.h>
 
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"

@@ -1,8 +1,8 @@
 #include "worker_pool.h"
 
-#include <utility>
-
 #include <glog/logging.h>
+
+#include <utility>
 
 namespace vo::server {
 

@@ -1,9 +1,9 @@
 #include "auth.h"
 
-#include <string>
-
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+
+#include <string>
 
 #include "absl/status/status.h"
 
@@ -46,11 +46,11 @@ TEST(TokenTable, UnknownOrMalformedCredentialsAreUnauthenticated) {
   const TokenTable table = AliceAndBob();
   const std::string alice = kAliceToken;
   for (const std::string& value :
-       {std::string(), std::string("Bearer"), std::string("Bearer "), alice,
-        "Basic " + alice, "Bearer " + alice.substr(0, alice.size() - 1),  // a prefix
-        "Bearer " + alice + "x",                                          // longer
-        "Bearer " + std::string(alice.size(), 'a'),                       // same length
-        std::string("Bearer alice")}) {                                   // the principal
+       {std::string(), std::string("Bearer"), std::string("Bearer "), alice, "Basic " + alice,
+        "Bearer " + alice.substr(0, alice.size() - 1),  // a prefix
+        "Bearer " + alice + "x",                        // longer
+        "Bearer " + std::string(alice.size(), 'a'),     // same length
+        std::string("Bearer alice")}) {                 // the principal
     absl::StatusOr<std::string> principal = table.Authenticate(value);
     EXPECT_EQ(principal.status().code(), absl::StatusCode::kUnauthenticated) << value;
     // Never echo what was presented.

@@ -1,13 +1,12 @@
 #include "checkpoint_store.h"
 
 #include <fcntl.h>
+#include <gtest/gtest.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <fstream>
 #include <string>
-
-#include <gtest/gtest.h>
 
 #include "absl/time/time.h"
 #include "test_support.h"

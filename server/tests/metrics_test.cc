@@ -1,10 +1,10 @@
 #include "metrics.h"
 
-#include <string>
-
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <httplib.h>
+
+#include <string>
 
 namespace vo::server {
 namespace {
@@ -22,9 +22,9 @@ TEST(Metrics, RendersCountersAndCumulativeHistograms) {
   metrics.FrameReplayed();
   metrics.FrameRejected(absl::StatusCode::kInvalidArgument);
   metrics.SessionCreateFailed(absl::StatusCode::kResourceExhausted);
-  metrics.ObserveStageMs(Stage::kDecode, 3.0);    // <= 5 ms bucket
-  metrics.ObserveStageMs(Stage::kDecode, 40.0);   // <= 50 ms bucket
-  metrics.ObserveStageMs(Stage::kDecode, 9000.0); // only +Inf
+  metrics.ObserveStageMs(Stage::kDecode, 3.0);     // <= 5 ms bucket
+  metrics.ObserveStageMs(Stage::kDecode, 40.0);    // <= 50 ms bucket
+  metrics.ObserveStageMs(Stage::kDecode, 9000.0);  // only +Inf
 
   const std::string text = metrics.RenderPrometheus();
   EXPECT_THAT(text, HasSubstr("vo_sessions_active 1\n"));
@@ -36,11 +36,15 @@ TEST(Metrics, RendersCountersAndCumulativeHistograms) {
   EXPECT_THAT(text, HasSubstr("vo_frame_errors_total{code=\"INVALID_ARGUMENT\"} 1\n"));
   EXPECT_THAT(text, HasSubstr("vo_session_create_errors_total{code=\"RESOURCE_EXHAUSTED\"} 1\n"));
   EXPECT_THAT(text, HasSubstr("# TYPE vo_stage_duration_seconds histogram\n"));
-  EXPECT_THAT(text, HasSubstr("vo_stage_duration_seconds_bucket{stage=\"decode\",le=\"0.0025\"} 0\n"));
-  EXPECT_THAT(text, HasSubstr("vo_stage_duration_seconds_bucket{stage=\"decode\",le=\"0.005\"} 1\n"));
-  EXPECT_THAT(text, HasSubstr("vo_stage_duration_seconds_bucket{stage=\"decode\",le=\"0.05\"} 2\n"));
+  EXPECT_THAT(text,
+              HasSubstr("vo_stage_duration_seconds_bucket{stage=\"decode\",le=\"0.0025\"} 0\n"));
+  EXPECT_THAT(text,
+              HasSubstr("vo_stage_duration_seconds_bucket{stage=\"decode\",le=\"0.005\"} 1\n"));
+  EXPECT_THAT(text,
+              HasSubstr("vo_stage_duration_seconds_bucket{stage=\"decode\",le=\"0.05\"} 2\n"));
   EXPECT_THAT(text, HasSubstr("vo_stage_duration_seconds_bucket{stage=\"decode\",le=\"5\"} 2\n"));
-  EXPECT_THAT(text, HasSubstr("vo_stage_duration_seconds_bucket{stage=\"decode\",le=\"+Inf\"} 3\n"));
+  EXPECT_THAT(text,
+              HasSubstr("vo_stage_duration_seconds_bucket{stage=\"decode\",le=\"+Inf\"} 3\n"));
   EXPECT_THAT(text, HasSubstr("vo_stage_duration_seconds_count{stage=\"decode\"} 3\n"));
   EXPECT_THAT(text, HasSubstr("vo_stage_duration_seconds_sum{stage=\"decode\"} 9.043\n"));
 }

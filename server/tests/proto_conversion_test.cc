@@ -1,11 +1,11 @@
 #include "proto_conversion.h"
 
-#include <string>
-#include <vector>
-
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+
 #include <opencv2/imgcodecs.hpp>
+#include <string>
+#include <vector>
 
 namespace vo::server {
 namespace {
@@ -29,21 +29,20 @@ cv::Mat Gradient(cv::Size size) {
 
 TEST(PeekEncodedImageSize, ReadsPngAndJpegHeaders) {
   const cv::Mat image = Gradient(cv::Size(123, 45));
-  absl::StatusOr<cv::Size> png = PeekEncodedImageSize(Encode(image, ".png"), v1::IMAGE_ENCODING_PNG);
+  absl::StatusOr<cv::Size> png =
+      PeekEncodedImageSize(Encode(image, ".png"), v1::IMAGE_ENCODING_PNG);
   ASSERT_TRUE(png.ok()) << png.status();
   EXPECT_EQ(*png, cv::Size(123, 45));
   absl::StatusOr<cv::Size> jpeg =
       PeekEncodedImageSize(Encode(image, ".jpg"), v1::IMAGE_ENCODING_JPEG);
   ASSERT_TRUE(jpeg.ok()) << jpeg.status();
   EXPECT_EQ(*jpeg, cv::Size(123, 45));
-  EXPECT_EQ(PeekEncodedImageSize("not a png at all, really", v1::IMAGE_ENCODING_PNG)
-                .status()
-                .code(),
-            absl::StatusCode::kInvalidArgument);
-  EXPECT_EQ(PeekEncodedImageSize(std::string("\xff\xd8\xff", 3), v1::IMAGE_ENCODING_JPEG)
-                .status()
-                .code(),
-            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(
+      PeekEncodedImageSize("not a png at all, really", v1::IMAGE_ENCODING_PNG).status().code(),
+      absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(
+      PeekEncodedImageSize(std::string("\xff\xd8\xff", 3), v1::IMAGE_ENCODING_JPEG).status().code(),
+      absl::StatusCode::kInvalidArgument);
 }
 
 TEST(PrecheckFrame, RefusesAPngBombBeforeDecoding) {
@@ -105,8 +104,7 @@ TEST(PrecheckFrame, RefusesMislabelledAndMisdeclaredImagesNamingTheProblem) {
   EXPECT_EQ(message(disparity), "disparity map is 32x24, calibration expects 64x48");
   disparity.mutable_disparity()->set_width(64);
   disparity.mutable_disparity()->set_height(48);
-  EXPECT_EQ(message(disparity),
-            "disparity map has 3072 bytes, expected 12288 (float32 per pixel)");
+  EXPECT_EQ(message(disparity), "disparity map has 3072 bytes, expected 12288 (float32 per pixel)");
 }
 
 TEST(DecodeFrame, DecodesEveryEncodingToTheSamePixels) {

@@ -1,13 +1,13 @@
 // Session affinity: replica tags in session ids (session_registry.h) and the
 // service's answer for a session another replica owns (vo_service.h).
 
-#include <set>
-#include <string>
-#include <vector>
-
 #include <gmock/gmock.h>
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
+
+#include <set>
+#include <string>
+#include <vector>
 
 #include "service_harness.h"
 #include "session_registry.h"
@@ -53,10 +53,10 @@ TEST(SessionIdReplicaTag, IsEmptyForUntaggedAndMalformedIds) {
   EXPECT_EQ(SessionIdReplicaTag("0a1b2c3d-" + random), "0a1b2c3d");
   EXPECT_EQ(SessionIdReplicaTag(random), "");
   EXPECT_EQ(SessionIdReplicaTag(""), "");
-  EXPECT_EQ(SessionIdReplicaTag("0A1B2C3D-" + random), "");          // uppercase tag
-  EXPECT_EQ(SessionIdReplicaTag("0a1b2c3d-" + random + "a"), "");    // too long
+  EXPECT_EQ(SessionIdReplicaTag("0A1B2C3D-" + random), "");            // uppercase tag
+  EXPECT_EQ(SessionIdReplicaTag("0a1b2c3d-" + random + "a"), "");      // too long
   EXPECT_EQ(SessionIdReplicaTag("0a1b2c3d-" + random.substr(1)), "");  // too short
-  EXPECT_EQ(SessionIdReplicaTag("0a1b2c3d_" + random), "");          // not '-'
+  EXPECT_EQ(SessionIdReplicaTag("0a1b2c3d_" + random), "");            // not '-'
   EXPECT_EQ(SessionIdReplicaTag("0a1b2c3d-" + std::string(31, 'a') + "/"), "");
   EXPECT_EQ(SessionIdReplicaTag("0a1b2c3x-" + random), "");
 }
@@ -204,9 +204,9 @@ TEST_F(AffinityServiceTest, PeersSessionIsUnavailableNamingTheOwnerOnEveryCall) 
 }
 
 TEST_F(AffinityServiceTest, UnknownTagAndOwnTagStayNotFound) {
-  for (const std::string& id : {"00000000-" + std::string(32, 'c'),
-                                ReplicaTag(kSelf) + "-" + std::string(32, 'c'),
-                                std::string(32, 'c')}) {
+  for (const std::string& id :
+       {"00000000-" + std::string(32, 'c'), ReplicaTag(kSelf) + "-" + std::string(32, 'c'),
+        std::string(32, 'c')}) {
     SCOPED_TRACE(id);
     grpc::ClientContext context;
     vo::v1::GetTrajectoryRequest request;

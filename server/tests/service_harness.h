@@ -4,14 +4,14 @@
 // Test helpers for the service: an in-process VoService (no network) and
 // frames of the repository's KITTI excerpt (tests/data/kitti00_sample).
 
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+
 #include <chrono>
 #include <memory>
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <grpcpp/grpcpp.h>
-#include <gtest/gtest.h>
 
 #include "absl/time/time.h"
 #include "auth.h"
@@ -111,7 +111,8 @@ class ServiceHarness {
 // The 30-frame KITTI excerpt in the repository.
 inline const KittiSequence& Sample() {
   static const KittiSequence* sequence = [] {
-    absl::StatusOr<KittiSequence> s = KittiSequence::Open(vo::testing::RepoDataDir("kitti00_sample"));
+    absl::StatusOr<KittiSequence> s =
+        KittiSequence::Open(vo::testing::RepoDataDir("kitti00_sample"));
     EXPECT_TRUE(s.ok()) << s.status();
     return new KittiSequence(*std::move(s));
   }();

@@ -1,11 +1,11 @@
 #include "session_registry.h"
 
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
 #include <memory>
 #include <set>
 #include <string>
-
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 
 #include "session.h"
 #include "vo/core/stereo_odometry.h"

@@ -6,14 +6,14 @@
 
 #include "session.h"
 
+#include <gtest/gtest.h>
+
 #include <atomic>
 #include <condition_variable>
 #include <memory>
 #include <mutex>
 #include <thread>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "metrics.h"
 #include "service_harness.h"
@@ -96,7 +96,8 @@ TEST(Session, AnswersEveryFrameOnceInOrderWhileOthersRead) {
     }
   });
 
-  for (int i = 0; i < kFrames; ++i) session->Submit(SampleFrame(session->id(), i), absl::OkStatus(), done);
+  for (int i = 0; i < kFrames; ++i)
+    session->Submit(SampleFrame(session->id(), i), absl::OkStatus(), done);
   // A frame refused on arrival, then a resend of frame 5 (a replay).
   session->Submit(SampleFrame(session->id(), kFrames), absl::InvalidArgumentError("bad frame"),
                   done);

@@ -1,10 +1,10 @@
 #include "tls.h"
 
-#include <fstream>
-#include <string>
-
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+
+#include <fstream>
+#include <string>
 
 #include "absl/status/status.h"
 #include "test_support.h"

@@ -1,20 +1,19 @@
 // The service with bearer-token auth on: who may call, who owns a session,
 // the per-principal limit, and the maximum Track stream duration.
 
-#include "vo_service.h"
-
-#include <string>
-#include <vector>
-
 #include <gmock/gmock.h>
 #include <grpcpp/grpcpp.h>
 #include <grpcpp/health_check_service_interface.h>
 #include <gtest/gtest.h>
 
+#include <string>
+#include <vector>
+
 #include "absl/strings/match.h"
 #include "absl/time/time.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "service_harness.h"
+#include "vo_service.h"
 
 namespace vo::server {
 namespace {
@@ -22,12 +21,12 @@ namespace {
 namespace v1 = ::vo::v1;
 using testing::AddToken;
 using testing::CreateSampleSession;
+using ::testing::ElementsAre;
+using ::testing::HasSubstr;
 using testing::SampleFrame;
 using testing::SampleSessionRequest;
 using testing::ServiceHarness;
 using testing::SyncTrack;
-using ::testing::ElementsAre;
-using ::testing::HasSubstr;
 
 constexpr char kAlice[] = "alice-token-0123456789";
 constexpr char kBob[] = "bob-token-0123456789ab";
@@ -90,8 +89,7 @@ grpc::Status Watch(v1::VisualOdometry::Stub& stub, const std::string& token,
   AddToken(&context, token);
   v1::WatchSessionRequest request;
   request.set_session_id(id);
-  std::unique_ptr<grpc::ClientReader<v1::PoseUpdate>> reader =
-      stub.WatchSession(&context, request);
+  std::unique_ptr<grpc::ClientReader<v1::PoseUpdate>> reader = stub.WatchSession(&context, request);
   v1::PoseUpdate update;
   EXPECT_FALSE(reader->Read(&update));  // refused before any pose
   return reader->Finish();

@@ -1,12 +1,12 @@
 #include "vo_service.h"
 
-#include <string>
-#include <thread>
-#include <vector>
-
 #include <gmock/gmock.h>
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
+
+#include <string>
+#include <thread>
+#include <vector>
 
 #include "service_harness.h"
 #include "vo/core/stereo_odometry.h"
@@ -17,6 +17,7 @@ namespace {
 
 namespace v1 = ::vo::v1;
 using testing::CreateSampleSession;
+using ::testing::HasSubstr;
 using testing::PollUntil;
 using testing::Sample;
 using testing::SampleFrame;
@@ -24,7 +25,6 @@ using testing::SampleSessionRequest;
 using testing::ServiceHarness;
 using testing::SessionInfoOf;
 using testing::SyncTrack;
-using ::testing::HasSubstr;
 
 // world_from_cam of the first `n` sample frames from an in-process engine
 // with the server's defaults (one engine thread).
@@ -505,9 +505,9 @@ TEST(VoService, DrainingRefusesNewWorkAndEndsStreamsAfterTheirAnswers) {
   {
     grpc::ClientContext context;
     v1::CreateSessionResponse response;
-    EXPECT_EQ(harness.stub().CreateSession(&context, SampleSessionRequest(), &response)
-                  .error_code(),
-              grpc::StatusCode::UNAVAILABLE);
+    EXPECT_EQ(
+        harness.stub().CreateSession(&context, SampleSessionRequest(), &response).error_code(),
+        grpc::StatusCode::UNAVAILABLE);
   }
   {
     SyncTrack late(harness.stub());

@@ -1,9 +1,9 @@
 #include "worker_pool.h"
 
+#include <gtest/gtest.h>
+
 #include <atomic>
 #include <thread>
-
-#include <gtest/gtest.h>
 
 namespace vo::server {
 namespace {

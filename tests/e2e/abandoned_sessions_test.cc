@@ -2,6 +2,10 @@
 // session costs little memory, and idle eviction gives every slot (and most
 // of the memory) back.
 
+#include <gmock/gmock.h>
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+
 #include <chrono>
 #include <cstdint>
 #include <iostream>
@@ -10,10 +14,6 @@
 #include <regex>
 #include <string>
 #include <vector>
-
-#include <gmock/gmock.h>
-#include <grpcpp/grpcpp.h>
-#include <gtest/gtest.h>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -129,8 +129,8 @@ TEST(AbandonedSessions, ThousandAreHeldThenEvictedAndTheServerStillTracks) {
       "abandoned sessions: %d created in %s; RSS %.1f MiB idle, %.1f MiB with %d sessions "
       "(%.1f KiB each), %.1f MiB after eviction (%s after the last was created)\n",
       kSessions, absl::FormatDuration(create_time), baseline_kib / 1024.0, full_kib / 1024.0,
-      kSessions, static_cast<double>(full_kib - baseline_kib) / kSessions,
-      evicted_kib / 1024.0, absl::FormatDuration(evict_wait));
+      kSessions, static_cast<double>(full_kib - baseline_kib) / kSessions, evicted_kib / 1024.0,
+      absl::FormatDuration(evict_wait));
   // Measured: 45 KiB per session (an engine allocates its image buffers on
   // its first frame), and RSS back within 2-10 MiB of idle after eviction.
   EXPECT_LT(full_growth_kib, kSessions * 100);

@@ -43,16 +43,13 @@ std::string TotalsJson(const std::string& json) {
 
 // Frames processed by the busiest session of a server (0 if none or down).
 int FramesProcessedOn(const std::string& address, const std::string& dir) {
-  const CommandResult sessions =
-      RunCommand({VO_CLIENT_BINARY, "sessions", "--server=" + address, "--json",
-                  "--rpc_timeout_s=2"},
-                 dir, "poll_sessions", absl::Seconds(10));
+  const CommandResult sessions = RunCommand(
+      {VO_CLIENT_BINARY, "sessions", "--server=" + address, "--json", "--rpc_timeout_s=2"}, dir,
+      "poll_sessions", absl::Seconds(10));
   if (sessions.exit_code != 0) return 0;
   int most = 0;
-  for (absl::string_view line :
-       absl::StrSplit(sessions.out, '\n', absl::SkipEmpty())) {
-    std::optional<double> frames =
-        JsonNumberField(std::string(line), "frames_processed");
+  for (absl::string_view line : absl::StrSplit(sessions.out, '\n', absl::SkipEmpty())) {
+    std::optional<double> frames = JsonNumberField(std::string(line), "frames_processed");
     if (frames.has_value()) most = std::max(most, static_cast<int>(*frames));
   }
   return most;
@@ -67,10 +64,10 @@ TEST(BatchFailover, AllSequencesCompleteIdenticallyWhenAServerDiesMidRun) {
   // Six different sequences, windows of one synthetic drive (rendering is
   // the slow part), and their in-process poses.
   const std::string drive = dir + "/drive";
-  const CommandResult synth = RunCommand(
-      {VO_CLIENT_BINARY, "synth", "--output=" + drive,
-       absl::StrCat("--frames=", kFrames + 3 * (kSequences - 1)), "--seed=11"},
-      dir, "synth");
+  const CommandResult synth =
+      RunCommand({VO_CLIENT_BINARY, "synth", "--output=" + drive,
+                  absl::StrCat("--frames=", kFrames + 3 * (kSequences - 1)), "--seed=11"},
+                 dir, "synth");
   ASSERT_EQ(synth.exit_code, 0) << synth.err;
   std::vector<std::string> names;
   std::map<std::string, std::string> reference;
@@ -79,10 +76,9 @@ TEST(BatchFailover, AllSequencesCompleteIdenticallyWhenAServerDiesMidRun) {
     const std::string sequence = absl::StrCat(root, "/", name);
     MakeSubsequence(drive, 3 * i, kFrames, sequence);
     const std::string output = absl::StrCat(dir, "/reference/", name, ".txt");
-    const CommandResult run =
-        RunCommand({VO_CLIENT_BINARY, "run", "--sequence=" + sequence,
-                    "--output=" + output, "--json"},
-                   dir, "run_" + name);
+    const CommandResult run = RunCommand(
+        {VO_CLIENT_BINARY, "run", "--sequence=" + sequence, "--output=" + output, "--json"}, dir,
+        "run_" + name);
     ASSERT_EQ(run.exit_code, 0) << run.err;
     ASSERT_EQ(JsonNumberField(LastLine(run.out), "frames"), kFrames);
     names.push_back(name);
@@ -101,24 +97,21 @@ TEST(BatchFailover, AllSequencesCompleteIdenticallyWhenAServerDiesMidRun) {
 
   // Paced at 6 Hz so a sequence lasts ~2.7 s and the kill lands mid-sequence.
   ChildProcess batch(
-      {VO_CLIENT_BINARY, "batch", "--servers=" + absl::StrJoin(addresses, ","),
-       "--root=" + root, "--output_dir=" + out, "--parallel=3", "--rate_hz=6",
-       "--max_reconnects=1", "--json"},
+      {VO_CLIENT_BINARY, "batch", "--servers=" + absl::StrJoin(addresses, ","), "--root=" + root,
+       "--output_dir=" + out, "--parallel=3", "--rate_hz=6", "--max_reconnects=1", "--json"},
       dir + "/batch.stdout", dir + "/batch.stderr");
 
   // Kill server 1 once it has processed a few frames of its sequence.
   const std::string victim = addresses[1];
   const bool busy = PollUntil(
       [&] {
-        if (batch.WaitFor(absl::ZeroDuration()).has_value())
-          return true;  // ended early
+        if (batch.WaitFor(absl::ZeroDuration()).has_value()) return true;  // ended early
         return FramesProcessedOn(victim, dir) >= 2;
       },
       absl::Seconds(120));
   ASSERT_TRUE(busy);
-  ASSERT_FALSE(batch.WaitFor(absl::ZeroDuration()).has_value())
-      << "batch ended before the kill:\n"
-      << batch.Stderr();
+  ASSERT_FALSE(batch.WaitFor(absl::ZeroDuration()).has_value()) << "batch ended before the kill:\n"
+                                                                << batch.Stderr();
   servers[1]->process().Signal(SIGKILL);
   ASSERT_TRUE(servers[1]->process().WaitFor(absl::Seconds(10)).has_value());
 
@@ -148,8 +141,7 @@ TEST(BatchFailover, AllSequencesCompleteIdenticallyWhenAServerDiesMidRun) {
     servers_used.insert(server);
     if (JsonNumberField(item, "retries").value_or(0) > 0) ++retried;
     // Complete and not duplicated: the in-process poses, byte for byte.
-    const std::string poses =
-        ReadWholeFile(absl::StrCat(out, "/", name, ".txt"));
+    const std::string poses = ReadWholeFile(absl::StrCat(out, "/", name, ".txt"));
     EXPECT_EQ(std::count(poses.begin(), poses.end(), '\n'), kFrames);
     EXPECT_EQ(poses, reference[name]) << "batch and run poses differ";
   }
@@ -162,9 +154,9 @@ TEST(BatchFailover, AllSequencesCompleteIdenticallyWhenAServerDiesMidRun) {
   }
   // The survivors closed every session they were given.
   for (int s : {0, 2}) {
-    const CommandResult sessions = RunCommand(
-        {VO_CLIENT_BINARY, "sessions", "--server=" + addresses[s], "--json"},
-        dir, absl::StrCat("sessions", s));
+    const CommandResult sessions =
+        RunCommand({VO_CLIENT_BINARY, "sessions", "--server=" + addresses[s], "--json"}, dir,
+                   absl::StrCat("sessions", s));
     ASSERT_EQ(sessions.exit_code, 0) << sessions.err;
     EXPECT_EQ(JsonNumberField(LastLine(sessions.out), "sessions"), 0);
   }
@@ -173,15 +165,13 @@ TEST(BatchFailover, AllSequencesCompleteIdenticallyWhenAServerDiesMidRun) {
 TEST(BatchFailover, ReportsAFailedSequenceAndExitsNonZeroWhenNoServerIsUp) {
   const std::string dir = vo::testing::MakeTempDir("e2e_batch");
   const std::string sequence = dir + "/sequences/synth";
-  const CommandResult synth = RunCommand(
-      {VO_CLIENT_BINARY, "synth", "--output=" + sequence, "--frames=3"}, dir,
-      "synth");
+  const CommandResult synth =
+      RunCommand({VO_CLIENT_BINARY, "synth", "--output=" + sequence, "--frames=3"}, dir, "synth");
   ASSERT_EQ(synth.exit_code, 0) << synth.err;
   // Port 1 on loopback: nothing listens there.
   const CommandResult batch =
-      RunCommand({VO_CLIENT_BINARY, "batch", "--servers=127.0.0.1:1",
-                  "--sequences=" + sequence, "--output_dir=" + dir + "/poses",
-                  "--server_wait_s=1", "--json"},
+      RunCommand({VO_CLIENT_BINARY, "batch", "--servers=127.0.0.1:1", "--sequences=" + sequence,
+                  "--output_dir=" + dir + "/poses", "--server_wait_s=1", "--json"},
                  dir, "batch", absl::Seconds(120));
   EXPECT_EQ(batch.exit_code, 1) << batch.err;
   const std::string json = LastLine(batch.out);

@@ -2,12 +2,11 @@
 // checkpoints the client says so and keeps the frames it has; with
 // --checkpoint_dir a restarted server continues the session and the client's
 // trajectory is byte for byte the one of an unbroken in-process run.
+#include <gtest/gtest.h>
 #include <signal.h>
 
 #include <algorithm>
 #include <string>
-
-#include <gtest/gtest.h>
 
 #include "process_util.h"
 #include "test_support.h"
@@ -33,12 +32,11 @@ class CheckpointTest : public ::testing::Test {
     MakeSubsequence(vo::testing::RepoDataDir("kitti00_sample"), 0, kFrames, sequence_);
   }
   // A 10 Hz stream, so the kill lands mid-stream whatever the machine's speed.
-  std::unique_ptr<ChildProcess> StartStream(const std::string& address,
-                                            const std::string& output) {
+  std::unique_ptr<ChildProcess> StartStream(const std::string& address, const std::string& output) {
     return std::make_unique<ChildProcess>(
         std::vector<std::string>{VO_CLIENT_BINARY, "stream", "--server=" + address,
-                                 "--sequence=" + sequence_, "--rate_hz=10",
-                                 "--output=" + output, "--json"},
+                                 "--sequence=" + sequence_, "--rate_hz=10", "--output=" + output,
+                                 "--json"},
         dir_ + "/stream.stdout", dir_ + "/stream.stderr");
   }
   std::string dir_, sequence_;
@@ -46,8 +44,8 @@ class CheckpointTest : public ::testing::Test {
 
 TEST_F(CheckpointTest, RestartedServerContinuesTheSessionWithIdenticalPoses) {
   const CommandResult run = RunCommand(
-      {VO_CLIENT_BINARY, "run", "--sequence=" + sequence_, "--output=" + dir_ + "/run.txt"},
-      dir_, "run");
+      {VO_CLIENT_BINARY, "run", "--sequence=" + sequence_, "--output=" + dir_ + "/run.txt"}, dir_,
+      "run");
   ASSERT_EQ(run.exit_code, 0) << run.err;
 
   const std::string checkpoints = dir_ + "/checkpoints";
@@ -70,8 +68,7 @@ TEST_F(CheckpointTest, RestartedServerContinuesTheSessionWithIdenticalPoses) {
                                "--listen=127.0.0.1:" + std::to_string(port)},
       "server2");
   ASSERT_EQ(restarted->port(), port) << restarted->Log();
-  EXPECT_NE(restarted->Log().find("1 session(s) continued"), std::string::npos)
-      << restarted->Log();
+  EXPECT_NE(restarted->Log().find("1 session(s) continued"), std::string::npos) << restarted->Log();
 
   const std::optional<int> code = stream->WaitFor(absl::Seconds(120));
   ASSERT_TRUE(code.has_value()) << "stream did not finish";

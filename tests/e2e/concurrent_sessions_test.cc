@@ -1,11 +1,11 @@
 // Eight concurrent streams with different sequences through one vo_server:
 // each gives exactly the poses of its own solo in-process run.
 
+#include <gtest/gtest.h>
+
 #include <memory>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "absl/strings/str_cat.h"
 #include "process_util.h"
@@ -54,10 +54,9 @@ TEST(ConcurrentSessions, EightStreamsEachMatchTheirSoloRun) {
   std::vector<std::string> solo(sequences.size());
   for (size_t i = 0; i < sequences.size(); ++i) {
     const std::string output = absl::StrCat(dir, "/run", i, ".txt");
-    const CommandResult run =
-        RunCommand({VO_CLIENT_BINARY, "run", "--sequence=" + sequences[i], "--output=" + output,
-                    "--json"},
-                   dir, absl::StrCat("run", i));
+    const CommandResult run = RunCommand(
+        {VO_CLIENT_BINARY, "run", "--sequence=" + sequences[i], "--output=" + output, "--json"},
+        dir, absl::StrCat("run", i));
     ASSERT_EQ(run.exit_code, 0) << run.err;
     EXPECT_EQ(JsonNumberField(LastLine(run.out), "frames"), kFrames);
     solo[i] = ReadWholeFile(output);

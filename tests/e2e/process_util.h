@@ -7,6 +7,7 @@
 // process exiting), never a fixed sleep.
 
 #include <fcntl.h>
+#include <gtest/gtest.h>
 #include <signal.h>
 #include <sys/prctl.h>
 #include <sys/types.h>
@@ -24,8 +25,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
@@ -209,8 +208,8 @@ class ServerProcess {
                                      "--port_file=" + port_file_,
                                      "--metrics_port_file=" + metrics_port_file_};
     argv.insert(argv.end(), flags.begin(), flags.end());
-    process_ = std::make_unique<ChildProcess>(argv, absl::StrCat(dir, "/", tag, ".stdout"),
-                                              log_path_);
+    process_ =
+        std::make_unique<ChildProcess>(argv, absl::StrCat(dir, "/", tag, ".stdout"), log_path_);
     const bool up = PollUntil(
         [this] {
           if (process_->WaitFor(absl::ZeroDuration()).has_value()) return true;  // died

@@ -2,11 +2,11 @@
 // trajectory equals an unbroken in-process run, no frame is processed twice
 // (server counters) and none is missing.
 
+#include <gtest/gtest.h>
+
 #include <atomic>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "process_util.h"
 #include "tcp_proxy.h"

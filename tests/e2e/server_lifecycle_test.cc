@@ -1,15 +1,14 @@
 // vo_server as operators see it: health, limits, idle eviction, metrics,
 // watch, and a graceful SIGTERM in the middle of a stream.
 
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
 #include <signal.h>
 
 #include <memory>
 #include <regex>
 #include <string>
 #include <vector>
-
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 
 #include "absl/strings/str_cat.h"
 #include "process_util.h"
@@ -55,10 +54,10 @@ TEST(ServerLifecycle, SigtermDuringAStreamAnswersFramesInFlightAndExitsZero) {
   ServerProcess server(dir, {"--max_frames_in_flight=4", "--shutdown_grace_s=20"});
   ASSERT_GT(server.port(), 0);
   std::unique_ptr<VoServiceClient> client = Connect(server);
-  ChildProcess stream({VO_CLIENT_BINARY, "stream", "--server=" + server.address(),
-                       "--sequence=" + Sample(), "--rate_hz=8", "--max_reconnects=0",
-                       "--keep_session", "--json"},
-                      dir + "/stream.stdout", dir + "/stream.stderr");
+  ChildProcess stream(
+      {VO_CLIENT_BINARY, "stream", "--server=" + server.address(), "--sequence=" + Sample(),
+       "--rate_hz=8", "--max_reconnects=0", "--keep_session", "--json"},
+      dir + "/stream.stdout", dir + "/stream.stderr");
   // Mid-stream: some frames processed, more to come.
   ASSERT_TRUE(PollUntil(
       [&] {
@@ -89,8 +88,7 @@ TEST(ServerLifecycle, SigtermDuringAStreamAnswersFramesInFlightAndExitsZero) {
   EXPECT_THAT(stream.Stderr(), HasSubstr("error"));
 
   const CommandResult health =
-      RunCommand({VO_CLIENT_BINARY, "health", "--server=" + server.address(),
-                  "--rpc_timeout_s=2"},
+      RunCommand({VO_CLIENT_BINARY, "health", "--server=" + server.address(), "--rpc_timeout_s=2"},
                  dir, "health");
   EXPECT_EQ(health.exit_code, 1);
 }
@@ -123,9 +121,9 @@ TEST(ServerLifecycle, LimitsAndUnknownSessionsOverTcp) {
   EXPECT_EQ(sessions->front().session_id(), first->id);
   EXPECT_EQ(sessions->front().frames_processed(), 0u);
 
-  const CommandResult watch = RunCommand(
-      {VO_CLIENT_BINARY, "watch", "--server=" + server.address(), "--session=" + std::string(32, 'f')},
-      dir, "watch");
+  const CommandResult watch = RunCommand({VO_CLIENT_BINARY, "watch", "--server=" + server.address(),
+                                          "--session=" + std::string(32, 'f')},
+                                         dir, "watch");
   EXPECT_EQ(watch.exit_code, 1);
   EXPECT_THAT(watch.err, HasSubstr("unknown session id"));
 }
@@ -158,10 +156,10 @@ TEST(ServerLifecycle, WatcherAndMetricsFollowAStream) {
   ServerProcess server(dir, {"--metrics_listen=127.0.0.1:0"});
   ASSERT_GT(server.port(), 0);
   std::unique_ptr<VoServiceClient> client = Connect(server);
-  ChildProcess stream({VO_CLIENT_BINARY, "stream", "--server=" + server.address(),
-                       "--sequence=" + Sample(), "--rate_hz=10", "--keep_session",
-                       "--label=watched", "--json"},
-                      dir + "/stream.stdout", dir + "/stream.stderr");
+  ChildProcess stream(
+      {VO_CLIENT_BINARY, "stream", "--server=" + server.address(), "--sequence=" + Sample(),
+       "--rate_hz=10", "--keep_session", "--label=watched", "--json"},
+      dir + "/stream.stdout", dir + "/stream.stderr");
   std::string id;
   ASSERT_TRUE(PollUntil(
       [&] {
@@ -172,9 +170,9 @@ TEST(ServerLifecycle, WatcherAndMetricsFollowAStream) {
       },
       absl::Seconds(60)));
   // Started mid-sequence: every later pose, in order, until the session closes.
-  ChildProcess watch({VO_CLIENT_BINARY, "watch", "--server=" + server.address(),
-                      "--session=" + id, "--json"},
-                     dir + "/watch.stdout", dir + "/watch.stderr");
+  ChildProcess watch(
+      {VO_CLIENT_BINARY, "watch", "--server=" + server.address(), "--session=" + id, "--json"},
+      dir + "/watch.stdout", dir + "/watch.stderr");
   const std::optional<int> stream_code = stream.WaitFor(absl::Seconds(120));
   ASSERT_TRUE(stream_code.has_value());
   ASSERT_EQ(*stream_code, 0) << stream.Stderr();
@@ -196,8 +194,8 @@ TEST(ServerLifecycle, WatcherAndMetricsFollowAStream) {
 
   const std::string metrics = Metrics(server);
   std::smatch match;
-  ASSERT_TRUE(std::regex_search(metrics, match,
-                                std::regex(R"(vo_frames_processed_total\{state="tracking"\} (\d+))")));
+  ASSERT_TRUE(std::regex_search(
+      metrics, match, std::regex(R"(vo_frames_processed_total\{state="tracking"\} (\d+))")));
   std::smatch init;
   ASSERT_TRUE(std::regex_search(
       metrics, init, std::regex(R"(vo_frames_processed_total\{state="initializing"\} (\d+))")));

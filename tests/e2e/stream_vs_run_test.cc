@@ -1,12 +1,12 @@
 // vo_client stream through a real vo_server gives the poses of the
 // in-process vo_client run, byte for byte, and the same score.
 
-#include <string>
-#include <vector>
-
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+
 #include <opencv2/core.hpp>
+#include <string>
+#include <vector>
 
 #include "process_util.h"
 #include "test_support.h"
@@ -33,10 +33,9 @@ TEST(StreamVsRun, StreamGivesTheSamePosesAsRunForEveryLosslessEncoding) {
   ServerProcess server(dir, {"--workers=2", "--engine_threads=2"});
   ASSERT_GT(server.port(), 0);
 
-  const CommandResult run = RunCommand(
-      {VO_CLIENT_BINARY, "run", "--sequence=" + sequence, "--output=" + dir + "/run.txt",
-       lengths, "--json"},
-      dir, "run");
+  const CommandResult run = RunCommand({VO_CLIENT_BINARY, "run", "--sequence=" + sequence,
+                                        "--output=" + dir + "/run.txt", lengths, "--json"},
+                                       dir, "run");
   ASSERT_EQ(run.exit_code, 0) << run.err;
   const std::string run_json = LastLine(run.out);
   EXPECT_EQ(JsonNumberField(run_json, "frames"), n);
@@ -117,10 +116,9 @@ TEST(StreamVsRun, RawCalibrationIsRectifiedByTheServerLikeRunDoes) {
   EXPECT_EQ(ReadWholeFile(dir + "/stream.txt"), run_poses);
 
   // JPEG is lossy: the poses differ a little, but every frame is tracked.
-  const CommandResult jpeg = RunCommand(
-      {VO_CLIENT_BINARY, "stream", "--server=" + server.address(), "--sequence=" + sequence,
-       "--encoding=jpeg", "--json"},
-      dir, "jpeg");
+  const CommandResult jpeg = RunCommand({VO_CLIENT_BINARY, "stream", "--server=" + server.address(),
+                                         "--sequence=" + sequence, "--encoding=jpeg", "--json"},
+                                        dir, "jpeg");
   ASSERT_EQ(jpeg.exit_code, 0) << jpeg.err;
   const std::string json = LastLine(jpeg.out);
   EXPECT_EQ(JsonNumberField(json, "frames"), 12);

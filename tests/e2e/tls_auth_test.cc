@@ -3,12 +3,12 @@
 // a temporary folder (no key is ever committed): a CA, a server certificate
 // for 127.0.0.1 / localhost, a client certificate, and a second, unrelated CA.
 
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
 #include <filesystem>
 #include <string>
 #include <vector>
-
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 
 #include "absl/strings/str_cat.h"
 #include "process_util.h"
@@ -43,8 +43,8 @@ bool Openssl(const std::string& dir, const std::string& tag, std::vector<std::st
 
 // P-256 keys: quick to generate, and every TLS stack accepts them.
 std::vector<std::string> NewKeyArgs(const std::string& key_path) {
-  return {"-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes",
-          "-keyout", key_path};
+  return {"-newkey", "ec",      "-pkeyopt", "ec_paramgen_curve:prime256v1",
+          "-nodes",  "-keyout", key_path};
 }
 
 bool MakeCa(const std::string& dir, const std::string& name) {
@@ -95,10 +95,10 @@ Pki MakePki(const std::string& dir) {
   return pki;
 }
 
-#define VO_REQUIRE_PKI(pki)                                                 \
-  do {                                                                      \
+#define VO_REQUIRE_PKI(pki)                                                    \
+  do {                                                                         \
     if (!std::filesystem::exists(kOpenssl)) GTEST_SKIP() << "no " << kOpenssl; \
-    ASSERT_FALSE((pki).ca.empty()) << "could not make test certificates";  \
+    ASSERT_FALSE((pki).ca.empty()) << "could not make test certificates";      \
   } while (0)
 
 // A 5-frame copy of the sample: enough for a real stream, quick.
@@ -159,8 +159,8 @@ TEST(TlsAuth, ClientsNeedTheRightCaToReachATlsServer) {
       Health(server, dir, "health_wrong_ca", {"--tls_ca=" + pki.other_ca});
   EXPECT_EQ(wrong_ca.exit_code, 1) << wrong_ca.err;
   EXPECT_THAT(wrong_ca.err, HasSubstr("UNAVAILABLE"));
-  const CommandResult wrong_ca_stream = Stream(server, dir, "stream_wrong_ca", ShortSequence(dir),
-                                               {"--tls_ca=" + pki.other_ca});
+  const CommandResult wrong_ca_stream =
+      Stream(server, dir, "stream_wrong_ca", ShortSequence(dir), {"--tls_ca=" + pki.other_ca});
   EXPECT_EQ(wrong_ca_stream.exit_code, 1) << wrong_ca_stream.err;
 
   // Unusable files are flag errors (exit 2) naming the flag, before any call.
@@ -187,8 +187,7 @@ TEST(TlsAuth, MutualTlsRefusesAClientWithoutACertificate) {
   const CommandResult no_cert = Health(server, dir, "health_no_cert", {"--tls_ca=" + pki.ca});
   EXPECT_EQ(no_cert.exit_code, 1) << no_cert.err;
   EXPECT_THAT(no_cert.err, HasSubstr("UNAVAILABLE"));
-  const std::vector<std::string> with_cert = {"--tls_ca=" + pki.ca,
-                                              "--tls_cert=" + pki.client_cert,
+  const std::vector<std::string> with_cert = {"--tls_ca=" + pki.ca, "--tls_cert=" + pki.client_cert,
                                               "--tls_key=" + pki.client_key};
   const CommandResult health = Health(server, dir, "health_cert", with_cert);
   EXPECT_EQ(health.exit_code, 0) << health.err;
@@ -206,8 +205,8 @@ TEST(TlsAuth, BearerTokensOverTheWire) {
   const Pki pki = MakePki(dir);
   VO_REQUIRE_PKI(pki);
   const std::string tokens = dir + "/tokens.txt";
-  WriteWholeFile(tokens, absl::StrCat("# principal token\nalice ", kAliceToken, "\n\nbob ",
-                                      kBobToken, "\n"));
+  WriteWholeFile(
+      tokens, absl::StrCat("# principal token\nalice ", kAliceToken, "\n\nbob ", kBobToken, "\n"));
   WriteWholeFile(dir + "/alice.token", absl::StrCat(kAliceToken, "\n"));
   WriteWholeFile(dir + "/bob.token", kBobToken);
   WriteWholeFile(dir + "/wrong.token", "not-a-configured-token-xyz");
@@ -218,9 +217,9 @@ TEST(TlsAuth, BearerTokensOverTheWire) {
   const std::string ca = "--tls_ca=" + pki.ca;
   const std::string sequence = ShortSequence(dir);
 
-  const CommandResult alice = Stream(server, dir, "stream_alice", sequence,
-                                     {ca, "--auth_token_file=" + dir + "/alice.token",
-                                      "--keep_session"});
+  const CommandResult alice =
+      Stream(server, dir, "stream_alice", sequence,
+             {ca, "--auth_token_file=" + dir + "/alice.token", "--keep_session"});
   ASSERT_EQ(alice.exit_code, 0) << alice.err;
   EXPECT_EQ(JsonNumberField(LastLine(alice.out), "frames").value_or(-1), 5);
 
@@ -239,14 +238,14 @@ TEST(TlsAuth, BearerTokensOverTheWire) {
   EXPECT_THAT(health.out, HasSubstr("SERVING"));
 
   // Alice's kept session is listed for alice only.
-  const CommandResult alice_list =
-      Client(dir, "sessions_alice", {"sessions", "--server=" + server.address(), ca,
-                                     "--auth_token_file=" + dir + "/alice.token", "--json"});
+  const CommandResult alice_list = Client(dir, "sessions_alice",
+                                          {"sessions", "--server=" + server.address(), ca,
+                                           "--auth_token_file=" + dir + "/alice.token", "--json"});
   EXPECT_EQ(alice_list.exit_code, 0) << alice_list.err;
   EXPECT_EQ(JsonNumberField(LastLine(alice_list.out), "sessions").value_or(-1), 1);
-  const CommandResult bob_list =
-      Client(dir, "sessions_bob", {"sessions", "--server=" + server.address(), ca,
-                                   "--auth_token_file=" + dir + "/bob.token", "--json"});
+  const CommandResult bob_list = Client(dir, "sessions_bob",
+                                        {"sessions", "--server=" + server.address(), ca,
+                                         "--auth_token_file=" + dir + "/bob.token", "--json"});
   EXPECT_EQ(bob_list.exit_code, 0) << bob_list.err;
   EXPECT_EQ(JsonNumberField(LastLine(bob_list.out), "sessions").value_or(-1), 0);
 
@@ -255,8 +254,9 @@ TEST(TlsAuth, BearerTokensOverTheWire) {
   const std::string id = JsonStringField(first_line, "session_id");
   ASSERT_FALSE(id.empty()) << alice_list.out;
   const CommandResult bob_watch =
-      Client(dir, "watch_bob", {"watch", "--server=" + server.address(), ca,
-                                "--auth_token_file=" + dir + "/bob.token", "--session=" + id});
+      Client(dir, "watch_bob",
+             {"watch", "--server=" + server.address(), ca,
+              "--auth_token_file=" + dir + "/bob.token", "--session=" + id});
   EXPECT_EQ(bob_watch.exit_code, 1);
   EXPECT_THAT(bob_watch.err, HasSubstr("PERMISSION_DENIED"));
 
@@ -275,11 +275,10 @@ TEST(StreamLimits, MaxStreamDurationEndsStreamsAndTheClientResumes) {
   ServerProcess server(dir, {"--max_stream_duration_s=1"});
   ASSERT_GT(server.port(), 0);
   // 30 frames at 10 Hz: about 3 s, so at least two streams are cut.
-  const CommandResult stream =
-      Client(dir, "stream_duration",
-             {"stream", "--server=" + server.address(),
-              "--sequence=" + vo::testing::RepoDataDir("kitti00_sample"), "--rate_hz=10",
-              "--max_reconnects=3", "--json"});
+  const CommandResult stream = Client(dir, "stream_duration",
+                                      {"stream", "--server=" + server.address(),
+                                       "--sequence=" + vo::testing::RepoDataDir("kitti00_sample"),
+                                       "--rate_hz=10", "--max_reconnects=3", "--json"});
   ASSERT_EQ(stream.exit_code, 0) << stream.err;
   const std::string summary = LastLine(stream.out);
   EXPECT_EQ(JsonNumberField(summary, "frames").value_or(-1), 30);
@@ -306,9 +305,9 @@ TEST(TlsAuth, BadSecurityFilesAreStartupErrorsNamingTheFlag) {
       start("mismatch", {"--tls_cert=" + pki.server_cert, "--tls_key=" + pki.client_key});
   EXPECT_EQ(mismatch.exit_code, 2);
   EXPECT_THAT(mismatch.err, HasSubstr("is not the key of the certificate"));
-  const CommandResult bad_ca = start("bad_client_ca", {"--tls_cert=" + pki.server_cert,
-                                                       "--tls_key=" + pki.server_key,
-                                                       "--tls_client_ca=" + pki.server_key});
+  const CommandResult bad_ca =
+      start("bad_client_ca", {"--tls_cert=" + pki.server_cert, "--tls_key=" + pki.server_key,
+                              "--tls_client_ca=" + pki.server_key});
   EXPECT_EQ(bad_ca.exit_code, 2);
   EXPECT_THAT(bad_ca.err, HasSubstr("--tls_client_ca"));
 

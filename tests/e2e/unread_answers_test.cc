@@ -3,6 +3,10 @@
 // write, so HTTP/2 flow control stops the writer and the server's memory
 // stays flat, instead of buffering the 156 MB the client tries to send.
 
+#include <gmock/gmock.h>
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <atomic>
 #include <chrono>
@@ -11,10 +15,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <gmock/gmock.h>
-#include <grpcpp/grpcpp.h>
-#include <gtest/gtest.h>
 
 #include "absl/strings/str_format.h"
 #include "process_util.h"
@@ -86,8 +86,8 @@ vo::v1::SessionInfo Info(VoServiceClient& client, const std::string& id) {
 }
 
 // Sends frames one at a time and reads each answer.
-void TrackAndRead(VoServiceClient& client, const SamplePngs& pngs, const std::string& id,
-                  int first, int count) {
+void TrackAndRead(VoServiceClient& client, const SamplePngs& pngs, const std::string& id, int first,
+                  int count) {
   grpc::ClientContext context;
   context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(60));
   auto stream = client.stub()->Track(&context);
@@ -183,8 +183,8 @@ TEST(UnreadAnswers, WritesStallMemoryStaysFlatAndTheSessionResumes) {
             << " writes accepted, " << processed_at_stall - 1
             << " frames processed at the stall; server RSS " << baseline_kib / 1024
             << " MiB before, " << peak_kib / 1024 << " MiB at the stall (+"
-            << (peak_kib - baseline_kib) / 1024 << " MiB); other session 5 frames in "
-            << other_time << "\n";
+            << (peak_kib - baseline_kib) / 1024 << " MiB); other session 5 frames in " << other_time
+            << "\n";
   // Processed: the answers the client's window holds, plus the frames in
   // flight. Accepted: those, plus what the server's HTTP/2 window and the
   // loopback socket buffers hold (measured 19 and 30-48 of 300, 16-35 MiB

@@ -15,9 +15,8 @@
 #include <cstdint>
 #include <cstring>
 #include <memory>
-#include <string>
-
 #include <opencv2/imgproc.hpp>
+#include <string>
 
 #include "fuzz_util.h"
 #include "vo/core/stereo_odometry.h"

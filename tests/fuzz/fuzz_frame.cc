@@ -19,14 +19,14 @@
 //    the first frame is kInitializing and a timestamp that does not increase
 //    is refused.
 
+#include <google/protobuf/stubs/logging.h>
+
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
 #include <memory>
 #include <string>
-
-#include <google/protobuf/stubs/logging.h>
 
 #include "fuzz_util.h"
 #include "proto_conversion.h"
@@ -148,7 +148,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (!frame.ParseFromArray(data, static_cast<int>(size))) return 0;
 
   const absl::Status precheck = vo::server::PrecheckFrame(frame, kImageSize);
-  if (!precheck.ok()) vo::fuzz::CheckError(precheck, absl::StatusCode::kInvalidArgument, "PrecheckFrame");
+  if (!precheck.ok())
+    vo::fuzz::CheckError(precheck, absl::StatusCode::kInvalidArgument, "PrecheckFrame");
 
   absl::StatusOr<vo::StereoFrame> decoded = vo::server::DecodeFrame(frame, kImageSize);
   if (!decoded.ok()) {

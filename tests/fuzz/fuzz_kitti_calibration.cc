@@ -20,8 +20,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   const cv::Size sizes[] = {{1241, 376}, {64, 48}, {0, 0}};
   for (const vo::CameraPair pair : {vo::CameraPair::kGray, vo::CameraPair::kColor}) {
     for (const cv::Size& image_size : sizes) {
-      const absl::StatusOr<vo::StereoRig> rig =
-          vo::ParseKittiCalibration(text, pair, image_size);
+      const absl::StatusOr<vo::StereoRig> rig = vo::ParseKittiCalibration(text, pair, image_size);
       if (!rig.ok()) {
         vo::fuzz::CheckError(rig.status(), absl::StatusCode::kInvalidArgument,
                              "ParseKittiCalibration");

@@ -17,15 +17,15 @@
 // INTERNAL error there means validation let through options the engine
 // cannot run) and gives finite poses.
 
+#include <google/protobuf/stubs/logging.h>
+
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <memory>
+#include <opencv2/imgproc.hpp>
 #include <optional>
 #include <string>
-
-#include <google/protobuf/stubs/logging.h>
-#include <opencv2/imgproc.hpp>
 
 #include "fuzz_util.h"
 #include "proto_conversion.h"

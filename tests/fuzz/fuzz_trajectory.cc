@@ -89,9 +89,11 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   VO_FUZZ_CHECK(expected.size() == detected->size(), "auto-detect changes the length");
   for (size_t i = 0; i < expected.size(); ++i) {
     VO_FUZZ_CHECK(expected[i].timestamp_s == (*detected)[i].timestamp_s, "auto-detect timestamp");
-    VO_FUZZ_CHECK(expected[i].world_from_cam.translation == (*detected)[i].world_from_cam.translation,
-                  "auto-detect translation");
+    VO_FUZZ_CHECK(
+        expected[i].world_from_cam.translation == (*detected)[i].world_from_cam.translation,
+        "auto-detect translation");
   }
-  CheckTrajectory(*detected, kitti.ok() ? vo::TrajectoryFormat::kKitti : vo::TrajectoryFormat::kTum);
+  CheckTrajectory(*detected,
+                  kitti.ok() ? vo::TrajectoryFormat::kKitti : vo::TrajectoryFormat::kTum);
   return 0;
 }

@@ -8,21 +8,20 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
-#include <string>
-
 #include <opencv2/core.hpp>
+#include <string>
 
 #include "absl/status/status.h"
 #include "vo/core/rigid3.h"
 #include "vo/core/stereo_rig.h"
 
-#define VO_FUZZ_CHECK(condition, what)                                     \
-  do {                                                                     \
-    if (!(condition)) {                                                    \
-      std::fprintf(stderr, "%s:%d: fuzz invariant failed: %s (%s)\n",      \
-                   __FILE__, __LINE__, #condition, std::string(what).c_str()); \
-      std::abort();                                                        \
-    }                                                                      \
+#define VO_FUZZ_CHECK(condition, what)                                                    \
+  do {                                                                                    \
+    if (!(condition)) {                                                                   \
+      std::fprintf(stderr, "%s:%d: fuzz invariant failed: %s (%s)\n", __FILE__, __LINE__, \
+                   #condition, std::string(what).c_str());                                \
+      std::abort();                                                                       \
+    }                                                                                     \
   } while (0)
 
 namespace vo::fuzz {
@@ -40,8 +39,7 @@ inline void Report(const char* what, const absl::Status& status) {
 
 // Every error of a parser must say what is wrong, with a code callers can
 // act on; `allowed` is the one code the function documents for bad content.
-inline void CheckError(const absl::Status& status, absl::StatusCode allowed,
-                       const char* what) {
+inline void CheckError(const absl::Status& status, absl::StatusCode allowed, const char* what) {
   Report(what, status);
   VO_FUZZ_CHECK(!status.ok(), "CheckError on an OK status");
   VO_FUZZ_CHECK(status.code() == allowed, status.ToString());
@@ -50,12 +48,10 @@ inline void CheckError(const absl::Status& status, absl::StatusCode allowed,
 
 inline void CheckRig(const StereoRig& rig) {
   VO_FUZZ_CHECK(rig.Validate().ok(), rig.Validate().ToString());
-  VO_FUZZ_CHECK(std::isfinite(rig.fx) && std::isfinite(rig.fy) &&
-                    std::isfinite(rig.cx) && std::isfinite(rig.cy) &&
-                    std::isfinite(rig.baseline_m),
+  VO_FUZZ_CHECK(std::isfinite(rig.fx) && std::isfinite(rig.fy) && std::isfinite(rig.cx) &&
+                    std::isfinite(rig.cy) && std::isfinite(rig.baseline_m),
                 "rig has a non-finite value");
-  VO_FUZZ_CHECK(rig.fx > 0 && rig.fy > 0 && rig.baseline_m > 0,
-                "rig has fx, fy or baseline <= 0");
+  VO_FUZZ_CHECK(rig.fx > 0 && rig.fy > 0 && rig.baseline_m > 0, "rig has fx, fy or baseline <= 0");
 }
 
 inline void CheckPose(const Rigid3d& pose, const char* what) {

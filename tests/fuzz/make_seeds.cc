@@ -12,12 +12,11 @@
 #include <cstdint>
 #include <cstdio>
 #include <fstream>
-#include <string>
-#include <vector>
-
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <string>
+#include <vector>
 
 #include "proto_conversion.h"
 #include "vo/core/options.h"
@@ -76,8 +75,8 @@ void SetImage(const cv::Mat& image, vo::v1::ImageEncoding encoding, vo::v1::Imag
 void WriteCalibration(const std::string& path, cv::Size size, bool rodrigues, bool size_seq) {
   cv::FileStorage fs(path, cv::FileStorage::WRITE);
   const double f = 60.0 * size.width / 64.0;
-  const cv::Mat k = (cv::Mat_<double>(3, 3) << f, 0, size.width / 2.0, 0, f, size.height / 2.0,
-                     0, 0, 1);
+  const cv::Mat k =
+      (cv::Mat_<double>(3, 3) << f, 0, size.width / 2.0, 0, f, size.height / 2.0, 0, 0, 1);
   fs << "K1" << k << "D1" << (cv::Mat_<double>(1, 5) << -0.12, 0.02, 0.001, -0.0005, 0);
   fs << "K2" << k << "D2" << (cv::Mat_<double>(1, 4) << -0.11, 0.018, 0, 0);
   if (rodrigues) {
@@ -87,7 +86,8 @@ void WriteCalibration(const std::string& path, cv::Size size, bool rodrigues, bo
   }
   fs << "T" << (cv::Mat_<double>(3, 1) << -0.537, 0.002, -0.001);
   if (size_seq) {
-    fs << "image_size" << "[" << size.width << size.height << "]";
+    fs << "image_size"
+       << "[" << size.width << size.height << "]";
   } else {
     fs << "image_width" << size.width << "image_height" << size.height;
   }
@@ -215,7 +215,8 @@ int main(int argc, char** argv) {
     for (double v : {-0.12, 0.02, 0.001, -0.0005, 0.0}) raw->add_d1(v);
     for (double v : {-0.11, 0.018, 0.0, 0.0}) raw->add_d2(v);
     const double a = 0.002;
-    for (double v : {std::cos(a), 0.0, std::sin(a), 0.0, 1.0, 0.0, -std::sin(a), 0.0, std::cos(a)}) {
+    for (double v :
+         {std::cos(a), 0.0, std::sin(a), 0.0, 1.0, 0.0, -std::sin(a), 0.0, std::cos(a)}) {
       raw->add_r(v);
     }
     for (double v : {-0.537, 0.002, -0.001}) raw->add_t(v);

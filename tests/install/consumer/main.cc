@@ -21,7 +21,8 @@ int main(int argc, char** argv) {
   }
   absl::StatusOr<std::vector<vo::v1::SessionInfo>> sessions = client->ListSessions();
   if (!sessions.ok()) return 1;
-  std::cout << *health << " " << sessions->size() << " sessions, p50 of {1,2,3} = "
-            << vo::client::Percentile({1.0, 2.0, 3.0}, 50.0) << "\n";
+  std::cout << *health << " " << sessions->size()
+            << " sessions, p50 of {1,2,3} = " << vo::client::Percentile({1.0, 2.0, 3.0}, 50.0)
+            << "\n";
   return 0;
 }

@@ -24,12 +24,11 @@ struct BatchSequence {
 // times.txt, a missing root, or a root without sequences; InvalidArgument
 // when both or neither are given, or when two sequences share a folder name
 // (their pose files would overwrite each other).
-absl::StatusOr<std::vector<BatchSequence>> FindBatchSequences(
-    const std::vector<std::string>& dirs, const std::string& root);
+absl::StatusOr<std::vector<BatchSequence>> FindBatchSequences(const std::vector<std::string>& dirs,
+                                                              const std::string& root);
 
 // OUTPUT_DIR/<name>.txt.
-std::string BatchOutputPath(const std::string& output_dir,
-                            const std::string& name);
+std::string BatchOutputPath(const std::string& output_dir, const std::string& name);
 
 // What became of one sequence.
 struct BatchSequenceReport {
@@ -41,9 +40,8 @@ struct BatchSequenceReport {
   int lost_frames = 0;
   double fps = 0.0;          // of the attempt that finished
   double wall_time_s = 0.0;  // of the attempt that finished
-  std::string
-      server;       // HOST:PORT of the attempt that finished (or the last one)
-  int retries = 0;  // attempts - 1
+  std::string server;        // HOST:PORT of the attempt that finished (or the last one)
+  int retries = 0;           // attempts - 1
   std::optional<EvaluationResult> evaluation;  // when ground truth exists
 };
 
@@ -56,8 +54,7 @@ struct BatchTotals {
   double wall_time_s = 0.0;
   double fps = 0.0;  // frames of finished sequences / batch wall time
 };
-BatchTotals SumBatch(const std::vector<BatchSequenceReport>& reports,
-                     double wall_time_s);
+BatchTotals SumBatch(const std::vector<BatchSequenceReport>& reports, double wall_time_s);
 
 // A table for people, one row per sequence and a total row, ending in '\n':
 //   sequence  frames  lost  fps  server  retries  t_err%  r_err°/m  ate_m
@@ -69,8 +66,7 @@ std::string FormatBatchTable(const std::vector<BatchSequenceReport>& reports,
 // "server", "retries", "lost_frames", "status", "output" | "error", then the
 // score fields of `vo_client run` when ground truth exists}, ...],
 // "num_sequences", "failed", "frames", "retries", "fps", "wall_time_s"}.
-std::string BatchJson(const std::vector<BatchSequenceReport>& reports,
-                      const BatchTotals& totals);
+std::string BatchJson(const std::vector<BatchSequenceReport>& reports, const BatchTotals& totals);
 
 }  // namespace vo::client
 

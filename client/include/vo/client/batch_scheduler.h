@@ -13,7 +13,7 @@ namespace vo::client {
 enum class AttemptOutcome {
   kDone,          // the job is finished; its output is written
   kServerFailed,  // the server (or the link to it) failed: retry elsewhere
-  kJobFailed,  // the job itself is bad (bad input, rejected frames): no retry
+  kJobFailed,     // the job itself is bad (bad input, rejected frames): no retry
 };
 
 struct AttemptResult {
@@ -51,8 +51,7 @@ struct JobRecord {
 
 // Called on a worker thread, at most `parallel` at once, never twice at the
 // same time for one job. `attempt` counts from 1.
-using RunAttemptFn =
-    std::function<AttemptResult(int job, int server, int attempt)>;
+using RunAttemptFn = std::function<AttemptResult(int job, int server, int attempt)>;
 // True when `server` can take work (a health check). Called on a worker
 // thread before a server's first job and after each of its failures.
 using ProbeServerFn = std::function<bool(int server)>;
@@ -71,10 +70,8 @@ using ProbeServerFn = std::function<bool(int server)>;
 // Blocks until every job has ended. Returns one record per job, by job index.
 // `run` and `probe` must be thread-safe; they are called without any lock
 // held. Never returns an error itself: InvalidArgument options fail every job.
-std::vector<JobRecord> RunBatch(int num_jobs,
-                                const BatchSchedulerOptions& options,
-                                const RunAttemptFn& run,
-                                const ProbeServerFn& probe);
+std::vector<JobRecord> RunBatch(int num_jobs, const BatchSchedulerOptions& options,
+                                const RunAttemptFn& run, const ProbeServerFn& probe);
 
 }  // namespace vo::client
 

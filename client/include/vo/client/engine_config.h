@@ -34,8 +34,8 @@ absl::StatusOr<StereoOdometryOptions> ParseEngineOptionsYaml(
     const std::string& text, const std::string& source = "engine options",
     const StereoOdometryOptions& base = {});
 // Reads `path` and parses it; NotFound when it does not exist.
-absl::StatusOr<StereoOdometryOptions> LoadEngineOptionsYaml(
-    const std::string& path, const StereoOdometryOptions& base = {});
+absl::StatusOr<StereoOdometryOptions> LoadEngineOptionsYaml(const std::string& path,
+                                                            const StereoOdometryOptions& base = {});
 
 // All fields, one per line, nested as in the file format; reads back to the
 // same options with ParseEngineOptionsYaml.

@@ -5,10 +5,10 @@
 // a gRPC status becomes an absl::Status. Calibration, options and poses are
 // converted by vo/wire/core_conversion.h, shared with the server.
 
-#include <string>
-
 #include <grpcpp/support/status.h>
+
 #include <opencv2/core.hpp>
+#include <string>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"

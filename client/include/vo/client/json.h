@@ -22,8 +22,7 @@ class JsonObject {
   // Rounded to `decimals` digits after the point first (timings: 3).
   JsonObject& AddRounded(absl::string_view key, double value, int decimals);
   // null when empty.
-  JsonObject& AddOptionalDouble(absl::string_view key,
-                                const std::optional<double>& value);
+  JsonObject& AddOptionalDouble(absl::string_view key, const std::optional<double>& value);
   JsonObject& AddString(absl::string_view key, absl::string_view value);
   JsonObject& AddBool(absl::string_view key, bool value);
   JsonObject& AddNull(absl::string_view key);

@@ -21,8 +21,7 @@ class ProgressBar {
  public:
   // `out` is not owned (stderr by default). `elapsed_s`: time already spent
   // on the work when the bar is created (for the fps and ETA).
-  ProgressBar(int total, bool interactive, std::FILE* out = stderr,
-              double elapsed_s = 0.0);
+  ProgressBar(int total, bool interactive, std::FILE* out = stderr, double elapsed_s = 0.0);
   ~ProgressBar();  // calls Finish().
   ProgressBar(const ProgressBar&) = delete;
   ProgressBar& operator=(const ProgressBar&) = delete;
@@ -33,8 +32,7 @@ class ProgressBar {
   void Finish();
 
   // The bar text for `done` of `total` at `fps` (exposed for tests).
-  static std::string Format(int done, int total, double fps,
-                            absl::string_view extra);
+  static std::string Format(int done, int total, double fps, absl::string_view extra);
 
  private:
   using Clock = std::chrono::steady_clock;

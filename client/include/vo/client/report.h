@@ -26,8 +26,8 @@ struct GroundTruth {
 // `num_frames` poses so every estimated frame can be scored: InvalidArgument
 // naming the file otherwise. Errors of ReadTrajectory pass through.
 absl::StatusOr<std::optional<GroundTruth>> LoadGroundTruth(
-    const std::string& explicit_path,
-    const std::optional<std::string>& sequence_path, int num_frames);
+    const std::string& explicit_path, const std::optional<std::string>& sequence_path,
+    int num_frames);
 
 // What a run over a sequence measured; filled by RunSequence (in process) and
 // by the streaming client.
@@ -73,18 +73,15 @@ std::string FormatLengths(const std::vector<double>& lengths_m);
 // stereo_ms, temporal_ms, motion_ms, total_ms, and the disparity offset the
 // frame was measured with (SelfCalibrationOptions), disparity_offset_px.
 std::string StatsCsvHeader();  // with '\n'
-std::string StatsCsvRow(int frame_index, const TrackResult& result,
-                        double decode_ms,
+std::string StatsCsvRow(int frame_index, const TrackResult& result, double decode_ms,
                         double track_ms);  // with '\n'
 
 // Writes the trajectory (when `output_path` is not empty, in `format`) and
 // the plot (when `plot_path` is not empty, against the ground truth if any),
 // creating missing parent folders. Returns the paths written, in that order.
 absl::StatusOr<std::vector<std::string>> WriteRunOutputs(
-    const Trajectory& trajectory,
-    const std::optional<GroundTruth>& ground_truth,
-    const std::string& output_path, TrajectoryFormat format,
-    const std::string& plot_path);
+    const Trajectory& trajectory, const std::optional<GroundTruth>& ground_truth,
+    const std::string& output_path, TrajectoryFormat format, const std::string& plot_path);
 
 // Creates the parent folder of `path` when it is missing.
 absl::Status CreateParentFolder(const std::string& path);

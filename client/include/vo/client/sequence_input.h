@@ -35,8 +35,7 @@ class SequenceInput {
  public:
   // NotFound names the missing folder or file; InvalidArgument names the file
   // that does not parse or whose size does not match the calibration.
-  static absl::StatusOr<SequenceInput> Open(
-      const SequenceInputOptions& options);
+  static absl::StatusOr<SequenceInput> Open(const SequenceInputOptions& options);
 
   const std::string& dir() const { return options_.dir; }
   int num_frames() const { return static_cast<int>(timestamps_ns_.size()); }
@@ -44,13 +43,9 @@ class SequenceInput {
   // The rectified rig the engine sees.
   const StereoRig& rig() const { return rig_; }
   // Set with --calib: the raw calibration (a server can rectify with it).
-  const std::optional<RawStereoCalibration>& raw_calibration() const {
-    return raw_;
-  }
+  const std::optional<RawStereoCalibration>& raw_calibration() const { return raw_; }
   // DIR/poses.txt, or for a KITTI download dataset/poses/NN.txt.
-  const std::optional<std::string>& ground_truth_path() const {
-    return gt_path_;
-  }
+  const std::optional<std::string>& ground_truth_path() const { return gt_path_; }
 
   // The image files as stored (raw when rectifying).
   std::string LeftImagePath(int index) const;

@@ -35,8 +35,7 @@ class FrameSource {
 // on the producer thread. With a raw calibration (--calib) the raw images
 // are sent and the server rectifies them. `input` is not owned.
 std::unique_ptr<FrameSource> MakeSequenceFrameSource(const SequenceInput* input,
-                                                     FrameEncoding encoding,
-                                                     int jpeg_quality = 95);
+                                                     FrameEncoding encoding, int jpeg_quality = 95);
 
 // Loads every frame of `inner` up front and serves copies of them, so that
 // the client's own decoding neither delays frames nor competes with the
@@ -48,8 +47,7 @@ absl::StatusOr<std::unique_ptr<FrameSource>> PreloadFrames(const FrameSource& in
 
 // The session a sequence needs: its calibration (rectified or raw) and the
 // engine options.
-SessionSpec SessionSpecForSequence(const SequenceInput& input,
-                                   const StereoOdometryOptions& options,
+SessionSpec SessionSpecForSequence(const SequenceInput& input, const StereoOdometryOptions& options,
                                    const std::string& label);
 
 // The final answer for one frame.
@@ -58,7 +56,7 @@ struct PoseRecord {
   uint64_t frame_index = 0;
   absl::Status error;  // per-frame error; `result` is unset then
   TrackResult result;
-  bool replayed = false;  // answered from the server's stored trajectory
+  bool replayed = false;    // answered from the server's stored trajectory
   double latency_ms = 0.0;  // last send -> answer, client clock
   double server_total_ms = 0.0;
   double server_decode_ms = 0.0;
@@ -99,13 +97,13 @@ struct StreamResult {
   // Times the stream followed the session to its owner replica
   // (kOwnerMetadataKey); not counted in num_reconnects.
   int num_redirects = 0;
-  int64_t bytes_sent = 0;  // Frame messages, resends included
+  int64_t bytes_sent = 0;    // Frame messages, resends included
   double wall_time_s = 0.0;  // first send -> last answer
   // The same two instants on the system clock (InfinitePast when nothing
   // was sent).
   absl::Time first_send_time = absl::InfinitePast();
   absl::Time last_answer_time = absl::InfinitePast();
-  double fps = 0.0;          // answered frames / wall time
+  double fps = 0.0;  // answered frames / wall time
   double latency_p50_ms = 0.0;
   double latency_p99_ms = 0.0;
   // What streaming adds to the engine: per processed frame, latency minus
@@ -131,8 +129,7 @@ struct StreamResult {
 // RESOURCE_EXHAUSTED, a frame that cannot be loaded, retries exhausted).
 // Blocks the calling thread; `client` must outlive the call.
 absl::StatusOr<StreamResult> StreamFrames(VoServiceClient& client, const std::string& session_id,
-                                          const FrameSource& source,
-                                          const StreamOptions& options);
+                                          const FrameSource& source, const StreamOptions& options);
 
 // Percentile (0..100) of `values` by nearest rank; 0 when empty.
 double Percentile(std::vector<double> values, double percent);

@@ -1,6 +1,11 @@
 #ifndef VO_CLIENT_VO_SERVICE_CLIENT_H_
 #define VO_CLIENT_VO_SERVICE_CLIENT_H_
 
+#include <grpcpp/channel.h>
+#include <grpcpp/client_context.h>
+#include <grpcpp/security/credentials.h>
+#include <grpcpp/support/status.h>
+
 #include <cstdint>
 #include <functional>
 #include <map>
@@ -9,11 +14,6 @@
 #include <optional>
 #include <string>
 #include <vector>
-
-#include <grpcpp/channel.h>
-#include <grpcpp/client_context.h>
-#include <grpcpp/security/credentials.h>
-#include <grpcpp/support/status.h>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -68,9 +68,9 @@ std::shared_ptr<grpc::Channel> MakeVoChannel(const ChannelOptions& options);
 
 // What CreateSession needs. Exactly one of `rig` and `raw` is set.
 struct SessionSpec {
-  std::optional<StereoRig> rig;                 // rectified input
-  std::optional<RawStereoCalibration> raw;      // raw input: the server rectifies
-  StereoOdometryOptions options;                // sent in full
+  std::optional<StereoRig> rig;             // rectified input
+  std::optional<RawStereoCalibration> raw;  // raw input: the server rectifies
+  StereoOdometryOptions options;            // sent in full
   std::optional<Rigid3d> world_from_cam0;
   std::string label;
 };

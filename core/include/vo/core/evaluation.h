@@ -24,9 +24,9 @@ struct EvaluationResult {
   // nominal length, averaged over all segments. Empty when num_segments == 0.
   std::optional<double> t_err_pct;
   std::optional<double> r_err_deg_per_m;
-  double ate_rmse_m = 0.0;          // positions compared as they are.
-  double ate_aligned_rmse_m = 0.0;  // after the best SE(3) alignment (Horn/Umeyama, no scale).
-  double final_err_m = 0.0;         // |p_est(last) - p_gt(last)|.
+  double ate_rmse_m = 0.0;               // positions compared as they are.
+  double ate_aligned_rmse_m = 0.0;       // after the best SE(3) alignment (Horn/Umeyama, no scale).
+  double final_err_m = 0.0;              // |p_est(last) - p_gt(last)|.
   std::vector<double> position_error_m;  // per frame, unaligned.
 };
 
@@ -34,9 +34,9 @@ struct EvaluationResult {
 // min(gt, estimate) frames. InvalidArgument when fewer than 2 frames are
 // common, the estimate is longer than the ground truth, a length is <= 0,
 // or a pose is not finite.
-absl::StatusOr<EvaluationResult> EvaluateTrajectory(
-    const std::vector<Rigid3d>& ground_truth, const std::vector<Rigid3d>& estimate,
-    const EvaluationOptions& options = {});
+absl::StatusOr<EvaluationResult> EvaluateTrajectory(const std::vector<Rigid3d>& ground_truth,
+                                                    const std::vector<Rigid3d>& estimate,
+                                                    const EvaluationOptions& options = {});
 
 // "10,20,30" -> {10, 20, 30}; InvalidArgument on a bad or non-positive entry.
 absl::StatusOr<std::vector<double>> ParseSegmentLengths(const std::string& csv);

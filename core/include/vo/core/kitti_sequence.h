@@ -56,8 +56,7 @@ absl::StatusOr<std::string> ReadFileToString(const std::string& path);
 
 // Decodes PNG/JPEG bytes to 8-bit grey (colour is converted). InvalidArgument
 // for bytes that do not decode; `what` names the source in the message.
-absl::StatusOr<cv::Mat> DecodeGrayImage(const std::string& bytes,
-                                        const std::string& what);
+absl::StatusOr<cv::Mat> DecodeGrayImage(const std::string& bytes, const std::string& what);
 
 }  // namespace vo
 

@@ -1,10 +1,9 @@
 #ifndef VO_CORE_RIGID3_H_
 #define VO_CORE_RIGID3_H_
 
-#include <cmath>
-
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <cmath>
 
 namespace vo {
 
@@ -24,8 +23,7 @@ struct Rigid3d {
     return rotation * point + translation;
   }
   Rigid3d operator*(const Rigid3d& b_from_c) const {
-    return Rigid3d(rotation * b_from_c.rotation,
-                   rotation * b_from_c.translation + translation);
+    return Rigid3d(rotation * b_from_c.rotation, rotation * b_from_c.translation + translation);
   }
   Rigid3d Inverse() const {
     const Eigen::Quaterniond inv = rotation.conjugate();
@@ -46,9 +44,7 @@ struct Rigid3d {
     return Rigid3d(q.normalized(), m.col(3));
   }
 
-  bool IsFinite() const {
-    return rotation.coeffs().allFinite() && translation.allFinite();
-  }
+  bool IsFinite() const { return rotation.coeffs().allFinite() && translation.allFinite(); }
 
   // Rotation angle in radians, in [0, pi].
   double AngleRad() const {

@@ -3,9 +3,8 @@
 
 #include <cstdint>
 #include <memory>
-#include <string>
-
 #include <opencv2/core.hpp>
+#include <string>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -52,10 +51,10 @@ struct TrackResult {
   // Accumulated pose; world is the first camera (or the initial pose given to
   // Create): point_in_world = world_from_cam * point_in_cam.
   Rigid3d world_from_cam;
-  int num_features = 0;          // corners tracked into or detected in this frame.
-  int num_stereo_matches = 0;    // of those, with a valid left-right match.
-  int num_temporal_matches = 0;  // associations with the reference frame.
-  int num_inliers = 0;           // of those, consistent with the motion.
+  int num_features = 0;               // corners tracked into or detected in this frame.
+  int num_stereo_matches = 0;         // of those, with a valid left-right match.
+  int num_temporal_matches = 0;       // associations with the reference frame.
+  int num_inliers = 0;                // of those, consistent with the motion.
   double reprojection_rmse_px = 0.0;  // over the inliers, left and right.
   // Disparity offset this frame was measured with, pixels (the self-calibration
   // estimate before this frame's evidence; SelfCalibrationOptions).

@@ -1,9 +1,8 @@
 #ifndef VO_CORE_STEREO_RIG_H_
 #define VO_CORE_STEREO_RIG_H_
 
-#include <string>
-
 #include <opencv2/core.hpp>
+#include <string>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -38,11 +37,9 @@ enum class CameraPair {
 // image_size is not in calib.txt: the caller passes the size of the frames.
 // NotFound when the file is missing, InvalidArgument (naming the row) when a
 // row is missing, short, or not finite.
-absl::StatusOr<StereoRig> LoadKittiCalibration(const std::string& path,
-                                               CameraPair pair,
+absl::StatusOr<StereoRig> LoadKittiCalibration(const std::string& path, CameraPair pair,
                                                cv::Size image_size);
-absl::StatusOr<StereoRig> ParseKittiCalibration(const std::string& text,
-                                                CameraPair pair,
+absl::StatusOr<StereoRig> ParseKittiCalibration(const std::string& text, CameraPair pair,
                                                 cv::Size image_size);
 
 // Calibration of a raw (unrectified) stereo pair in OpenCV's convention:
@@ -59,8 +56,7 @@ struct RawStereoCalibration {
 
 // Reads an OpenCV FileStorage YAML/XML with keys K1, D1, K2, D2, R, T,
 // image_width, image_height (or image_size: [w, h]).
-absl::StatusOr<RawStereoCalibration> LoadStereoCalibrationYaml(
-    const std::string& path);
+absl::StatusOr<RawStereoCalibration> LoadStereoCalibrationYaml(const std::string& path);
 
 // Rectifies frames of a raw stereo pair (stereoRectify + initUndistortRectifyMap
 // once, remap per frame). The rectified rig keeps the input image size.
@@ -71,8 +67,8 @@ class StereoRectifier {
   const StereoRig& rig() const { return rig_; }
 
   // Images must be 8-bit grey at calib.image_size. Writes rectified images.
-  absl::Status Rectify(const cv::Mat& left_raw, const cv::Mat& right_raw,
-                       cv::Mat* left_rectified, cv::Mat* right_rectified) const;
+  absl::Status Rectify(const cv::Mat& left_raw, const cv::Mat& right_raw, cv::Mat* left_rectified,
+                       cv::Mat* right_rectified) const;
 
  private:
   StereoRig rig_;

@@ -27,8 +27,7 @@ using Trajectory = std::vector<StampedPose>;
 // Parses text in the given format; InvalidArgument names the line number and
 // what is wrong with it (count of numbers, non-finite value). Blank lines and
 // lines starting with '#' are skipped.
-absl::StatusOr<Trajectory> ParseTrajectory(absl::string_view text,
-                                           TrajectoryFormat format);
+absl::StatusOr<Trajectory> ParseTrajectory(absl::string_view text, TrajectoryFormat format);
 // Detects the format from the first data line (12 numbers KITTI, 8 TUM).
 absl::StatusOr<Trajectory> ParseTrajectoryAutoDetect(absl::string_view text);
 absl::StatusOr<Trajectory> ReadTrajectory(const std::string& path);  // auto-detect

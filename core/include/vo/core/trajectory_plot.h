@@ -1,10 +1,9 @@
 #ifndef VO_CORE_TRAJECTORY_PLOT_H_
 #define VO_CORE_TRAJECTORY_PLOT_H_
 
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
-
-#include <opencv2/core.hpp>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -30,8 +29,7 @@ struct PlotOptions {
 absl::StatusOr<cv::Mat> RenderTrajectoryPlot(const std::vector<Rigid3d>& estimate,
                                              const std::vector<Rigid3d>& ground_truth,
                                              const PlotOptions& options = {});
-absl::Status WriteTrajectoryPlot(const std::string& png_path,
-                                 const std::vector<Rigid3d>& estimate,
+absl::Status WriteTrajectoryPlot(const std::string& png_path, const std::vector<Rigid3d>& estimate,
                                  const std::vector<Rigid3d>& ground_truth,
                                  const PlotOptions& options = {});
 

@@ -9,7 +9,6 @@
 // side's business and live in server/ or client/.)
 
 #include <cstdint>
-
 #include <opencv2/core.hpp>
 
 #include "absl/status/status.h"
@@ -31,8 +30,7 @@ void RigToProto(const StereoRig& rig, vo::v1::RectifiedCalibration* proto);
 // Validated like StereoRig::Validate; the error names calibration.rectified.
 absl::StatusOr<StereoRig> RigFromProto(const vo::v1::RectifiedCalibration& proto);
 void RawCalibrationToProto(const RawStereoCalibration& calib, vo::v1::RawCalibration* proto);
-absl::StatusOr<RawStereoCalibration> RawCalibrationFromProto(
-    const vo::v1::RawCalibration& proto);
+absl::StatusOr<RawStereoCalibration> RawCalibrationFromProto(const vo::v1::RawCalibration& proto);
 
 // --- Options ---------------------------------------------------------------
 // Every field set (the "resolved options" of CreateSession, and what a

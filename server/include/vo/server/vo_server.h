@@ -1,13 +1,13 @@
 #ifndef VO_SERVER_VO_SERVER_H_
 #define VO_SERVER_VO_SERVER_H_
 
+#include <grpcpp/channel.h>
+#include <grpcpp/security/server_credentials.h>
+
 #include <cstdint>
 #include <memory>
 #include <string>
 #include <vector>
-
-#include <grpcpp/channel.h>
-#include <grpcpp/security/server_credentials.h>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
