@@ -6,6 +6,7 @@
 #   scripts/setup.sh          build, test and run (g++ also does ASan/UBSan/TSan)
 #   scripts/setup.sh --fuzz   also clang and its runtimes (libFuzzer), for
 #                             scripts/fuzz.sh
+#   scripts/setup.sh --format also clang-format, for scripts/check-format.sh
 set -euo pipefail
 
 log() { echo "[$(date '+%Y-%m-%d %H:%M:%S')] setup: $*"; }
@@ -20,7 +21,8 @@ PACKAGES=(
 for arg in "$@"; do
   case "${arg}" in
     --fuzz) PACKAGES+=(clang libclang-rt-14-dev) ;;
-    *) echo "setup.sh: unknown argument '${arg}' (--fuzz or nothing)" >&2; exit 2 ;;
+    --format) PACKAGES+=(clang-format git) ;;
+    *) echo "setup.sh: unknown argument '${arg}' (--fuzz, --format or nothing)" >&2; exit 2 ;;
   esac
 done
 
