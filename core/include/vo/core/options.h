@@ -158,8 +158,12 @@ struct StereoOdometryOptions {
   // constant-velocity prediction.
   int min_inliers = 12;
   // Only points closer than this many baselines are used (depth noise grows
-  // with z^2).
-  double max_depth_baselines = 120.0;
+  // with z^2): 107 m on KITTI. Far points pin down the rotation and, at
+  // highway speed, are much of what is left to track. 120 was better before
+  // the self-calibration, while an uncorrected disparity offset biased far
+  // depths most; with it, 200 wins in 8 of the 10 real clip/speed runs
+  // (docs/BENCHMARKS.md).
+  double max_depth_baselines = 200.0;
   // Worker threads inside one Track() call. Results are identical for any value.
   int num_threads = 2;
 
