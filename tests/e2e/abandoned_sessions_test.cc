@@ -18,6 +18,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "process_util.h"
+#include "sample_session.h"
 #include "test_support.h"
 #include "vo/client/sequence_input.h"
 #include "vo/client/stream_client.h"
@@ -35,16 +36,6 @@ constexpr int kSessions = 1000;
 // Far longer than creating the thousand takes (0.2-0.45 s in Release), so
 // all of them are held at once before the first is evicted.
 constexpr int kIdleTimeoutS = 5;
-
-std::string Sample() { return vo::testing::RepoDataDir("kitti00_sample"); }
-
-vo::client::SessionSpec SampleSpec() {
-  vo::client::SequenceInputOptions options;
-  options.dir = Sample();
-  absl::StatusOr<vo::client::SequenceInput> input = vo::client::SequenceInput::Open(options);
-  EXPECT_TRUE(input.ok()) << input.status();
-  return vo::client::SessionSpecForSequence(*input, StereoOdometryOptions(), "abandoned");
-}
 
 size_t NumSessions(VoServiceClient& client) {
   absl::StatusOr<std::vector<vo::v1::SessionInfo>> sessions = client.ListSessions();
@@ -78,7 +69,7 @@ TEST(AbandonedSessions, ThousandAreHeldThenEvictedAndTheServerStillTracks) {
   vo::client::ChannelOptions channel;
   channel.target = server.address();
   std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(channel);
-  const vo::client::SessionSpec spec = SampleSpec();
+  const vo::client::SessionSpec spec = SampleSpec("abandoned");
   ASSERT_EQ(NumSessions(*client), 0u);
   const int64_t baseline_kib = ResidentKib(server.process().pid());
   ASSERT_GT(baseline_kib, 0);

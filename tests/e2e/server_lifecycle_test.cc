@@ -12,6 +12,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "process_util.h"
+#include "sample_session.h"
 #include "test_support.h"
 #include "vo/client/sequence_input.h"
 #include "vo/client/stream_client.h"
@@ -26,20 +27,10 @@ using ::testing::HasSubstr;
 using vo::client::ChannelOptions;
 using vo::client::VoServiceClient;
 
-std::string Sample() { return vo::testing::RepoDataDir("kitti00_sample"); }
-
 std::unique_ptr<VoServiceClient> Connect(const ServerProcess& server) {
   ChannelOptions options;
   options.target = server.address();
   return VoServiceClient::Connect(options);
-}
-
-vo::client::SessionSpec SampleSpec() {
-  vo::client::SequenceInputOptions options;
-  options.dir = Sample();
-  absl::StatusOr<vo::client::SequenceInput> input = vo::client::SequenceInput::Open(options);
-  EXPECT_TRUE(input.ok()) << input.status();
-  return vo::client::SessionSpecForSequence(*input, StereoOdometryOptions(), "lifecycle");
 }
 
 std::string Metrics(const ServerProcess& server) {
@@ -98,10 +89,10 @@ TEST(ServerLifecycle, LimitsAndUnknownSessionsOverTcp) {
   ServerProcess server(dir, {"--max_sessions=1", "--max_message_bytes=300000"});
   ASSERT_GT(server.port(), 0);
   std::unique_ptr<VoServiceClient> client = Connect(server);
-  absl::StatusOr<vo::client::CreatedSession> first = client->CreateSession(SampleSpec());
+  absl::StatusOr<vo::client::CreatedSession> first = client->CreateSession(SampleSpec("lifecycle"));
   ASSERT_TRUE(first.ok()) << first.status();
   EXPECT_EQ(first->limits.max_message_bytes(), 300000u);
-  EXPECT_EQ(client->CreateSession(SampleSpec()).status().code(),
+  EXPECT_EQ(client->CreateSession(SampleSpec("lifecycle")).status().code(),
             absl::StatusCode::kResourceExhausted);
 
   // Raw frames (2 x 466616 bytes) exceed the message limit: gRPC refuses
@@ -135,7 +126,8 @@ TEST(ServerLifecycle, IdleSessionIsEvictedAndCounted) {
   ASSERT_GT(server.metrics_port(), 0);
   std::unique_ptr<VoServiceClient> client = Connect(server);
   const absl::Time created = absl::Now();
-  absl::StatusOr<vo::client::CreatedSession> session = client->CreateSession(SampleSpec());
+  absl::StatusOr<vo::client::CreatedSession> session =
+      client->CreateSession(SampleSpec("lifecycle"));
   ASSERT_TRUE(session.ok()) << session.status();
   EXPECT_THAT(Metrics(server), HasSubstr("vo_sessions_active 1\n"));
   ASSERT_TRUE(PollUntil(

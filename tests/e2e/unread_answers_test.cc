@@ -18,6 +18,7 @@
 
 #include "absl/strings/str_format.h"
 #include "process_util.h"
+#include "sample_session.h"
 #include "test_support.h"
 #include "vo/client/sequence_input.h"
 #include "vo/client/stream_client.h"
@@ -34,16 +35,6 @@ constexpr int kFramesToWrite = 300;
 constexpr int kMaxFramesInFlight = 4;
 constexpr int64_t kFramePeriodNs = 100'000'000;
 constexpr int kClientWindowBytes = 4096;
-
-std::string Sample() { return vo::testing::RepoDataDir("kitti00_sample"); }
-
-vo::client::SessionSpec SampleSpec() {
-  vo::client::SequenceInputOptions options;
-  options.dir = Sample();
-  absl::StatusOr<vo::client::SequenceInput> input = vo::client::SequenceInput::Open(options);
-  EXPECT_TRUE(input.ok()) << input.status();
-  return vo::client::SessionSpecForSequence(*input, StereoOdometryOptions(), "unread");
-}
 
 // The sample's 30 stored PNG pairs, read once.
 struct SamplePngs {
@@ -112,9 +103,9 @@ TEST(UnreadAnswers, WritesStallMemoryStaysFlatAndTheSessionResumes) {
   vo::client::ChannelOptions channel;
   channel.target = server.address();
   std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(channel);
-  absl::StatusOr<vo::client::CreatedSession> stalled = client->CreateSession(SampleSpec());
+  absl::StatusOr<vo::client::CreatedSession> stalled = client->CreateSession(SampleSpec("unread"));
   ASSERT_TRUE(stalled.ok()) << stalled.status();
-  absl::StatusOr<vo::client::CreatedSession> other = client->CreateSession(SampleSpec());
+  absl::StatusOr<vo::client::CreatedSession> other = client->CreateSession(SampleSpec("unread"));
   ASSERT_TRUE(other.ok()) << other.status();
   const SamplePngs pngs;
   // Both engines have run once, so their buffers are in the baseline.
