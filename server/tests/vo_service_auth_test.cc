@@ -168,7 +168,11 @@ TEST(VoServiceAuth, OtherPrincipalsArePermissionDenied) {
   // Bob's attempts left alice's session untouched: one frame, still open.
   ASSERT_EQ(harness.registry().size(), 1u);
   EXPECT_EQ(harness.registry().List().front()->trajectory().size(), 1u);
-  EXPECT_EQ(harness.registry().List().front()->Info().num_track_streams, 0);
+  // Alice's stream unbinds in its reactor's OnDone, which gRPC may run just
+  // after her client has the final status (seen once in CI: still 1 here).
+  EXPECT_TRUE(testing::PollUntil([&] {
+    return harness.registry().List().front()->Info().num_track_streams == 0;
+  })) << "alice's finished stream is still bound";
   EXPECT_TRUE(Close(stub, kAlice, id).ok());
   EXPECT_EQ(harness.registry().size(), 0u);
 }
