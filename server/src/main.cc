@@ -44,7 +44,7 @@ ABSL_FLAG(int64_t, max_message_bytes, 0,
 ABSL_FLAG(std::string, metrics_listen, "",
           "HOST:PORT for Prometheus metrics on /metrics (empty: off)");
 ABSL_FLAG(std::string, metrics_port_file, "",
-          "If set, the bound metrics port is written to this file");
+          "If set, the bound metrics port is written to this file (before --port_file)");
 ABSL_FLAG(double, shutdown_grace_s, 10.0,
           "On SIGTERM/SIGINT, time for open streams to answer their frames before they are "
           "cancelled (seconds)");
@@ -166,17 +166,20 @@ int main(int argc, char** argv) {
     LOG(ERROR) << "cannot start: " << server.status();
     return server.status().code() == absl::StatusCode::kInvalidArgument ? 2 : 1;
   }
-  const std::string port_file = absl::GetFlag(FLAGS_port_file);
-  if (!port_file.empty() &&
-      !WriteFileAtomically(port_file, absl::StrCat((*server)->port(), "\n"))) {
-    LOG(ERROR) << "cannot write --port_file " << port_file;
-    (*server)->Shutdown(absl::ZeroDuration());
-    return 1;
-  }
+  // The metrics port first: --port_file is the "ready" signal tests and
+  // scripts wait for, so once it exists the metrics port must be known too (a
+  // test read the metrics file between the two writes once).
   const std::string metrics_port_file = absl::GetFlag(FLAGS_metrics_port_file);
   if (!metrics_port_file.empty() &&
       !WriteFileAtomically(metrics_port_file, absl::StrCat((*server)->metrics_port(), "\n"))) {
     LOG(ERROR) << "cannot write --metrics_port_file " << metrics_port_file;
+    (*server)->Shutdown(absl::ZeroDuration());
+    return 1;
+  }
+  const std::string port_file = absl::GetFlag(FLAGS_port_file);
+  if (!port_file.empty() &&
+      !WriteFileAtomically(port_file, absl::StrCat((*server)->port(), "\n"))) {
+    LOG(ERROR) << "cannot write --port_file " << port_file;
     (*server)->Shutdown(absl::ZeroDuration());
     return 1;
   }

@@ -204,6 +204,7 @@ class ServerProcess {
         metrics_port_file_(absl::StrCat(dir, "/", tag, ".metrics_port")),
         log_path_(absl::StrCat(dir, "/", tag, ".log")) {
     std::filesystem::remove(port_file_);
+    std::filesystem::remove(metrics_port_file_);
     std::vector<std::string> argv = {VO_SERVER_BINARY, "--listen=127.0.0.1:0",
                                      "--port_file=" + port_file_,
                                      "--metrics_port_file=" + metrics_port_file_};
