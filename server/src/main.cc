@@ -169,17 +169,15 @@ int main(int argc, char** argv) {
   // The metrics port first: --port_file is the "ready" signal tests and
   // scripts wait for, so once it exists the metrics port must be known too (a
   // test read the metrics file between the two writes once).
-  const std::string metrics_port_file = absl::GetFlag(FLAGS_metrics_port_file);
-  if (!metrics_port_file.empty() &&
-      !WriteFileAtomically(metrics_port_file, absl::StrCat((*server)->metrics_port(), "\n"))) {
-    LOG(ERROR) << "cannot write --metrics_port_file " << metrics_port_file;
-    (*server)->Shutdown(absl::ZeroDuration());
-    return 1;
-  }
-  const std::string port_file = absl::GetFlag(FLAGS_port_file);
-  if (!port_file.empty() &&
-      !WriteFileAtomically(port_file, absl::StrCat((*server)->port(), "\n"))) {
-    LOG(ERROR) << "cannot write --port_file " << port_file;
+  // Empty `path`: nothing asked for, nothing to write.
+  const auto write_port = [](const std::string& path, int port, const char* flag) {
+    if (path.empty() || WriteFileAtomically(path, absl::StrCat(port, "\n"))) return true;
+    LOG(ERROR) << "cannot write --" << flag << " " << path;
+    return false;
+  };
+  if (!write_port(absl::GetFlag(FLAGS_metrics_port_file), (*server)->metrics_port(),
+                  "metrics_port_file") ||
+      !write_port(absl::GetFlag(FLAGS_port_file), (*server)->port(), "port_file")) {
     (*server)->Shutdown(absl::ZeroDuration());
     return 1;
   }
