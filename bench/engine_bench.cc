@@ -36,6 +36,7 @@ ABSL_FLAG(int, bucket_h, -1, "override features.bucket_height_px");
 ABSL_FLAG(int, per_bucket, -1, "override features.max_features_per_bucket");
 ABSL_FLAG(int, fast_threshold, -1, "override features.fast_threshold");
 ABSL_FLAG(double, kf_translation, -1, "override keyframe.min_translation_m");
+ABSL_FLAG(double, kf_rotation, -1, "override keyframe.min_rotation_deg");
 ABSL_FLAG(double, inlier_px, -1, "override ransac + final inlier thresholds");
 ABSL_FLAG(double, huber_px, -1, "override refinement.huber_px");
 ABSL_FLAG(int, klt_window, -1, "override temporal.klt_window_px");
@@ -50,6 +51,9 @@ ABSL_FLAG(double, noise_sigma, 0.0, "robustness: add Gaussian noise of this sigm
 ABSL_FLAG(
     bool, self_calibration, true,
     "estimate the rig's disparity offset online (self_calibration.estimate_disparity_offset)");
+ABSL_FLAG(double, self_calibration_prior, -1,
+          "override self_calibration.prior_information (the weight of the initial offset, in the "
+          "units of one frame's evidence)");
 ABSL_FLAG(double, initial_disparity_offset_px, 0.0,
           "self_calibration.initial_disparity_offset_px (the offset used from the first frame)");
 ABSL_FLAG(double, right_shift_px, 0.0,
@@ -132,6 +136,8 @@ int main(int argc, char** argv) {
     options.features.fast_threshold = absl::GetFlag(FLAGS_fast_threshold);
   if (absl::GetFlag(FLAGS_kf_translation) >= 0)
     options.keyframe.min_translation_m = absl::GetFlag(FLAGS_kf_translation);
+  if (absl::GetFlag(FLAGS_kf_rotation) >= 0)
+    options.keyframe.min_rotation_deg = absl::GetFlag(FLAGS_kf_rotation);
   if (absl::GetFlag(FLAGS_inlier_px) > 0) {
     options.ransac.inlier_threshold_px = absl::GetFlag(FLAGS_inlier_px);
     options.refinement.final_inlier_threshold_px = absl::GetFlag(FLAGS_inlier_px);
@@ -145,6 +151,8 @@ int main(int argc, char** argv) {
   options.self_calibration.estimate_disparity_offset = absl::GetFlag(FLAGS_self_calibration);
   options.self_calibration.initial_disparity_offset_px =
       absl::GetFlag(FLAGS_initial_disparity_offset_px);
+  if (absl::GetFlag(FLAGS_self_calibration_prior) > 0)
+    options.self_calibration.prior_information = absl::GetFlag(FLAGS_self_calibration_prior);
   if (absl::GetFlag(FLAGS_max_depth_baselines) > 0)
     options.max_depth_baselines = absl::GetFlag(FLAGS_max_depth_baselines);
   if (absl::GetFlag(FLAGS_circular_px) > 0)

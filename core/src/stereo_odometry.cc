@@ -10,6 +10,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "image_shift.h"
 #include "stereo_matcher.h"
 #include "stereo_odometry_impl.h"
 
@@ -26,6 +27,13 @@ constexpr double kMinFeatureDepthM = 0.5;
 // Half size of the stereo refinement window: 11x11 is large enough to average
 // noise and small enough to stay on one surface at depth edges.
 constexpr int kStereoRefineRadiusPx = 5;
+// After tracking failed from both the constant-velocity and the no-motion
+// prediction, KLT is re-seeded from up to twice this many rotations found by
+// phase correlation (TurnGuesses; each try costs about one KLT pass);
+// rotations that move the image less than kMinTurnShiftPx are within the
+// pyramid's reach of the no-motion try.
+constexpr int kTurnGuesses = 3;
+constexpr double kMinTurnShiftPx = 12.0;
 
 // Auto-exposure changes the brightness of whole frames, and Lucas-Kanade has
 // no gain term: a 30 % jump biases every track. The pyramids KLT sees are
@@ -131,6 +139,53 @@ bool StereoOdometry::Impl::Triangulate(cv::Point2f left, cv::Point2f right,
   return true;
 }
 
+std::vector<Rigid3d> StereoOdometry::Impl::TurnGuesses(const CurrentFrame& cur,
+                                                       const Rigid3d& curr_from_ref_guess) const {
+  // A restored state may hold no reference images (they are optional).
+  if (reference_.left_pyramid.empty() || reference_.right_pyramid.empty() ||
+      cur.left_pyramid.empty() || cur.right_pyramid.empty()) {
+    return {};
+  }
+  const cv::Mat& from = reference_.left_pyramid[0];
+  const cv::Mat& to = cur.left_pyramid[0];
+  // Two views of the same turn, alternated: on a cylinder a yaw is exact for
+  // far points; the plain image's shift is what near points (which move more
+  // than the rotation alone explains) vote for. On the synthetic drives at 5x
+  // speed each view alone re-finds some turns the other misses.
+  const std::vector<internal::RotationCandidate> on_cylinder =
+      internal::RotationCandidates(from, to, rig_.fx, rig_.fy, rig_.cx, rig_.cy, kTurnGuesses);
+  std::vector<internal::RotationCandidate> on_image;
+  for (const cv::Point2d& shift : internal::ImageShiftCandidates(from, to, kTurnGuesses)) {
+    // A point far ahead moves right by fx tan(yaw) and down by -fy tan(pitch).
+    on_image.push_back({std::atan2(shift.x, rig_.fx), -std::atan2(shift.y, rig_.fy)});
+  }
+  std::vector<internal::RotationCandidate> candidates;
+  for (int i = 0; i < kTurnGuesses; ++i) {
+    if (i < static_cast<int>(on_cylinder.size())) candidates.push_back(on_cylinder[i]);
+    if (i < static_cast<int>(on_image.size())) candidates.push_back(on_image[i]);
+  }
+
+  std::vector<Rigid3d> guesses;
+  std::vector<internal::RotationCandidate> tried;
+  const auto px = [&](double yaw, double pitch) { return std::hypot(yaw, pitch) * rig_.fx; };
+  for (const internal::RotationCandidate& r : candidates) {
+    // Within the pyramid's reach of "no rotation" (the still guess covered
+    // it) or of a guess already made.
+    if (px(r.yaw_rad, r.pitch_rad) < kMinTurnShiftPx) continue;
+    if (std::any_of(tried.begin(), tried.end(), [&](const internal::RotationCandidate& t) {
+          return px(r.yaw_rad - t.yaw_rad, r.pitch_rad - t.pitch_rad) < kMinTurnShiftPx;
+        })) {
+      continue;
+    }
+    tried.push_back(r);
+    guesses.emplace_back(
+        Eigen::Quaterniond(Eigen::AngleAxisd(r.yaw_rad, Eigen::Vector3d::UnitY())) *
+            Eigen::Quaterniond(Eigen::AngleAxisd(r.pitch_rad, Eigen::Vector3d::UnitX())),
+        curr_from_ref_guess.translation);
+  }
+  return guesses;
+}
+
 void StereoOdometry::Impl::Prepare(const StereoFrame& frame, CurrentFrame* cur,
                                    TrackResult* result) {
   cur->frame = &frame;
@@ -181,9 +236,28 @@ double StereoOdometry::Impl::BuildKltPyramid(const cv::Mat& image, double refere
   return median * gain;
 }
 
-void StereoOdometry::Impl::BuildPyramid(const cv::Mat& base, std::vector<cv::Mat>* pyramid) const {
+void StereoOdometry::Impl::BuildPyramid(const cv::Mat& base, std::vector<cv::Mat>* pyramid,
+                                        int levels) const {
   const cv::Size win(options_.temporal.klt_window_px, options_.temporal.klt_window_px);
-  cv::buildOpticalFlowPyramid(base, *pyramid, win, options_.temporal.klt_pyramid_levels);
+  cv::buildOpticalFlowPyramid(base, *pyramid, win,
+                              levels < 0 ? options_.temporal.klt_pyramid_levels : levels);
+}
+
+StereoOdometry::Impl::DeepPyramids StereoOdometry::Impl::BuildDeepPyramids(const CurrentFrame& cur,
+                                                                           int levels) {
+  DeepPyramids deep;
+  deep.levels = levels;
+  std::vector<std::function<void()>> tasks;
+  tasks.push_back([&] {
+    BuildPyramid(reference_.left_pyramid[0], &deep.ref_left, levels);
+    BuildPyramid(cur.left_pyramid[0], &deep.cur_left, levels);
+  });
+  tasks.push_back([&] {
+    BuildPyramid(reference_.right_pyramid[0], &deep.ref_right, levels);
+    BuildPyramid(cur.right_pyramid[0], &deep.cur_right, levels);
+  });
+  pool_.Run(tasks);
+  return deep;
 }
 
 internal::Reference StereoOdometry::Impl::MakeReference(const CurrentFrame& cur,
@@ -307,6 +381,7 @@ std::vector<cv::Point2f> StereoOdometry::Impl::RefineStereo(
 }
 
 void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& curr_from_ref_guess,
+                                        const DeepPyramids* deep,
                                         std::vector<internal::StereoObservation>* obs,
                                         std::vector<Feature>* tracked, TrackResult* result) {
   const StereoFrame& frame = *cur.frame;
@@ -350,16 +425,19 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& 
   // Left and right tracks are independent: one task each, so both cores work
   // and the result is the same with one thread.
   std::vector<std::function<void()>> tasks;
+  const int levels = deep ? deep->levels : options_.temporal.klt_pyramid_levels;
   tasks.push_back([&] {
-    cv::calcOpticalFlowPyrLK(ref.left_pyramid, cur.left_pyramid, ref_left, guess_left, status_left,
-                             err_left, win, options_.temporal.klt_pyramid_levels, criteria,
+    cv::calcOpticalFlowPyrLK(deep ? deep->ref_left : ref.left_pyramid,
+                             deep ? deep->cur_left : cur.left_pyramid, ref_left, guess_left,
+                             status_left, err_left, win, levels, criteria,
                              cv::OPTFLOW_USE_INITIAL_FLOW);
   });
   if (!dense) {
     tasks.push_back([&] {
-      cv::calcOpticalFlowPyrLK(ref.right_pyramid, cur.right_pyramid, ref_right, guess_right,
-                               status_right, err_right, win, options_.temporal.klt_pyramid_levels,
-                               criteria, cv::OPTFLOW_USE_INITIAL_FLOW);
+      cv::calcOpticalFlowPyrLK(deep ? deep->ref_right : ref.right_pyramid,
+                               deep ? deep->cur_right : cur.right_pyramid, ref_right, guess_right,
+                               status_right, err_right, win, levels, criteria,
+                               cv::OPTFLOW_USE_INITIAL_FLOW);
     });
   }
   if (n > 0) pool_.Run(tasks);
@@ -485,31 +563,53 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
         result.num_temporal_matches = static_cast<int>(obs.size());
         result.timings.temporal_ms += MsSince(t1);
       } else {
-        AssociateKlt(cur, curr_from_ref_guess, &obs, &tracked, &result);
+        AssociateKlt(cur, curr_from_ref_guess, nullptr, &obs, &tracked, &result);
       }
 
       const auto motion_start = std::chrono::steady_clock::now();
       internal::MotionEstimate motion = EstimateOrExplain(obs, curr_from_ref_guess);
       result.timings.motion_ms = MsSince(motion_start);
-      if (!motion.success && has_velocity_ && !UsesDescriptors()) {
-        // A sudden change of motion (braking hard, a kerb, a dropped frame the
-        // timestamps do not show) can put the prediction far enough off for
-        // KLT to fail. Retry once from "no motion since the last frame",
-        // where the pyramid's own search range takes over.
-        const Rigid3d still_guess = world_from_prev.Inverse() * reference_.world_from_cam;
-        std::vector<internal::StereoObservation> retry_obs;
-        std::vector<Feature> retry_tracked;
-        TrackResult retry_result = result;
-        AssociateKlt(cur, still_guess, &retry_obs, &retry_tracked, &retry_result);
-        const auto retry_start = std::chrono::steady_clock::now();
-        internal::MotionEstimate retry = EstimateOrExplain(retry_obs, still_guess);
-        retry_result.timings.motion_ms += MsSince(retry_start);
-        retry_result.timings.temporal_ms += result.timings.temporal_ms;
-        if (retry.success) {
-          motion = std::move(retry);
+      if (!motion.success && !UsesDescriptors()) {
+        // KLT searches only as far as its pyramid reaches from the prediction.
+        // Retry from other predictions, keeping the first that tracks.
+        const auto retry = [&](const Rigid3d& guess, const DeepPyramids* deep) {
+          std::vector<internal::StereoObservation> retry_obs;
+          std::vector<Feature> retry_tracked;
+          TrackResult retry_result = result;
+          AssociateKlt(cur, guess, deep, &retry_obs, &retry_tracked, &retry_result);
+          const auto retry_start = std::chrono::steady_clock::now();
+          internal::MotionEstimate retry_motion = EstimateOrExplain(retry_obs, guess);
+          retry_result.timings.motion_ms += MsSince(retry_start);
+          retry_result.timings.temporal_ms += result.timings.temporal_ms;
+          if (!retry_motion.success) return false;
+          motion = std::move(retry_motion);
           obs = std::move(retry_obs);
           tracked = std::move(retry_tracked);
           result = retry_result;
+          return true;
+        };
+        // A sudden change of motion (braking hard, a kerb, a dropped frame the
+        // timestamps do not show): from "no motion since the last frame". A
+        // sharp turn (or a turn at high frame stride) moves every far point
+        // further than the pyramid reaches: from the rotation that best aligns
+        // the two images.
+        const Rigid3d still_guess = world_from_prev.Inverse() * reference_.world_from_cam;
+        bool tracked_again = has_velocity_ && retry(still_guess, nullptr);
+        if (!tracked_again) {
+          const std::vector<Rigid3d> turns = TurnGuesses(cur, curr_from_ref_guess);
+          if (!turns.empty()) {
+            // One level more: a turn guess is rougher than a velocity guess.
+            const DeepPyramids deep =
+                BuildDeepPyramids(cur, options_.temporal.klt_pyramid_levels + 1);
+            for (const Rigid3d& guess : turns) {
+              if ((tracked_again = retry(guess, &deep))) break;
+            }
+          }
+          if (!tracked_again && (has_velocity_ || !turns.empty())) {
+            absl::StrAppend(&motion.message, " (also tried",
+                            has_velocity_ ? " the no-motion prediction and" : "", " ", turns.size(),
+                            " turn guesses)");
+          }
         }
       }
 

@@ -81,7 +81,8 @@ class StereoOdometry::Impl {
   // median (0: no reference yet); returns the median of its base image.
   double BuildKltPyramid(const cv::Mat& image, double reference_median,
                          std::vector<cv::Mat>* pyramid) const;
-  void BuildPyramid(const cv::Mat& base, std::vector<cv::Mat>* pyramid) const;
+  // levels < 0: the options' klt_pyramid_levels.
+  void BuildPyramid(const cv::Mat& base, std::vector<cv::Mat>* pyramid, int levels = -1) const;
   // Triangulates a left/right pair; false when depth is out of the usable range.
   bool Triangulate(cv::Point2f left, cv::Point2f right, Eigen::Vector3d* point) const;
   // Builds the next reference from the current frame: `kept` features
@@ -108,13 +109,25 @@ class StereoOdometry::Impl {
     return internal::EstimateMotion(obs, rig_, options_.ransac, options_.refinement,
                                     curr_from_ref_guess, options_.min_inliers);
   }
+  // curr_from_ref_guess with its rotation replaced by the yaws and pitches
+  // that best explain the shift of the whole left image since the reference
+  // (most likely first), for re-seeding KLT after a sharp turn.
+  std::vector<Rigid3d> TurnGuesses(const CurrentFrame& cur,
+                                   const Rigid3d& curr_from_ref_guess) const;
   // Adds one tracked frame's evidence to the disparity-offset estimate.
   void UpdateDisparityOffset(const std::vector<internal::StereoObservation>& obs,
                              const internal::MotionEstimate& motion);
   // Associates reference features with the current frame (KLT or dense).
+  // KLT pyramids deeper than the options' (see TurnGuesses), built on demand.
+  struct DeepPyramids {
+    std::vector<cv::Mat> ref_left, ref_right, cur_left, cur_right;
+    int levels = 0;
+  };
+  DeepPyramids BuildDeepPyramids(const CurrentFrame& cur, int levels);
+  // `deep`: track on these instead of the frames' own pyramids.
   void AssociateKlt(const CurrentFrame& cur, const Rigid3d& curr_from_ref_guess,
-                    std::vector<internal::StereoObservation>* obs, std::vector<Feature>* tracked,
-                    TrackResult* result);
+                    const DeepPyramids* deep, std::vector<internal::StereoObservation>* obs,
+                    std::vector<Feature>* tracked, TrackResult* result);
 
   const StereoRig rig_;
   const StereoOdometryOptions options_;

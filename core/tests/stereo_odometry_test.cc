@@ -105,6 +105,46 @@ TEST(StereoOdometry, RecoversTrajectoryOnSyntheticDriveWithTurnsAndStop) {
             << " frames\n";
 }
 
+// Every 5th frame of a drive through sharp turns: the view turns by up to
+// 20 deg between frames, which moves the image further than the KLT pyramid
+// reaches from either the constant-velocity or the no-motion prediction.
+// Before the turn guesses (TurnGuesses) the same drive through vo_client
+// synth --seed=11 --trajectory=turns and vo_bench_engine --stride=5 lost 11
+// of 60 frames and scored t_err 16.9 %.
+TEST(StereoOdometry, SharpTurnsAtFiveTimesTheSpeedAreNotLost) {
+  constexpr int kStride = 5, kRendered = 300;
+  SyntheticSequenceOptions o = MixedDrive(kRendered);
+  o.trajectory = SyntheticTrajectory::kTurns;
+  auto world = SyntheticWorld::Create(o);
+  ASSERT_TRUE(world.ok()) << world.status();
+  std::vector<StereoFrame> frames;
+  std::vector<Rigid3d> gt;
+  for (int i = 0; i < kRendered; i += kStride) {
+    frames.push_back(world->RenderFrame(i));
+    gt.push_back(world->world_from_cam()[i]);
+  }
+  const RunOutput run = RunEngine(world->rig(), frames, {});
+  ASSERT_EQ(run.poses.size(), frames.size());
+  int lost = 0;
+  double max_turn_deg = 0.0;
+  for (size_t i = 0; i < frames.size(); ++i) {
+    lost += run.results[i].state == TrackingState::kLost;
+    if (i > 0) {
+      max_turn_deg =
+          std::max(max_turn_deg, (gt[i - 1].Inverse() * gt[i]).AngleRad() * 180.0 / M_PI);
+    }
+  }
+  ASSERT_GT(max_turn_deg, 15.0) << "the drive should turn sharply between sampled frames";
+  EXPECT_EQ(lost, 0);
+  auto eval = EvaluateTrajectory(gt, run.poses, ShortSegments());
+  ASSERT_TRUE(eval.ok()) << eval.status();
+  ASSERT_GT(eval->num_segments, 0);
+  EXPECT_LT(*eval->t_err_pct, 1.0);
+  std::cerr << "[ measured ] turns at 5x: " << lost << " lost, t_err " << *eval->t_err_pct
+            << " %, r_err " << *eval->r_err_deg_per_m << " deg/m, largest turn " << max_turn_deg
+            << " deg per frame\n";
+}
+
 TEST(StereoOdometry, FirstFrameInitialisesAtTheGivenPose) {
   auto world = SyntheticWorld::Create(MixedDrive(3));
   ASSERT_TRUE(world.ok());
