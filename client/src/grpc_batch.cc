@@ -182,25 +182,9 @@ int RunBatchCommand() {
   if (!format.ok()) return UsageError(kCommand, format.status().message());
   absl::StatusOr<EvaluationOptions> evaluation = EvaluationFromFlags();
   if (!evaluation.ok()) return UsageError(kCommand, evaluation.status().message());
-  absl::StatusOr<FrameEncoding> encoding = ParseFrameEncoding(absl::GetFlag(FLAGS_encoding));
-  if (!encoding.ok()) {
-    return UsageError(kCommand, absl::StrCat("--encoding: ", encoding.status().message()));
-  }
-  const int jpeg_quality = absl::GetFlag(FLAGS_jpeg_quality);
-  if (jpeg_quality < 1 || jpeg_quality > 100) {
-    return UsageError(kCommand, "--jpeg_quality must be in 1..100");
-  }
-  StreamOptions stream_template;
-  stream_template.rate_hz = absl::GetFlag(FLAGS_rate_hz);
-  stream_template.window = absl::GetFlag(FLAGS_window);
-  stream_template.max_reconnects = absl::GetFlag(FLAGS_max_reconnects);
-  if (!(stream_template.rate_hz >= 0.0)) return UsageError(kCommand, "--rate_hz must be >= 0");
-  if (stream_template.window < 1 || stream_template.window > 1024) {
-    return UsageError(kCommand, "--window must be in 1..1024");
-  }
-  if (stream_template.max_reconnects < 0) {
-    return UsageError(kCommand, "--max_reconnects must be >= 0");
-  }
+  absl::StatusOr<SendFlags> send = SendFlagsFromFlags();
+  if (!send.ok()) return UsageError(kCommand, send.status().message());
+  const StreamOptions& stream_template = send->stream;
   BatchSchedulerOptions scheduling;
   scheduling.num_servers = static_cast<int>(servers.size());
   scheduling.parallel = absl::GetFlag(FLAGS_parallel);
@@ -293,7 +277,8 @@ int RunBatchCommand() {
     stream.on_pose = [&progress, &answered, job](const PoseRecord&) {
       progress.Set(job, ++answered);
     };
-    std::unique_ptr<FrameSource> source = MakeSequenceFrameSource(&input, *encoding, jpeg_quality);
+    std::unique_ptr<FrameSource> source =
+        MakeSequenceFrameSource(&input, send->encoding, send->jpeg_quality);
     absl::StatusOr<StreamResult> result = StreamFrames(client, session->id, *source, stream);
     if (absl::StatusOr<vo::v1::SessionInfo> closed = client.CloseSession(session->id, rpc_timeout);
         !closed.ok() && result.ok()) {

@@ -138,4 +138,28 @@ absl::Duration RpcTimeoutFromFlags() {
   return s > 0.0 ? absl::Seconds(s) : absl::Seconds(10);
 }
 
+absl::StatusOr<SendFlags> SendFlagsFromFlags() {
+  SendFlags out;
+  absl::StatusOr<FrameEncoding> encoding = ParseFrameEncoding(absl::GetFlag(FLAGS_encoding));
+  if (!encoding.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("--encoding: ", encoding.status().message()));
+  }
+  out.encoding = *encoding;
+  out.jpeg_quality = absl::GetFlag(FLAGS_jpeg_quality);
+  if (out.jpeg_quality < 1 || out.jpeg_quality > 100) {
+    return absl::InvalidArgumentError("--jpeg_quality must be in 1..100");
+  }
+  out.stream.rate_hz = absl::GetFlag(FLAGS_rate_hz);
+  out.stream.window = absl::GetFlag(FLAGS_window);
+  out.stream.max_reconnects = absl::GetFlag(FLAGS_max_reconnects);
+  if (!(out.stream.rate_hz >= 0.0)) return absl::InvalidArgumentError("--rate_hz must be >= 0");
+  if (out.stream.window < 1 || out.stream.window > 1024) {
+    return absl::InvalidArgumentError("--window must be in 1..1024");
+  }
+  if (out.stream.max_reconnects < 0) {
+    return absl::InvalidArgumentError("--max_reconnects must be >= 0");
+  }
+  return out;
+}
+
 }  // namespace vo::client

@@ -11,6 +11,8 @@
 #include "absl/flags/declare.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "vo/client/grpc_conversion.h"
+#include "vo/client/stream_client.h"
 #include "vo/client/vo_service_client.h"
 
 ABSL_DECLARE_FLAG(std::string, server);
@@ -41,6 +43,16 @@ namespace vo::client {
 absl::StatusOr<ChannelOptions> ChannelOptionsFromFlags();
 // --rpc_timeout_s.
 absl::Duration RpcTimeoutFromFlags();
+
+// How the stream and batch commands send frames: --encoding, --jpeg_quality,
+// and the StreamOptions of --rate_hz, --window and --max_reconnects (no
+// callbacks set). InvalidArgument naming the flag.
+struct SendFlags {
+  FrameEncoding encoding = FrameEncoding::kPng;
+  int jpeg_quality = 95;
+  StreamOptions stream;
+};
+absl::StatusOr<SendFlags> SendFlagsFromFlags();
 
 }  // namespace vo::client
 

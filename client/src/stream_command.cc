@@ -42,23 +42,10 @@ int RunStreamCommand() {
   if (!format.ok()) return UsageError(kCommand, format.status().message());
   absl::StatusOr<EvaluationOptions> evaluation = EvaluationFromFlags();
   if (!evaluation.ok()) return UsageError(kCommand, evaluation.status().message());
-  absl::StatusOr<FrameEncoding> encoding = ParseFrameEncoding(absl::GetFlag(FLAGS_encoding));
-  if (!encoding.ok()) {
-    return UsageError(kCommand, absl::StrCat("--encoding: ", encoding.status().message()));
-  }
-  const int jpeg_quality = absl::GetFlag(FLAGS_jpeg_quality);
-  if (jpeg_quality < 1 || jpeg_quality > 100) {
-    return UsageError(kCommand, "--jpeg_quality must be in 1..100");
-  }
-  StreamOptions stream;
-  stream.rate_hz = absl::GetFlag(FLAGS_rate_hz);
-  stream.window = absl::GetFlag(FLAGS_window);
-  stream.max_reconnects = absl::GetFlag(FLAGS_max_reconnects);
-  if (!(stream.rate_hz >= 0.0)) return UsageError(kCommand, "--rate_hz must be >= 0");
-  if (stream.window < 1 || stream.window > 1024) {
-    return UsageError(kCommand, "--window must be in 1..1024");
-  }
-  if (stream.max_reconnects < 0) return UsageError(kCommand, "--max_reconnects must be >= 0");
+  absl::StatusOr<SendFlags> send = SendFlagsFromFlags();
+  if (!send.ok()) return UsageError(kCommand, send.status().message());
+  const FrameEncoding encoding = send->encoding;
+  StreamOptions stream = send->stream;
   // A start far in the future is a typo, not a plan.
   if (absl::UnixEpoch() + absl::Seconds(absl::GetFlag(FLAGS_start_at_unix_s)) >
       absl::Now() + absl::Hours(1)) {
@@ -73,7 +60,8 @@ int RunStreamCommand() {
       LoadGroundTruth(absl::GetFlag(FLAGS_gt), input->ground_truth_path(), input->num_frames());
   if (!ground_truth.ok()) return Failure(kCommand, ground_truth.status());
 
-  std::unique_ptr<FrameSource> source = MakeSequenceFrameSource(&*input, *encoding, jpeg_quality);
+  std::unique_ptr<FrameSource> source =
+      MakeSequenceFrameSource(&*input, encoding, send->jpeg_quality);
   // Before the session exists, so a long preload cannot run into its idle
   // timeout.
   if (absl::GetFlag(FLAGS_preload)) {
@@ -100,7 +88,7 @@ int RunStreamCommand() {
                                                        session.status().message())));
   }
   LOG(INFO) << "stream: session " << session->id << " on " << server << ", " << input->num_frames()
-            << " frames as " << ToString(*encoding)
+            << " frames as " << ToString(encoding)
             << (stream.rate_hz > 0 ? absl::StrFormat(" at %.1f Hz", stream.rate_hz)
                                    : std::string(", as fast as possible"));
 
@@ -206,7 +194,7 @@ int RunStreamCommand() {
                              "added latency", result->added_latency_p50_ms,
                              result->added_latency_p99_ms);
   summary << absl::StrFormat("%-18s %d bytes (%s)\n", "sent", result->bytes_sent,
-                             ToString(*encoding));
+                             ToString(encoding));
   summary << absl::StrFormat("%-18s %d reconnects, %d replayed frames\n", "link",
                              result->num_reconnects, result->num_replayed);
   summary << absl::StrFormat("%-18s %s%s\n", "session", session->id,
@@ -231,7 +219,7 @@ int RunStreamCommand() {
     line.AddInt("redirects", result->num_redirects);
     line.AddInt("replayed_frames", result->num_replayed);
     line.AddString("session_id", session->id);
-    line.AddString("encoding", ToString(*encoding));
+    line.AddString("encoding", ToString(encoding));
     PrintJsonLine(line);
   }
   return kExitOk;
