@@ -595,14 +595,21 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
         // the two images.
         const Rigid3d still_guess = world_from_prev.Inverse() * reference_.world_from_cam;
         bool tracked_again = has_velocity_ && retry(still_guess, nullptr);
-        if (!tracked_again) {
+        if (tracked_again) {
+          result.message =
+              "tracked from the no-motion prediction (the constant-velocity one failed)";
+        } else {
           const std::vector<Rigid3d> turns = TurnGuesses(cur, curr_from_ref_guess);
           if (!turns.empty()) {
             // One level more: a turn guess is rougher than a velocity guess.
             const DeepPyramids deep =
                 BuildDeepPyramids(cur, options_.temporal.klt_pyramid_levels + 1);
-            for (const Rigid3d& guess : turns) {
-              if ((tracked_again = retry(guess, &deep))) break;
+            for (size_t k = 0; k < turns.size() && !tracked_again; ++k) {
+              if ((tracked_again = retry(turns[k], &deep))) {
+                result.message = absl::StrFormat(
+                    "tracked from turn guess %d of %d (%.1f deg; the motion predictions failed)",
+                    k + 1, turns.size(), turns[k].AngleRad() * 180.0 / M_PI);
+              }
             }
           }
           if (!tracked_again && (has_velocity_ || !turns.empty())) {

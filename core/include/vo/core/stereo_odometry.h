@@ -61,7 +61,9 @@ struct TrackResult {
   double disparity_offset_px = 0.0;
   // True when this frame became the new reference frame.
   bool is_keyframe = false;
-  // Why a frame is kLost (empty otherwise).
+  // Why a frame is kLost; for a kTracking frame, which fallback prediction
+  // it was tracked from when the constant-velocity one failed (empty
+  // otherwise).
   std::string message;
   StageTimings timings;
 };
