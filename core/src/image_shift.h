@@ -19,8 +19,9 @@ std::vector<cv::Point2d> ImageShiftCandidates(const cv::Mat& from, const cv::Mat
                                               int max_candidates, double scale = 0.25,
                                               double min_relative_peak = 0.3);
 
-// A rotation of the camera about its centre, as a yaw (about y, positive
-// turns the view to the right... i.e. scene points move right) and a pitch.
+// The rotation curr_from_ref = Ry(yaw) * Rx(pitch) about the camera centre
+// (x right, y down, z forward): a positive yaw moves far points right in the
+// image (the camera turned left), a positive pitch moves them up.
 struct RotationCandidate {
   double yaw_rad = 0.0;
   double pitch_rad = 0.0;
@@ -29,7 +30,7 @@ struct RotationCandidate {
 // Rotations, most likely first, that best align `from` with `to` (grey
 // images of one pinhole camera with focal lengths fx, fy and principal point
 // cx, cy). A yaw does not shift a pinhole image uniformly (at KITTI's 80 deg
-// field of view, a 20 deg turn moves the centre 260 px and the edges 660 px),
+// field of view, a 20 deg turn moves the centre 260 px, the edges 350 and 660),
 // so both are first warped onto a cylinder around the camera's y axis, where
 // a yaw is one shift, and phase-correlated there (ImageShiftCandidates).
 std::vector<RotationCandidate> RotationCandidates(const cv::Mat& from, const cv::Mat& to, double fx,
