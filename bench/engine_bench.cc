@@ -42,6 +42,7 @@ ABSL_FLAG(double, huber_px, -1, "override refinement.huber_px");
 ABSL_FLAG(int, klt_window, -1, "override temporal.klt_window_px");
 ABSL_FLAG(int, klt_levels, -1, "override temporal.klt_pyramid_levels");
 ABSL_FLAG(double, max_depth_baselines, -1, "override max_depth_baselines");
+ABSL_FLAG(double, max_acceleration_mps2, -1, "override max_acceleration_mps2 (0: no limit)");
 ABSL_FLAG(double, circular_px, -1, "override temporal.max_circular_error_px");
 ABSL_FLAG(double, exposure_jitter, 0.0,
           "robustness: scale both images of each frame by a random gain in [1-x, 1+x] "
@@ -155,6 +156,8 @@ int main(int argc, char** argv) {
     options.self_calibration.prior_information = absl::GetFlag(FLAGS_self_calibration_prior);
   if (absl::GetFlag(FLAGS_max_depth_baselines) > 0)
     options.max_depth_baselines = absl::GetFlag(FLAGS_max_depth_baselines);
+  if (absl::GetFlag(FLAGS_max_acceleration_mps2) >= 0)
+    options.max_acceleration_mps2 = absl::GetFlag(FLAGS_max_acceleration_mps2);
   if (absl::GetFlag(FLAGS_circular_px) > 0)
     options.temporal.max_circular_error_px = absl::GetFlag(FLAGS_circular_px);
   if (absl::Status s = options.Validate(); !s.ok()) return Fail(s);

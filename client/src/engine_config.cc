@@ -190,6 +190,7 @@ std::vector<Key> Schema(StereoOdometryOptions* o) {
                           DoubleKey("max_disparity_offset_px", &c.max_disparity_offset_px)}));
   keys.push_back(IntKey("min_inliers", &o->min_inliers));
   keys.push_back(DoubleKey("max_depth_baselines", &o->max_depth_baselines));
+  keys.push_back(DoubleKey("max_acceleration_mps2", &o->max_acceleration_mps2));
   keys.push_back(IntKey("num_threads", &o->num_threads));
   return keys;
 }

@@ -52,6 +52,7 @@ self_calibration:
   max_disparity_offset_px: 0.75
 min_inliers: 20
 max_depth_baselines: 80.5
+max_acceleration_mps2: 40
 num_threads: 1
 )";
 
@@ -98,6 +99,7 @@ TEST(ParseEngineOptionsYaml, ReadsEveryField) {
   EXPECT_EQ(o.self_calibration.max_disparity_offset_px, 0.75);
   EXPECT_EQ(o.min_inliers, 20);
   EXPECT_EQ(o.max_depth_baselines, 80.5);
+  EXPECT_EQ(o.max_acceleration_mps2, 40.0);
   EXPECT_EQ(o.num_threads, 1);
 }
 

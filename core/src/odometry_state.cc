@@ -18,9 +18,10 @@ using internal::ByteReader;
 using internal::ByteWriter;
 
 constexpr uint32_t kMagic = 0x54534f56;  // "VOST"
-// Version 2 added the disparity-offset estimate; version 1 states are still
-// read (the estimate then starts from the options' initial value).
-constexpr uint32_t kVersion = 2;
+// Version 2 added the disparity-offset estimate, version 3 the time of the
+// last tracked frame. Older states are still read: the estimate then starts
+// from the options' initial value, and the last frame counts as tracked.
+constexpr uint32_t kVersion = 3;
 constexpr uint32_t kOldestVersion = 1;
 // Bounds far beyond any real state, so that arithmetic on restored values
 // cannot overflow (a hostile file could otherwise hold 1e308 m poses or an
@@ -117,6 +118,7 @@ void StereoOdometry::Impl::SaveState(std::string* out) const {
   w.Put(disparity_offset_px_);
   w.Put(offset_information_);
   w.Put(offset_weighted_sum_);
+  w.Put(last_tracked_timestamp_ns_);
   if (has_reference_) {
     const Reference& ref = reference_;
     w.Put(ref.timestamp_ns);
@@ -189,6 +191,8 @@ absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
       return corrupt("disparity offset");
     }
   }
+  int64_t last_tracked_timestamp_ns = last_timestamp_ns;
+  if (version >= 3 && !r.Get(&last_tracked_timestamp_ns)) return corrupt("last tracked time");
 
   Reference ref;
   if (has_reference) {
@@ -256,6 +260,7 @@ absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
   velocity_dt_s_ = velocity_dt_s;
   world_from_cam_ = world_from_cam;
   last_timestamp_ns_ = last_timestamp_ns;
+  last_tracked_timestamp_ns_ = last_tracked_timestamp_ns;
   num_frames_ = num_frames;
   disparity_offset_px_ = offset_px;
   offset_information_ = offset_information;

@@ -171,6 +171,7 @@ absl::Status StereoOdometryOptions::Validate() const {
   VO_RETURN_IF_ERROR(self_calibration.Validate());
   VO_RETURN_IF_ERROR(CheckRange("min_inliers", min_inliers, 4, 100000));
   VO_RETURN_IF_ERROR(CheckRange("max_depth_baselines", max_depth_baselines, 1, 100000));
+  VO_RETURN_IF_ERROR(CheckRange("max_acceleration_mps2", max_acceleration_mps2, 0, 1e6));
   VO_RETURN_IF_ERROR(CheckRange("num_threads", num_threads, 1, 64));
   if (temporal.matcher == TemporalMatcher::kDescriptor &&
       !(features.detector == DetectorType::kOrb || features.detector == DetectorType::kSift)) {

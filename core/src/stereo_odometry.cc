@@ -34,6 +34,12 @@ constexpr int kStereoRefineRadiusPx = 5;
 // pyramid's reach of the no-motion try.
 constexpr int kTurnGuesses = 3;
 constexpr double kMinTurnShiftPx = 12.0;
+// PreferPredictedMotion: the prediction's own error, a fixed part (metres)
+// and one growing with the time predicted over (m/s); observations agree
+// with the prediction within this many RANSAC inlier thresholds.
+constexpr double kPredictionSlackM = 0.05;
+constexpr double kVelocityErrorMps = 0.3;
+constexpr double kAgreeWithPredictionGain = 3.0;
 
 // Auto-exposure changes the brightness of whole frames, and Lucas-Kanade has
 // no gain term: a 30 % jump biases every track. The pyramids KLT sees are
@@ -184,6 +190,59 @@ std::vector<Rigid3d> StereoOdometry::Impl::TurnGuesses(const CurrentFrame& cur,
         curr_from_ref_guess.translation);
   }
   return guesses;
+}
+
+void StereoOdometry::Impl::PreferPredictedMotion(
+    const std::vector<internal::StereoObservation>& obs, const Rigid3d& curr_from_ref_guess,
+    double dt_s, internal::MotionEstimate* motion, TrackResult* result) const {
+  const double a = options_.max_acceleration_mps2;
+  if (!(a > 0.0) || !(dt_s > 0.0)) return;
+  // Where the camera is, seen from the reference frame.
+  const auto deviation = [&](const Rigid3d& curr_from_ref) {
+    return (curr_from_ref.Inverse().translation - curr_from_ref_guess.Inverse().translation).norm();
+  };
+  // Half a t^2, plus what the velocity's own error (about 1-2 cm per frame
+  // at 10 Hz) adds over dt.
+  const double allowed = 0.5 * a * dt_s * dt_s + kPredictionSlackM + kVelocityErrorMps * dt_s;
+  const double measured = deviation(motion->curr_from_ref);
+  if (measured <= allowed) return;
+
+  // The observations the prediction explains, and their own motion.
+  std::vector<internal::StereoObservation> agreeing;
+  std::vector<int> source;
+  const double gate2 = std::pow(kAgreeWithPredictionGain * options_.ransac.inlier_threshold_px, 2);
+  Eigen::Vector4d residual;
+  for (int i = 0; i < static_cast<int>(obs.size()); ++i) {
+    internal::StereoReprojectionResidual(obs[i], rig_, curr_from_ref_guess, &residual, nullptr);
+    if (residual.head<2>().squaredNorm() <= gate2 && residual.tail<2>().squaredNorm() <= gate2) {
+      agreeing.push_back(obs[i]);
+      source.push_back(i);
+    }
+  }
+  const int best_inliers = static_cast<int>(motion->inlier_indices.size());
+  if (static_cast<int>(agreeing.size()) < options_.min_inliers) {
+    result->message = absl::StrFormat(
+        "motion %.2f m from the prediction (more than %.2f m: %.0f m/s^2 allows), but only %d "
+        "observations agree with the prediction: kept",
+        measured, allowed, a, static_cast<int>(agreeing.size()));
+    return;
+  }
+  internal::MotionEstimate alternative = EstimateOrExplain(agreeing, curr_from_ref_guess);
+  if (!alternative.success || !alternative.curr_from_ref.IsFinite() ||
+      deviation(alternative.curr_from_ref) > allowed) {
+    result->message = absl::StrFormat(
+        "motion %.2f m from the prediction (more than %.2f m: %.0f m/s^2 allows); the %d "
+        "observations that agree with the prediction give no motion within it: kept",
+        measured, allowed, a, static_cast<int>(agreeing.size()));
+    return;
+  }
+  for (int& i : alternative.inlier_indices) i = source[i];
+  result->message = absl::StrFormat(
+      "kept the motion of the %d inliers that agree with the prediction; RANSAC's best (%d "
+      "inliers, %.2f m from the prediction, more than %.0f m/s^2 allows) is taken for a "
+      "moving object",
+      static_cast<int>(alternative.inlier_indices.size()), best_inliers, measured, a);
+  *motion = std::move(alternative);
 }
 
 void StereoOdometry::Impl::Prepare(const StereoFrame& frame, CurrentFrame* cur,
@@ -631,6 +690,11 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
         motion.success = false;
         motion.message = "motion estimate is not finite";
       }
+      if (motion.success && has_velocity_) {
+        PreferPredictedMotion(obs, curr_from_ref_guess,
+                              SecondsBetween(last_tracked_timestamp_ns_, frame.timestamp_ns),
+                              &motion, &result);
+      }
 
       if (motion.success) {
         UpdateDisparityOffset(obs, motion);
@@ -675,6 +739,7 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
       }
       result.world_from_cam = world_from_cam_;
       result.prev_from_curr = world_from_prev.Inverse() * world_from_cam_;
+      if (result.state == TrackingState::kTracking) last_tracked_timestamp_ns_ = frame.timestamp_ns;
       if (result.state == TrackingState::kTracking && dt_s > 0) {
         velocity_prev_from_curr_ = result.prev_from_curr;
         velocity_dt_s_ = dt_s;

@@ -114,6 +114,14 @@ class StereoOdometry::Impl {
   // (most likely first), for re-seeding KLT after a sharp turn.
   std::vector<Rigid3d> TurnGuesses(const CurrentFrame& cur,
                                    const Rigid3d& curr_from_ref_guess) const;
+  // When `motion` is further from the prediction than
+  // options.max_acceleration_mps2 allows within dt_s (the time since the last
+  // tracked frame), replaces it by the motion of the observations that agree
+  // with the prediction, if they give one within the limit; says so in
+  // result->message either way.
+  void PreferPredictedMotion(const std::vector<internal::StereoObservation>& obs,
+                             const Rigid3d& curr_from_ref_guess, double dt_s,
+                             internal::MotionEstimate* motion, TrackResult* result) const;
   // Adds one tracked frame's evidence to the disparity-offset estimate.
   void UpdateDisparityOffset(const std::vector<internal::StereoObservation>& obs,
                              const internal::MotionEstimate& motion);
@@ -140,6 +148,7 @@ class StereoOdometry::Impl {
   Rigid3d velocity_prev_from_curr_;
   double velocity_dt_s_ = 0.1;
   int64_t last_timestamp_ns_ = 0;
+  int64_t last_tracked_timestamp_ns_ = 0;
   int64_t num_frames_ = 0;
   // Disparity offset in use (added to every measured disparity), and the
   // evidence behind it: the sum of the frames' information and of their

@@ -187,10 +187,10 @@ TEST_F(OdometryStateTest, DisparityOffsetIsSavedAndVersionOneStatesStillLoad) {
   EXPECT_EQ(next->disparity_offset_px, saved_offset);
   EXPECT_NE(saved_offset, 0.0) << "seven real frames should have moved the estimate";
 
-  // A version 1 state (no estimate: three doubles fewer) loads and starts
-  // from the options' initial offset.
+  // A version 1 state (no estimate: three doubles fewer, and no time of the
+  // last tracked frame) loads and starts from the options' initial offset.
   std::string v1 = state;
-  v1.erase(kOffsetAt, 3 * sizeof(double));
+  v1.erase(kOffsetAt, 3 * sizeof(double) + sizeof(int64_t));
   const uint32_t one = 1;
   std::memcpy(&v1[4], &one, sizeof(one));
   auto old = NewEngine();
@@ -206,6 +206,34 @@ TEST_F(OdometryStateTest, DisparityOffsetIsSavedAndVersionOneStatesStillLoad) {
     std::memcpy(&damaged[kOffsetAt], &bad, sizeof(bad));
     EXPECT_EQ(target->RestoreState(damaged).code(), absl::StatusCode::kInvalidArgument) << bad;
   }
+}
+
+// Version 3 added the time of the last tracked frame, after the estimate.
+constexpr size_t kLastTrackedAt = kOffsetAt + 3 * 8;
+
+TEST_F(OdometryStateTest, LastTrackedTimeIsSavedAndVersionTwoStatesStillLoad) {
+  auto source = NewEngine();
+  TrackRange(source.get(), 0, kSplit);
+  const std::string state = source->SaveState();
+  int64_t saved = 0;
+  std::memcpy(&saved, &state[kLastTrackedAt], sizeof(saved));
+  EXPECT_EQ(saved, (*frames_)[kSplit - 1].timestamp_ns);
+
+  // Version 2 (without it) loads, and the engine goes on as the source does.
+  std::string v2 = state;
+  v2.erase(kLastTrackedAt, sizeof(int64_t));
+  const uint32_t two = 2;
+  std::memcpy(&v2[4], &two, sizeof(two));
+  auto old = NewEngine();
+  ASSERT_TRUE(old->RestoreState(v2).ok());
+  auto from_old = old->Track((*frames_)[kSplit]);
+  auto from_source = source->Track((*frames_)[kSplit]);
+  ASSERT_TRUE(from_old.ok() && from_source.ok());
+  EXPECT_THAT(from_old->world_from_cam, testing::Rigid3dNear(from_source->world_from_cam, 0, 0));
+
+  // Truncated right after the estimate: corrupt, not a version 2 state.
+  std::string truncated = state.substr(0, kLastTrackedAt + 3);
+  EXPECT_EQ(NewEngine()->RestoreState(truncated).code(), absl::StatusCode::kInvalidArgument);
 }
 
 TEST_F(OdometryStateTest, StateOfAnotherPipelineIsRefused) {

@@ -32,6 +32,7 @@ TEST(StereoOdometryOptions, BadFieldIsNamed) {
       {"keyframe.min_rotation_deg",
        [](StereoOdometryOptions* o) { o->keyframe.min_rotation_deg = INFINITY; }},
       {"min_inliers", [](StereoOdometryOptions* o) { o->min_inliers = 2; }},
+      {"max_acceleration_mps2", [](StereoOdometryOptions* o) { o->max_acceleration_mps2 = NAN; }},
       {"num_threads", [](StereoOdometryOptions* o) { o->num_threads = 0; }},
       {"temporal.matcher",
        [](StereoOdometryOptions* o) {

@@ -312,6 +312,7 @@ absl::Status ApplyOptionsProto(const v1::OdometryOptions& proto, StereoOdometryO
 
   VO_APPLY(proto, min_inliers, *options);
   VO_APPLY(proto, max_depth_baselines, *options);
+  VO_APPLY(proto, max_acceleration_mps2, *options);
   return absl::OkStatus();
 }
 
@@ -373,6 +374,7 @@ void OptionsToProto(const StereoOdometryOptions& o, v1::OdometryOptions* proto) 
 
   proto->set_min_inliers(o.min_inliers);
   proto->set_max_depth_baselines(o.max_depth_baselines);
+  proto->set_max_acceleration_mps2(o.max_acceleration_mps2);
 }
 
 // --- Geometry --------------------------------------------------------------

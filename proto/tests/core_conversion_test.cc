@@ -26,6 +26,7 @@ TEST(OptionsProto, ResolvedOptionsReadBackToTheSameOptions) {
   options.min_inliers = 20;
   options.self_calibration.estimate_disparity_offset = false;
   options.self_calibration.initial_disparity_offset_px = 0.4;
+  options.max_acceleration_mps2 = 0.0;  // off: a value that differs from the default
   v1::OdometryOptions proto;
   OptionsToProto(options, &proto);
 
@@ -39,6 +40,7 @@ TEST(OptionsProto, ResolvedOptionsReadBackToTheSameOptions) {
   EXPECT_EQ(back.depth, DepthSource::kStereoBm);
   EXPECT_FALSE(back.self_calibration.estimate_disparity_offset);
   EXPECT_EQ(back.self_calibration.initial_disparity_offset_px, 0.4);
+  EXPECT_EQ(back.max_acceleration_mps2, 0.0);
 }
 
 TEST(OptionsProto, UnsetFieldsKeepDefaultsAndUnknownEnumsAreRefused) {
@@ -49,8 +51,10 @@ TEST(OptionsProto, UnsetFieldsKeepDefaultsAndUnknownEnumsAreRefused) {
   EXPECT_EQ(options.stereo.max_disparity_px, 96);
   EXPECT_EQ(options.stereo.patch_radius_px, StereoMatchOptions().patch_radius_px);
   EXPECT_EQ(options.features.detector, FeatureOptions().detector);
-  // Old clients send no self_calibration: the engine still estimates.
+  // Old clients send no self_calibration: the engine still estimates; nor
+  // an acceleration limit: the engine keeps its default.
   EXPECT_TRUE(options.self_calibration.estimate_disparity_offset);
+  EXPECT_EQ(options.max_acceleration_mps2, StereoOdometryOptions().max_acceleration_mps2);
 
   proto.set_depth(static_cast<v1::DepthSource>(42));
   const absl::Status s = ApplyOptionsProto(proto, &options);

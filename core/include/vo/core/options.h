@@ -164,6 +164,15 @@ struct StereoOdometryOptions {
   // depths most; with it, 200 wins in 8 of the 10 real clip/speed runs
   // (docs/BENCHMARKS.md).
   double max_depth_baselines = 200.0;
+  // The most the platform can accelerate, m/s^2 (0: no limit). A measured
+  // motion further from the constant-velocity prediction than this allows
+  // (plus the prediction's own error) is taken for an independently moving
+  // object: a lorry crossing in front of a car waiting at a junction fills
+  // most of the view and wins RANSAC. If the observations that agree with
+  // the prediction give a motion of their own within the limit, that one is
+  // kept. 15 is 1.5 g, beyond a car's braking; on the KITTI clips even 5
+  // never triggers. A handheld or aerial platform may need more.
+  double max_acceleration_mps2 = 15.0;
   // Worker threads inside one Track() call. Results are identical for any value.
   int num_threads = 2;
 

@@ -1,0 +1,137 @@
+// A stopped vehicle must not drift, also when something large moves through
+// the view: a lorry crossing in front at a junction, covering most of the
+// image and most of the features.
+#include <gtest/gtest.h>
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+#include <iostream>
+#include <opencv2/imgproc.hpp>
+#include <random>
+#include <vector>
+
+#include "vo/core/stereo_odometry.h"
+#include "vo/core/synthetic_sequence.h"
+
+namespace vo {
+namespace {
+
+// Texture of the lorry's side: blotches and fine grain (fixed seed).
+cv::Mat SideTexture(int width, int height) {
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<float> uni(0.f, 1.f);
+  cv::Mat sum = cv::Mat::zeros(height, width, CV_32F);
+  for (int cell : {40, 10, 3}) {
+    cv::Mat coarse(height / cell + 2, width / cell + 2, CV_32F);
+    for (int y = 0; y < coarse.rows; ++y)
+      for (int x = 0; x < coarse.cols; ++x) coarse.at<float>(y, x) = uni(rng);
+    cv::Mat up;
+    cv::resize(coarse, up, cv::Size(coarse.cols * cell, coarse.rows * cell), 0, 0, cv::INTER_CUBIC);
+    sum += up(cv::Rect(0, 0, width, height));
+  }
+  cv::Mat out;
+  sum.convertTo(out, CV_8U, 255.0 / 3.0);
+  return out;
+}
+
+// Pastes the side (a plane facing the camera at one depth, so one disparity)
+// with its left edge at column `x` of the left image, clipped to the image.
+void Paste(const cv::Mat& side, int x, int y, cv::Mat* image) {
+  const cv::Rect target =
+      cv::Rect(x, y, side.cols, side.rows) & cv::Rect(0, 0, image->cols, image->rows);
+  if (target.empty()) return;
+  side(cv::Rect(target.x - x, target.y - y, target.width, target.height)).copyTo((*image)(target));
+}
+
+struct CrossingRun {
+  double drift_m = 0.0;  // furthest the estimate got from where it stopped
+  double path_m = 0.0;   // sum of the per-frame translations while stopped
+  int stopped_frames = 0;
+  int covered_frames = 0;  // with over half the lorry in view
+  int lost = 0;
+};
+
+// The renderer's stop drive; from 3 frames into its stop a lorry side (a
+// plane facing the camera `depth_m` away, so one disparity) crosses from
+// the left at `speed_mps`. It covers 75 % of the image height and 70 % of
+// its width. The engine starts 12 frames before the stop (braking) and runs
+// 5 frames past it.
+CrossingRun RunWithCrossingLorry(
+    double speed_mps, double depth_m,
+    double max_acceleration_mps2 = StereoOdometryOptions{}.max_acceleration_mps2) {
+  CrossingRun run;
+  SyntheticSequenceOptions o;
+  o.num_frames = 110;
+  o.seed = 3;
+  o.trajectory = SyntheticTrajectory::kStop;
+  auto world = SyntheticWorld::Create(o);
+  EXPECT_TRUE(world.ok()) << world.status();
+  if (!world.ok()) return run;
+  const auto& gt = world->world_from_cam();
+  std::vector<bool> stopped(o.num_frames, false);
+  for (int i = 1; i < o.num_frames; ++i) {
+    stopped[i] = (gt[i].translation - gt[i - 1].translation).norm() < 1e-9;
+  }
+  const int stop_begin =
+      static_cast<int>(std::find(stopped.begin(), stopped.end(), true) - stopped.begin());
+  const int stop_end = static_cast<int>(
+      std::find(stopped.begin() + stop_begin, stopped.end(), false) - stopped.begin());
+  EXPECT_GE(stop_begin, 12);
+  EXPECT_GE(stop_end - stop_begin, 20) << "the drive should stop for 20+ frames";
+  EXPECT_LE(stop_end + 5, o.num_frames);
+
+  const StereoRig& rig = world->rig();
+  const int disparity = static_cast<int>(std::lround(rig.fx * rig.baseline_m / depth_m));
+  const double step_px = speed_mps / o.frame_rate_hz * rig.fx / depth_m;
+  const cv::Mat side = SideTexture(rig.image_size.width * 7 / 10, rig.image_size.height * 3 / 4);
+  const int top = rig.image_size.height / 8;
+
+  StereoOdometryOptions options;
+  options.max_acceleration_mps2 = max_acceleration_mps2;
+  auto odo = StereoOdometry::Create(rig, options);
+  EXPECT_TRUE(odo.ok());
+  if (!odo.ok()) return run;
+  Eigen::Vector3d stop_position = Eigen::Vector3d::Zero();
+  for (int i = stop_begin - 12; i < stop_end + 5; ++i) {
+    StereoFrame f = world->RenderFrame(i);
+    const int k = i - (stop_begin + 3);
+    if (stopped[i] && k >= 0) {
+      const int x = static_cast<int>(std::lround(-side.cols + k * step_px));
+      Paste(side, x, top, &f.left);
+      Paste(side, x - disparity, top, &f.right);
+      run.covered_frames += x > -side.cols / 2 && x < rig.image_size.width - side.cols / 2;
+    }
+    auto r = (*odo)->Track(f);
+    EXPECT_TRUE(r.ok()) << r.status();
+    if (!r.ok()) return run;
+    EXPECT_TRUE(r->world_from_cam.IsFinite());
+    run.lost += r->state == TrackingState::kLost;
+    if (i == stop_begin - 1) stop_position = r->world_from_cam.translation;
+    if (stopped[i]) {
+      ++run.stopped_frames;
+      run.path_m += r->prev_from_curr.translation.norm();
+      run.drift_m = std::max(run.drift_m, (r->world_from_cam.translation - stop_position).norm());
+    }
+  }
+  std::cerr << "[ measured ] lorry at " << speed_mps << " m/s, " << depth_m
+            << " m away, max_acceleration_mps2 " << max_acceleration_mps2 << ": drift "
+            << "at most " << run.drift_m << " m (path " << run.path_m << " m) over "
+            << run.stopped_frames << " stopped frames (" << run.covered_frames
+            << " with over half the lorry in view), " << run.lost << " lost\n";
+  return run;
+}
+
+// 4 m/s, 7 m away (41 px per frame). Without the acceleration limit the
+// estimate follows the lorry once its features outnumber the background's.
+TEST(CrossingObject, StoppedVehicleDoesNotFollowALorryCrossingMostOfTheView) {
+  const CrossingRun unlimited = RunWithCrossingLorry(4.0, 7.0, /*max_acceleration_mps2=*/0.0);
+  EXPECT_GT(unlimited.drift_m, 0.3) << "the scene should fool an engine without the limit";
+  const CrossingRun run = RunWithCrossingLorry(4.0, 7.0);
+  ASSERT_GE(run.covered_frames, 10);
+  EXPECT_LT(run.drift_m, 0.03);
+  EXPECT_EQ(run.lost, 0);
+}
+
+}  // namespace
+}  // namespace vo
