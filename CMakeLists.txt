@@ -55,8 +55,9 @@ set(VO_SLOW_TESTS
   [[^core/stereo_odometry_test\.StereoOdometry\.ClientDisparityReplacesOwnDepth$]]
   # 16 s: a 100-frame synthetic drive, twice per shift, with a miscalibrated right camera.
   [[^core/self_calibration_test\.SelfCalibration\.MeasuresTheOffsetOfAShiftedRightCameraAndRemovesTheScaleError$]]
-  # 9 s: two 47-frame synthetic runs with a lorry pasted into every stopped frame.
+  # 9 s, 8 s: two synthetic runs each with a lorry pasted into the frames.
   [[^core/crossing_object_test\.CrossingObject\.StoppedVehicleDoesNotFollowALorryCrossingMostOfTheView$]]
+  [[^core/crossing_object_test\.CrossingObject\.DrivingBehindALorryAtTheSameSpeedKeepsTheOwnMotion$]]
   # 5 s: accuracy on 100 real KITTI 00 frames (skipped when ../shared/data lacks them).
   [[^core/stereo_odometry_test\.StereoOdometry\.SharedKittiClipStaysAccurate$]]
   # 35 s: a batch over several servers, one killed mid-run.

@@ -11,6 +11,7 @@
 #include <random>
 #include <vector>
 
+#include "vo/core/evaluation.h"
 #include "vo/core/stereo_odometry.h"
 #include "vo/core/synthetic_sequence.h"
 
@@ -131,6 +132,62 @@ TEST(CrossingObject, StoppedVehicleDoesNotFollowALorryCrossingMostOfTheView) {
   ASSERT_GE(run.covered_frames, 10);
   EXPECT_LT(run.drift_m, 0.03);
   EXPECT_EQ(run.lost, 0);
+}
+
+// Driving behind a lorry at the same speed: its back, 7 m ahead, stands
+// still in the image and covers the middle 60 % of it for 30 frames, so
+// "no motion" is what most features say. Returns the t_err (%) of the drive
+// against ground truth over 10-40 m segments, and counts lost frames.
+double FollowLorry(double max_acceleration_mps2, int* lost) {
+  SyntheticSequenceOptions o;
+  o.num_frames = 70;
+  o.seed = 5;
+  o.trajectory = SyntheticTrajectory::kStraight;
+  auto world = SyntheticWorld::Create(o);
+  EXPECT_TRUE(world.ok()) << world.status();
+  if (!world.ok()) return 1e9;
+  const StereoRig& rig = world->rig();
+  const int disparity = static_cast<int>(std::lround(rig.fx * rig.baseline_m / 7.0));
+  const cv::Mat back = SideTexture(rig.image_size.width * 6 / 10, rig.image_size.height * 6 / 10);
+  const int x = (rig.image_size.width - back.cols) / 2, y = rig.image_size.height / 5;
+  StereoOdometryOptions options;
+  options.max_acceleration_mps2 = max_acceleration_mps2;
+  auto odo = StereoOdometry::Create(rig, options);
+  EXPECT_TRUE(odo.ok());
+  if (!odo.ok()) return 1e9;
+  std::vector<Rigid3d> poses;
+  *lost = 0;
+  for (int i = 0; i < o.num_frames; ++i) {
+    StereoFrame f = world->RenderFrame(i);
+    if (i >= 20 && i < 50) {
+      Paste(back, x, y, &f.left);
+      Paste(back, x - disparity, y, &f.right);
+    }
+    auto r = (*odo)->Track(f);
+    EXPECT_TRUE(r.ok()) << r.status();
+    if (!r.ok()) return 1e9;
+    *lost += r->state == TrackingState::kLost;
+    poses.push_back(r->world_from_cam);
+  }
+  EvaluationOptions e;
+  e.segment_lengths_m = {10, 20, 30, 40};
+  auto eval = EvaluateTrajectory(world->world_from_cam(), poses, e);
+  EXPECT_TRUE(eval.ok() && eval->t_err_pct.has_value());
+  const double t_err = eval.ok() && eval->t_err_pct ? *eval->t_err_pct : 1e9;
+  std::cerr << "[ measured ] following a lorry at the same speed, max_acceleration_mps2 "
+            << max_acceleration_mps2 << ": t_err " << t_err << " %, " << *lost << " lost\n";
+  return t_err;
+}
+
+// Without the acceleration limit the engine "stops" behind the lorry: t_err
+// 59 %.
+TEST(CrossingObject, DrivingBehindALorryAtTheSameSpeedKeepsTheOwnMotion) {
+  int lost_unlimited = 0, lost = 0;
+  const double unlimited = FollowLorry(/*max_acceleration_mps2=*/0.0, &lost_unlimited);
+  EXPECT_GT(unlimited, 10.0) << "the scene should fool an engine without the limit";
+  const double limited = FollowLorry(StereoOdometryOptions().max_acceleration_mps2, &lost);
+  EXPECT_EQ(lost, 0);
+  EXPECT_LT(limited, 0.2);
 }
 
 }  // namespace
