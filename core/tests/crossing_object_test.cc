@@ -8,9 +8,9 @@
 #include <cmath>
 #include <iostream>
 #include <opencv2/imgproc.hpp>
-#include <random>
 #include <vector>
 
+#include "test_support.h"
 #include "vo/core/evaluation.h"
 #include "vo/core/stereo_odometry.h"
 #include "vo/core/synthetic_sequence.h"
@@ -18,22 +18,9 @@
 namespace vo {
 namespace {
 
-// Texture of the lorry's side: blotches and fine grain (fixed seed).
+// Texture of the lorry's side: blotches and fine grain.
 cv::Mat SideTexture(int width, int height) {
-  std::mt19937 rng(17);
-  std::uniform_real_distribution<float> uni(0.f, 1.f);
-  cv::Mat sum = cv::Mat::zeros(height, width, CV_32F);
-  for (int cell : {40, 10, 3}) {
-    cv::Mat coarse(height / cell + 2, width / cell + 2, CV_32F);
-    for (int y = 0; y < coarse.rows; ++y)
-      for (int x = 0; x < coarse.cols; ++x) coarse.at<float>(y, x) = uni(rng);
-    cv::Mat up;
-    cv::resize(coarse, up, cv::Size(coarse.cols * cell, coarse.rows * cell), 0, 0, cv::INTER_CUBIC);
-    sum += up(cv::Rect(0, 0, width, height));
-  }
-  cv::Mat out;
-  sum.convertTo(out, CV_8U, 255.0 / 3.0);
-  return out;
+  return testing::NoiseTexture(width, height, 17, {40, 10, 3});
 }
 
 // Pastes the side (a plane facing the camera at one depth, so one disparity)

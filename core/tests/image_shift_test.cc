@@ -6,7 +6,8 @@
 #include <cmath>
 #include <opencv2/core/eigen.hpp>
 #include <opencv2/imgproc.hpp>
-#include <random>
+
+#include "test_support.h"
 
 namespace vo::internal {
 namespace {
@@ -14,23 +15,8 @@ namespace {
 constexpr double kFx = 718.856, kFy = 718.856, kCx = 607.19, kCy = 185.22;
 constexpr int kWidth = 1241, kHeight = 376;
 
-// Texture at several scales (fixed seed), like a street scene's mix of
-// large surfaces and fine detail.
 cv::Mat Texture(int width, int height, uint32_t seed) {
-  std::mt19937 rng(seed);
-  std::uniform_real_distribution<float> uni(0.f, 1.f);
-  cv::Mat sum = cv::Mat::zeros(height, width, CV_32F);
-  for (int cell : {64, 16, 4}) {
-    cv::Mat coarse(height / cell + 2, width / cell + 2, CV_32F);
-    for (int y = 0; y < coarse.rows; ++y)
-      for (int x = 0; x < coarse.cols; ++x) coarse.at<float>(y, x) = uni(rng);
-    cv::Mat up;
-    cv::resize(coarse, up, cv::Size(coarse.cols * cell, coarse.rows * cell), 0, 0, cv::INTER_CUBIC);
-    sum += up(cv::Rect(0, 0, width, height));
-  }
-  cv::Mat out;
-  sum.convertTo(out, CV_8U, 255.0 / 3.0);
-  return out;
+  return testing::NoiseTexture(width, height, seed, {64, 16, 4});
 }
 
 // What a camera rotated by `curr_from_ref` sees of a scene far away, drawn

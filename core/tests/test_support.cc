@@ -2,9 +2,27 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <opencv2/imgproc.hpp>
 #include <random>
 
 namespace vo::testing {
+
+cv::Mat NoiseTexture(int width, int height, uint32_t seed, std::initializer_list<int> cells) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<float> uni(0.f, 1.f);
+  cv::Mat sum = cv::Mat::zeros(height, width, CV_32F);
+  for (int cell : cells) {
+    cv::Mat coarse(height / cell + 2, width / cell + 2, CV_32F);
+    for (int y = 0; y < coarse.rows; ++y)
+      for (int x = 0; x < coarse.cols; ++x) coarse.at<float>(y, x) = uni(rng);
+    cv::Mat up;
+    cv::resize(coarse, up, cv::Size(coarse.cols * cell, coarse.rows * cell), 0, 0, cv::INTER_CUBIC);
+    sum += up(cv::Rect(0, 0, width, height));
+  }
+  cv::Mat out;
+  sum.convertTo(out, CV_8U, 255.0 / static_cast<double>(cells.size()));
+  return out;
+}
 
 double RotationErrorDeg(const Rigid3d& a, const Rigid3d& b) {
   return (a.Inverse() * b).AngleRad() * 180.0 / M_PI;

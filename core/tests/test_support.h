@@ -3,12 +3,19 @@
 
 #include <gmock/gmock.h>
 
+#include <initializer_list>
+#include <opencv2/core.hpp>
 #include <optional>
 #include <string>
 
 #include "vo/core/rigid3.h"
 
 namespace vo::testing {
+
+// An 8-bit texture that sums uniform noise on grids of these cell sizes,
+// each cubic-interpolated up: large blotches and fine grain, like a street
+// scene's surfaces (fixed seed, deterministic).
+cv::Mat NoiseTexture(int width, int height, uint32_t seed, std::initializer_list<int> cells);
 
 // Rotation angle (deg) and translation distance (m) between two poses.
 double RotationErrorDeg(const Rigid3d& a, const Rigid3d& b);
