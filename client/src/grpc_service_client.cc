@@ -134,6 +134,14 @@ std::shared_ptr<grpc::Channel> MakeVoChannel(const ChannelOptions& options) {
   // Reconnect quickly after a drop; the stream client adds its own backoff.
   args.SetInt(GRPC_ARG_INITIAL_RECONNECT_BACKOFF_MS, 100);
   args.SetInt(GRPC_ARG_MAX_RECONNECT_BACKOFF_MS, 2000);
+  // A connection dropped while CreateSession is on its way (seen in the
+  // soak, through its disconnecting proxy) would otherwise fail the whole
+  // run. Retrying may leave an orphan session if the first reply was lost;
+  // the server evicts it when idle.
+  args.SetServiceConfigJSON(
+      R"({"methodConfig": [{"name": [{"service": "vo.v1.VisualOdometry", "method": "CreateSession"}],
+          "retryPolicy": {"maxAttempts": 4, "initialBackoff": "0.2s", "maxBackoff": "1s",
+                          "backoffMultiplier": 2, "retryableStatusCodes": ["UNAVAILABLE"]}}]})");
   if (options.credentials != nullptr && !options.ssl_target_name.empty()) {
     args.SetSslTargetNameOverride(options.ssl_target_name);
   }
