@@ -1,6 +1,7 @@
 #include "feature_detector.h"
 
 #include <algorithm>
+#include <functional>
 #include <numeric>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
@@ -37,46 +38,87 @@ class OccupancyGrid {
   std::vector<uint8_t> taken_;
 };
 
-std::vector<Corner> DetectCandidates(const cv::Mat& image, const FeatureOptions& o) {
+// Below this many corners a frame is dark or flat, and a lower FAST threshold
+// still finds usable ones.
+constexpr int kMinFastCorners = 400;
+
+// FAST corners of rows [row_begin, row_end), inside the border. FAST reads a
+// circle of radius 3 around a pixel and its non-maximum suppression compares
+// scores one pixel further, so a band detected with 4 rows of margin and then
+// trimmed holds exactly the whole image's corners of those rows: the bands of
+// a partition can be detected on different threads.
+std::vector<Corner> FastCornersInRows(const cv::Mat& image, int threshold, int border,
+                                      int row_begin, int row_end) {
+  constexpr int kMargin = 4;
+  const int top = std::max(0, row_begin - kMargin);
+  const int bottom = std::min(image.rows, row_end + kMargin);
   std::vector<cv::KeyPoint> keypoints;
-  switch (o.detector) {
-    case DetectorType::kGftt: {
-      std::vector<cv::Point2f> corners;
-      // Shi-Tomasi: the corner measure KLT itself relies on.
-      cv::goodFeaturesToTrack(image, corners, 4000, 0.001, std::max(1, o.min_distance_px / 2),
-                              cv::noArray(), 3, false);
-      for (const auto& c : corners) {
-        // goodFeaturesToTrack returns corners sorted by quality: keep that order.
-        keypoints.emplace_back(c, 1.f, -1.f, 4000.f - static_cast<float>(keypoints.size()));
-      }
-      break;
-    }
-    default: {
-      // FAST for FAST and for the descriptor detectors' keypoint-free paths.
-      cv::FAST(image, keypoints, o.fast_threshold, true);
-      if (keypoints.size() < 400) {
-        // A dark or flat frame: a lower threshold still finds usable corners.
-        keypoints.clear();
-        cv::FAST(image, keypoints, std::max(4, o.fast_threshold / 2), true);
-      }
-      break;
-    }
-  }
+  if (bottom > top) cv::FAST(image.rowRange(top, bottom), keypoints, threshold, true);
+  const float y_lo = static_cast<float>(std::max(row_begin, border));
+  const float y_hi = static_cast<float>(std::min(row_end, image.rows - border));
+  const float x_lo = static_cast<float>(border);
+  const float x_hi = static_cast<float>(image.cols - border);
   std::vector<Corner> out;
   out.reserve(keypoints.size());
+  for (const auto& k : keypoints) {
+    const cv::Point2f p(k.pt.x, k.pt.y + static_cast<float>(top));
+    if (p.x < x_lo || p.y < y_lo || p.x >= x_hi || p.y >= y_hi) continue;
+    out.push_back({p, k.response});
+  }
+  return out;
+}
+
+// FAST over the whole image in one band per thread, concatenated top to bottom:
+// the same corners, in the same order, as one call on the whole image.
+std::vector<Corner> FastCorners(const cv::Mat& image, int threshold, int border, ThreadPool* pool) {
+  const int bands = pool ? pool->num_threads() : 1;
+  std::vector<std::vector<Corner>> found(bands);
+  std::vector<std::function<void()>> tasks;
+  for (int b = 0; b < bands; ++b) {
+    const int row_begin = image.rows * b / bands, row_end = image.rows * (b + 1) / bands;
+    tasks.push_back([&, b, row_begin, row_end] {
+      found[b] = FastCornersInRows(image, threshold, border, row_begin, row_end);
+    });
+  }
+  if (pool) {
+    pool->Run(tasks);
+  } else {
+    tasks[0]();
+  }
+  std::vector<Corner> out = std::move(found[0]);
+  for (int b = 1; b < bands; ++b) out.insert(out.end(), found[b].begin(), found[b].end());
+  return out;
+}
+
+std::vector<Corner> GfttCorners(const cv::Mat& image, const FeatureOptions& o) {
+  std::vector<cv::Point2f> points;
+  // Shi-Tomasi: the corner measure KLT itself relies on.
+  cv::goodFeaturesToTrack(image, points, 4000, 0.001, std::max(1, o.min_distance_px / 2),
+                          cv::noArray(), 3, false);
+  std::vector<Corner> out;
+  out.reserve(points.size());
   const float w = static_cast<float>(image.cols - o.border_px);
   const float h = static_cast<float>(image.rows - o.border_px);
-  for (const auto& k : keypoints) {
-    if (k.pt.x < o.border_px || k.pt.y < o.border_px || k.pt.x >= w || k.pt.y >= h) continue;
-    out.push_back({k.pt, k.response});
+  for (size_t i = 0; i < points.size(); ++i) {
+    const cv::Point2f& p = points[i];
+    if (p.x < o.border_px || p.y < o.border_px || p.x >= w || p.y >= h) continue;
+    // goodFeaturesToTrack returns corners sorted by quality: keep that order.
+    out.push_back({p, 4000.f - static_cast<float>(i)});
   }
   return out;
 }
 
 }  // namespace
 
-std::vector<Corner> DetectCorners(const cv::Mat& image, const FeatureOptions& options) {
-  return DetectCandidates(image, options);
+std::vector<Corner> DetectCorners(const cv::Mat& image, const FeatureOptions& options,
+                                  ThreadPool* pool) {
+  if (options.detector == DetectorType::kGftt) return GfttCorners(image, options);
+  // FAST for FAST and for the descriptor detectors' keypoint-free paths.
+  std::vector<Corner> corners = FastCorners(image, options.fast_threshold, options.border_px, pool);
+  if (static_cast<int>(corners.size()) < kMinFastCorners) {
+    corners = FastCorners(image, std::max(4, options.fast_threshold / 2), options.border_px, pool);
+  }
+  return corners;
 }
 
 std::vector<cv::Point2f> SelectBucketedCorners(const std::vector<Corner>& corners,

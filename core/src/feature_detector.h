@@ -4,6 +4,7 @@
 #include <opencv2/core.hpp>
 #include <vector>
 
+#include "thread_pool.h"
 #include "vo/core/options.h"
 
 namespace vo::internal {
@@ -14,8 +15,10 @@ struct Corner {
 };
 
 // All corners of the configured detector inside the border, in the
-// detector's (deterministic) order.
-std::vector<Corner> DetectCorners(const cv::Mat& image, const FeatureOptions& options);
+// detector's (deterministic) order. With a pool, FAST runs on one horizontal
+// band of the image per thread; the corners are the same.
+std::vector<Corner> DetectCorners(const cv::Mat& image, const FeatureOptions& options,
+                                  ThreadPool* pool = nullptr);
 
 // Keeps the strongest few corners per bucket, skipping buckets (and
 // neighbourhoods) already occupied by `existing` points.

@@ -251,14 +251,9 @@ void StereoOdometry::Impl::Prepare(const StereoFrame& frame, CurrentFrame* cur,
   const auto start = std::chrono::steady_clock::now();
   std::vector<std::function<void()>> tasks;
   if (!UsesDescriptors()) {
-    // Corners are found while the other core builds the right pyramid; they
-    // are only used if this frame becomes a reference, which most do.
     tasks.push_back([&] {
       cur->left_klt_median =
           BuildKltPyramid(frame.left, reference_.left_klt_median, &cur->left_pyramid);
-      const auto detect_start = std::chrono::steady_clock::now();
-      cur->corners = internal::DetectCorners(frame.left, options_.features);
-      result->timings.detect_ms += MsSince(detect_start);
     });
     tasks.push_back([&] {
       cur->right_klt_median =
@@ -274,9 +269,15 @@ void StereoOdometry::Impl::Prepare(const StereoFrame& frame, CurrentFrame* cur,
     });
   }
   pool_.Run(tasks);
-  // Detection overlaps the right pyramid; pyramid_ms is the wall time of the
-  // overlapped block minus the detection itself.
-  result->timings.pyramid_ms = std::max(0.0, MsSince(start) - result->timings.detect_ms);
+  result->timings.pyramid_ms = MsSince(start);
+  if (!UsesDescriptors()) {
+    // Corners are only used if this frame becomes a reference, which most do.
+    // The pyramids take the same time on both cores, so detection, split in
+    // bands, comes after them rather than beside one of them.
+    const auto detect_start = std::chrono::steady_clock::now();
+    cur->corners = internal::DetectCorners(frame.left, options_.features, &pool_);
+    result->timings.detect_ms += MsSince(detect_start);
+  }
 }
 
 double StereoOdometry::Impl::BuildKltPyramid(const cv::Mat& image, double reference_median,

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <map>
+#include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
 
@@ -57,6 +58,55 @@ TEST(DetectBucketedCorners, IsDeterministicAndHandlesFlatImages) {
   EXPECT_EQ(DetectBucketedCorners(img, o, {}), DetectBucketedCorners(img, o, {}));
   const cv::Mat flat(240, 320, CV_8U, cv::Scalar(0));
   EXPECT_TRUE(DetectBucketedCorners(flat, o, {}).empty());
+}
+
+// cv::FAST on the whole image, trimmed to the border: what the banded
+// detection must reproduce exactly.
+std::vector<Corner> WholeImageFast(const cv::Mat& img, int threshold, int border) {
+  std::vector<cv::KeyPoint> keypoints;
+  cv::FAST(img, keypoints, threshold, true);
+  std::vector<Corner> out;
+  for (const auto& k : keypoints) {
+    if (k.pt.x < border || k.pt.y < border || k.pt.x >= img.cols - border ||
+        k.pt.y >= img.rows - border) {
+      continue;
+    }
+    out.push_back({k.pt, k.response});
+  }
+  return out;
+}
+
+void ExpectSameCorners(const std::vector<Corner>& a, const std::vector<Corner>& b) {
+  ASSERT_EQ(a.size(), b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    EXPECT_EQ(a[i].pt, b[i].pt) << i;
+    EXPECT_EQ(a[i].response, b[i].response) << i;
+  }
+}
+
+TEST(DetectCorners, BandsOnEveryThreadCountGiveTheWholeImageCorners) {
+  // 241 rows: the bands of 2 and 3 threads have unequal heights.
+  const cv::Mat img = RandomTexture(400, 241, 6);
+  FeatureOptions o;
+  const std::vector<Corner> expected = WholeImageFast(img, o.fast_threshold, o.border_px);
+  ASSERT_GT(expected.size(), 400u);  // no low-threshold retry on this texture
+  ExpectSameCorners(DetectCorners(img, o), expected);
+  for (int threads : {1, 2, 3}) {
+    SCOPED_TRACE(threads);
+    ThreadPool pool(threads);
+    ExpectSameCorners(DetectCorners(img, o, &pool), expected);
+  }
+}
+
+TEST(DetectCorners, LowContrastFramesRetryAtHalfTheThreshold) {
+  cv::Mat img = RandomTexture(400, 241, 7);
+  img.convertTo(img, CV_8U, 0.08, 100);  // a dark, flat frame
+  FeatureOptions o;
+  ASSERT_LT(WholeImageFast(img, o.fast_threshold, o.border_px).size(), 400u);
+  const std::vector<Corner> expected = WholeImageFast(img, o.fast_threshold / 2, o.border_px);
+  ASSERT_GT(expected.size(), 0u);
+  ThreadPool pool(2);
+  ExpectSameCorners(DetectCorners(img, o, &pool), expected);
 }
 
 TEST(BucketSelect, PrefersLowerRank) {
