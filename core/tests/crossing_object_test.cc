@@ -7,7 +7,9 @@
 #include <algorithm>
 #include <cmath>
 #include <iostream>
+#include <memory>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 #include <vector>
 
 #include "test_support.h"
@@ -32,6 +34,33 @@ void Paste(const cv::Mat& side, int x, int y, cv::Mat* image) {
   side(cv::Rect(target.x - x, target.y - y, target.width, target.height)).copyTo((*image)(target));
 }
 
+// A drive of the renderer and an engine for its rig. `world` and `odometry`
+// are empty (after a test failure) when either cannot be made.
+struct Drive {
+  SyntheticSequenceOptions options;
+  std::optional<SyntheticWorld> world;
+  std::unique_ptr<StereoOdometry> odometry;
+};
+
+Drive StartDrive(SyntheticTrajectory trajectory, int num_frames, uint32_t seed,
+                 double max_acceleration_mps2) {
+  Drive drive;
+  drive.options.num_frames = num_frames;
+  drive.options.seed = seed;
+  drive.options.trajectory = trajectory;
+  auto world = SyntheticWorld::Create(drive.options);
+  EXPECT_TRUE(world.ok()) << world.status();
+  if (!world.ok()) return drive;
+  StereoOdometryOptions options;
+  options.max_acceleration_mps2 = max_acceleration_mps2;
+  auto odometry = StereoOdometry::Create(world->rig(), options);
+  EXPECT_TRUE(odometry.ok()) << odometry.status();
+  if (!odometry.ok()) return drive;
+  drive.world.emplace(*std::move(world));
+  drive.odometry = *std::move(odometry);
+  return drive;
+}
+
 struct CrossingRun {
   double drift_m = 0.0;  // furthest the estimate got from where it stopped
   double path_m = 0.0;   // sum of the per-frame translations while stopped
@@ -49,13 +78,11 @@ CrossingRun RunWithCrossingLorry(
     double speed_mps, double depth_m,
     double max_acceleration_mps2 = StereoOdometryOptions{}.max_acceleration_mps2) {
   CrossingRun run;
-  SyntheticSequenceOptions o;
-  o.num_frames = 110;
-  o.seed = 3;
-  o.trajectory = SyntheticTrajectory::kStop;
-  auto world = SyntheticWorld::Create(o);
-  EXPECT_TRUE(world.ok()) << world.status();
-  if (!world.ok()) return run;
+  Drive drive = StartDrive(SyntheticTrajectory::kStop, 110, 3, max_acceleration_mps2);
+  if (!drive.odometry) return run;
+  const SyntheticSequenceOptions& o = drive.options;
+  auto& world = drive.world;
+  auto& odo = drive.odometry;
   const auto& gt = world->world_from_cam();
   std::vector<bool> stopped(o.num_frames, false);
   for (int i = 1; i < o.num_frames; ++i) {
@@ -75,11 +102,6 @@ CrossingRun RunWithCrossingLorry(
   const cv::Mat side = SideTexture(rig.image_size.width * 7 / 10, rig.image_size.height * 3 / 4);
   const int top = rig.image_size.height / 8;
 
-  StereoOdometryOptions options;
-  options.max_acceleration_mps2 = max_acceleration_mps2;
-  auto odo = StereoOdometry::Create(rig, options);
-  EXPECT_TRUE(odo.ok());
-  if (!odo.ok()) return run;
   Eigen::Vector3d stop_position = Eigen::Vector3d::Zero();
   for (int i = stop_begin - 12; i < stop_end + 5; ++i) {
     StereoFrame f = world->RenderFrame(i);
@@ -90,7 +112,7 @@ CrossingRun RunWithCrossingLorry(
       Paste(side, x - disparity, top, &f.right);
       run.covered_frames += x > -side.cols / 2 && x < rig.image_size.width - side.cols / 2;
     }
-    auto r = (*odo)->Track(f);
+    auto r = odo->Track(f);
     EXPECT_TRUE(r.ok()) << r.status();
     if (!r.ok()) return run;
     EXPECT_TRUE(r->world_from_cam.IsFinite());
@@ -126,22 +148,15 @@ TEST(CrossingObject, StoppedVehicleDoesNotFollowALorryCrossingMostOfTheView) {
 // "no motion" is what most features say. Returns the t_err (%) of the drive
 // against ground truth over 10-40 m segments, and counts lost frames.
 double FollowLorry(double max_acceleration_mps2, int* lost) {
-  SyntheticSequenceOptions o;
-  o.num_frames = 70;
-  o.seed = 5;
-  o.trajectory = SyntheticTrajectory::kStraight;
-  auto world = SyntheticWorld::Create(o);
-  EXPECT_TRUE(world.ok()) << world.status();
-  if (!world.ok()) return 1e9;
+  Drive drive = StartDrive(SyntheticTrajectory::kStraight, 70, 5, max_acceleration_mps2);
+  if (!drive.odometry) return 1e9;
+  const SyntheticSequenceOptions& o = drive.options;
+  auto& world = drive.world;
+  auto& odo = drive.odometry;
   const StereoRig& rig = world->rig();
   const int disparity = static_cast<int>(std::lround(rig.fx * rig.baseline_m / 7.0));
   const cv::Mat back = SideTexture(rig.image_size.width * 6 / 10, rig.image_size.height * 6 / 10);
   const int x = (rig.image_size.width - back.cols) / 2, y = rig.image_size.height / 5;
-  StereoOdometryOptions options;
-  options.max_acceleration_mps2 = max_acceleration_mps2;
-  auto odo = StereoOdometry::Create(rig, options);
-  EXPECT_TRUE(odo.ok());
-  if (!odo.ok()) return 1e9;
   std::vector<Rigid3d> poses;
   *lost = 0;
   for (int i = 0; i < o.num_frames; ++i) {
@@ -150,7 +165,7 @@ double FollowLorry(double max_acceleration_mps2, int* lost) {
       Paste(back, x, y, &f.left);
       Paste(back, x - disparity, y, &f.right);
     }
-    auto r = (*odo)->Track(f);
+    auto r = odo->Track(f);
     EXPECT_TRUE(r.ok()) << r.status();
     if (!r.ok()) return 1e9;
     *lost += r->state == TrackingState::kLost;
