@@ -53,6 +53,8 @@ set(VO_SLOW_TESTS
   [[^core/stereo_odometry_test\.StereoOdometry\.AlternativeFrontEndsTrackSyntheticDrive$]]
   [[^core/stereo_odometry_test\.StereoOdometry\.RecoversTrajectoryOnSyntheticDriveWithTurnsAndStop$]]
   [[^core/stereo_odometry_test\.StereoOdometry\.ClientDisparityReplacesOwnDepth$]]
+  # 9 s: a 150-frame 30 Hz synthetic drive, rendered once and run twice.
+  [[^core/stereo_odometry_test\.StereoOdometry\.HighFrameRateCameraKeepsItsReferenceForHalfAMetre$]]
   # 16 s: a 100-frame synthetic drive, twice per shift, with a miscalibrated right camera.
   [[^core/self_calibration_test\.SelfCalibration\.MeasuresTheOffsetOfAShiftedRightCameraAndRemovesTheScaleError$]]
   # 9 s, 8 s: two synthetic runs each with a lorry pasted into the frames.

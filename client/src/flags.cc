@@ -63,6 +63,9 @@ ABSL_FLAG(uint64_t, seed, vo::SyntheticSequenceOptions().seed,
 ABSL_FLAG(std::string, trajectory,
           std::string(vo::ToString(vo::SyntheticSequenceOptions().trajectory)),
           "synthetic trajectory");
+ABSL_FLAG(double, frame_rate_hz, vo::SyntheticSequenceOptions().frame_rate_hz,
+          "frames per second of the synthetic camera; the drive takes frames / rate seconds, "
+          "so more frames at a higher rate render the same drive more densely");
 
 namespace vo::client {
 

@@ -22,6 +22,7 @@ int RunSynthCommand() {
   SyntheticSequenceOptions options;
   options.num_frames = absl::GetFlag(FLAGS_frames);
   options.seed = absl::GetFlag(FLAGS_seed);
+  options.frame_rate_hz = absl::GetFlag(FLAGS_frame_rate_hz);
   absl::StatusOr<SyntheticTrajectory> trajectory =
       ParseSyntheticTrajectory(absl::GetFlag(FLAGS_trajectory));
   if (!trajectory.ok()) {
@@ -31,7 +32,8 @@ int RunSynthCommand() {
   if (absl::Status s = options.Validate(); !s.ok()) return UsageError(kCommand, s.message());
 
   LOG(INFO) << "synth: rendering " << options.num_frames << " frames of '"
-            << ToString(options.trajectory) << "' (seed " << options.seed << ") to " << output;
+            << ToString(options.trajectory) << "' (seed " << options.seed << ", "
+            << options.frame_rate_hz << " Hz) to " << output;
   if (absl::Status s = WriteSyntheticSequence(output, options); !s.ok()) {
     return Failure(kCommand, s);
   }

@@ -191,6 +191,8 @@ TEST_F(CliTest, BadFlagValuesAreUsageErrors) {
                                              {"run", "--sequence=x", "--num_threads=many"},
                                              {"synth", "--output=x", "--frames=abc"},
                                              {"synth", "--output=x", "--trajectory=loop"},
+                                             {"synth", "--output=x", "--frame_rate_hz=0"},
+                                             {"synth", "--output=x", "--frame_rate_hz=nan"},
                                              {"eval", "--gt=a", "--estimate"}}) {
     const CliResult r = Run(args);
     EXPECT_EQ(r.exit_code, 2) << args.back() << "\n" << r.err;
@@ -277,6 +279,15 @@ TEST_F(CliTest, SynthThenRunGivesFiveFrames) {
   const std::string csv = ReadAll(stats);
   EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 6);
   EXPECT_TRUE(fs::is_regular_file(plot));
+}
+
+TEST_F(CliTest, SynthFrameRateSetsTheTimestamps) {
+  const std::string seq = dir_ + "/synth30";
+  const CliResult r =
+      Run({"synth", "--frames=4", "--output=" + seq, "--seed=3", "--frame_rate_hz=30"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(ReadAll(seq + "/times.txt"),
+            "0.000000e+00\n3.333333e-02\n6.666667e-02\n1.000000e-01\n");
 }
 
 TEST_F(CliTest, RunWithoutJsonPrintsSummaryOnStdout) {

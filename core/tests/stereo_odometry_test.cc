@@ -145,6 +145,56 @@ TEST(StereoOdometry, SharpTurnsAtFiveTimesTheSpeedAreNotLost) {
             << " deg per frame\n";
 }
 
+// A 30 Hz camera at 10 m/s moves 0.33 m between frames. Each new reference
+// adds the noise of one frame pair, so the engine keeps a reference until it
+// has moved half a metre (KeyframeOptions): every other frame, which halves
+// the pairs integrated per metre. Here: t_err 0.030 % against 0.035 % frame
+// to frame (thresholds 0); over the 900-frame 30 Hz mixed drive of
+// docs/BENCHMARKS.md, 0.044 % against 0.063 %.
+TEST(StereoOdometry, HighFrameRateCameraKeepsItsReferenceForHalfAMetre) {
+  constexpr int kFrames = 150;
+  SyntheticSequenceOptions o = MixedDrive(kFrames);
+  o.trajectory = SyntheticTrajectory::kStraight;
+  o.frame_rate_hz = 30.0;
+  auto world = SyntheticWorld::Create(o);
+  ASSERT_TRUE(world.ok()) << world.status();
+  const auto& gt = world->world_from_cam();
+  const double step_m = (gt[kFrames - 1].translation - gt[0].translation).norm() / (kFrames - 1);
+  ASSERT_GT(step_m, 0.25);
+  ASSERT_LT(step_m, 0.5) << "the test needs frames closer than the 0.5 m threshold";
+  const std::vector<StereoFrame> frames = RenderAll(*world, kFrames);
+
+  auto score = [&](const StereoOdometryOptions& options, int* keyframes) {
+    const RunOutput run = RunEngine(world->rig(), frames, options);
+    EXPECT_EQ(run.poses.size(), frames.size());
+    *keyframes = 0;
+    for (size_t i = 0; i < run.results.size(); ++i) {
+      if (i > 0) {
+        EXPECT_EQ(run.results[i].state, TrackingState::kTracking) << i;
+      }
+      *keyframes += run.results[i].is_keyframe;
+    }
+    auto eval =
+        EvaluateTrajectory({gt.begin(), gt.begin() + run.poses.size()}, run.poses, ShortSegments());
+    EXPECT_TRUE(eval.ok() && eval->t_err_pct.has_value());
+    return eval.ok() && eval->t_err_pct ? *eval->t_err_pct : 1e9;
+  };
+  int keyframes = 0, every_frame = 0;
+  const double t_err = score({}, &keyframes);
+  StereoOdometryOptions frame_to_frame;
+  frame_to_frame.keyframe.min_translation_m = 0.0;
+  frame_to_frame.keyframe.min_rotation_deg = 0.0;
+  const double t_err_frame_to_frame = score(frame_to_frame, &every_frame);
+  std::cerr << "[ measured ] 30 Hz straight drive, " << step_m << " m per frame: " << keyframes
+            << " references in " << kFrames << " frames, t_err " << t_err
+            << " % (frame to frame: " << every_frame << ", " << t_err_frame_to_frame << " %)\n";
+  EXPECT_EQ(every_frame, kFrames);
+  // Two frames (0.66 m) per reference; a third now and then is allowed.
+  EXPECT_GE(keyframes, kFrames / 3);
+  EXPECT_LE(keyframes, kFrames / 2 + 2);
+  EXPECT_LT(t_err, 0.1);
+}
+
 TEST(StereoOdometry, FirstFrameInitialisesAtTheGivenPose) {
   auto world = SyntheticWorld::Create(MixedDrive(3));
   ASSERT_TRUE(world.ok());
