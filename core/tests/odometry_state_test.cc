@@ -26,6 +26,14 @@ long FirstDifference(const std::string& a, const std::string& b) {
   return a.size() == b.size() ? -1 : static_cast<long>(n);
 }
 
+// `state` as an older version wrote it: without the `bytes` at `at`, and
+// with that version number after the magic.
+std::string AsVersion(std::string state, uint32_t version, size_t at, size_t bytes) {
+  state.erase(at, bytes);
+  std::memcpy(&state[4], &version, sizeof(version));
+  return state;
+}
+
 class OdometryStateTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
@@ -189,10 +197,7 @@ TEST_F(OdometryStateTest, DisparityOffsetIsSavedAndVersionOneStatesStillLoad) {
 
   // A version 1 state (no estimate: three doubles fewer, and no time of the
   // last tracked frame) loads and starts from the options' initial offset.
-  std::string v1 = state;
-  v1.erase(kOffsetAt, 3 * sizeof(double) + sizeof(int64_t));
-  const uint32_t one = 1;
-  std::memcpy(&v1[4], &one, sizeof(one));
+  const std::string v1 = AsVersion(state, 1, kOffsetAt, 3 * sizeof(double) + sizeof(int64_t));
   auto old = NewEngine();
   ASSERT_TRUE(old->RestoreState(v1).ok());
   auto first = old->Track((*frames_)[kSplit]);
@@ -220,10 +225,7 @@ TEST_F(OdometryStateTest, LastTrackedTimeIsSavedAndVersionTwoStatesStillLoad) {
   EXPECT_EQ(saved, (*frames_)[kSplit - 1].timestamp_ns);
 
   // Version 2 (without it) loads, and the engine goes on as the source does.
-  std::string v2 = state;
-  v2.erase(kLastTrackedAt, sizeof(int64_t));
-  const uint32_t two = 2;
-  std::memcpy(&v2[4], &two, sizeof(two));
+  const std::string v2 = AsVersion(state, 2, kLastTrackedAt, sizeof(int64_t));
   auto old = NewEngine();
   ASSERT_TRUE(old->RestoreState(v2).ok());
   auto from_old = old->Track((*frames_)[kSplit]);
