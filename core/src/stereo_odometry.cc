@@ -270,14 +270,6 @@ void StereoOdometry::Impl::Prepare(const StereoFrame& frame, CurrentFrame* cur,
   }
   pool_.Run(tasks);
   result->timings.pyramid_ms = MsSince(start);
-  if (!UsesDescriptors()) {
-    // Corners are only used if this frame becomes a reference, which most do.
-    // The pyramids take the same time on both cores, so detection, split in
-    // bands, comes after them rather than beside one of them.
-    const auto detect_start = std::chrono::steady_clock::now();
-    cur->corners = internal::DetectCorners(frame.left, options_.features, &pool_);
-    result->timings.detect_ms += MsSince(detect_start);
-  }
 }
 
 double StereoOdometry::Impl::BuildKltPyramid(const cv::Mat& image, double reference_median,
@@ -368,8 +360,11 @@ internal::Reference StereoOdometry::Impl::MakeReference(const CurrentFrame& cur,
   std::vector<cv::Point2f> existing;
   existing.reserve(kept.size());
   for (const Feature& f : kept) existing.push_back(f.left);
-  const std::vector<cv::Point2f> corners =
-      internal::SelectBucketedCorners(cur.corners, rig_.image_size, options_.features, existing);
+  // Only a new reference needs corners, so a frame that keeps the old one
+  // detects none. FAST runs in bands on both cores (DetectCorners).
+  const std::vector<cv::Point2f> corners = internal::SelectBucketedCorners(
+      internal::DetectCorners(frame.left, options_.features, &pool_), rig_.image_size,
+      options_.features, existing);
   result->timings.detect_ms += MsSince(start);
 
   start = std::chrono::steady_clock::now();

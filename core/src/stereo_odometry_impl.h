@@ -40,8 +40,7 @@ struct CurrentFrame {
   const StereoFrame* frame = nullptr;
   std::vector<cv::Mat> left_pyramid, right_pyramid;
   double left_klt_median = 0.0, right_klt_median = 0.0;
-  cv::Mat disparity;                      // CV_32F, empty when depth is sparse
-  std::vector<internal::Corner> corners;  // left-image corners, strongest first
+  cv::Mat disparity;  // CV_32F, empty when depth is sparse
 };
 
 }  // namespace internal
