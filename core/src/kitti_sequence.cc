@@ -125,9 +125,30 @@ absl::StatusOr<std::string> ReadFileToString(const std::string& path) {
   return contents;
 }
 
+namespace {
+
+// cv::imdecode picks its codec from the bytes, and besides PNG and JPEG it
+// tries TIFF, WebP, JPEG 2000, OpenEXR, DICOM and more. Debian's DICOM library
+// (GDCM) aborts the process on an assertion for some malformed files (found
+// by fuzz_image_decode), so only the two formats the project reads reach it.
+bool IsPngOrJpeg(const std::string& bytes) {
+  static constexpr unsigned char kPng[] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  static constexpr unsigned char kJpeg[] = {0xff, 0xd8, 0xff};
+  auto starts_with = [&](const unsigned char* magic, size_t n) {
+    return bytes.size() >= n && std::memcmp(bytes.data(), magic, n) == 0;
+  };
+  return starts_with(kPng, sizeof(kPng)) || starts_with(kJpeg, sizeof(kJpeg));
+}
+
+}  // namespace
+
 absl::StatusOr<cv::Mat> DecodeGrayImage(const std::string& bytes, const std::string& what) {
   if (bytes.empty()) {
     return absl::InvalidArgumentError(absl::StrCat("image '", what, "' is empty"));
+  }
+  if (!IsPngOrJpeg(bytes)) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("image '", what, "' is not a PNG or JPEG file (no PNG or JPEG signature)"));
   }
   if (bytes.size() > static_cast<size_t>(INT_MAX)) {
     return absl::InvalidArgumentError(absl::StrCat("image '", what, "' is too large to decode"));

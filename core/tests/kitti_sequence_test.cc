@@ -307,5 +307,27 @@ TEST(DecodeGrayImage, DecodesGrayAndColorAndRejectsGarbage) {
   }
 }
 
+// Only PNG and JPEG reach OpenCV's decoders: a DICOM-looking buffer made
+// Debian's GDCM abort the process (fuzz_image_decode; the input is
+// tests/fuzz/corpus/fuzz_image_decode/regress_gdcm_assert_dicom.bin), and the
+// other formats imdecode would try are no part of the contract either.
+TEST(DecodeGrayImage, RefusesEveryFormatButPngAndJpegBeforeDecoding) {
+  const std::string dicom = std::string(16, '\xff') + std::string(110, '!') + "\xff\xff" + "DICM";
+  std::vector<uint8_t> bmp, jpeg;
+  ASSERT_TRUE(cv::imencode(".bmp", TestImage(kSize, 4), bmp));
+  ASSERT_TRUE(cv::imencode(".jpg", TestImage(kSize, 4), jpeg));
+  for (const std::string& bytes :
+       {dicom, std::string(bmp.begin(), bmp.end()), std::string("\xff\xd8")}) {
+    const absl::StatusOr<cv::Mat> image = DecodeGrayImage(bytes, "frame 7");
+    EXPECT_EQ(image.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_THAT(std::string(image.status().message()),
+                HasSubstr("image 'frame 7' is not a PNG or JPEG file"));
+  }
+  const absl::StatusOr<cv::Mat> decoded =
+      DecodeGrayImage(std::string(jpeg.begin(), jpeg.end()), "frame 8");
+  ASSERT_TRUE(decoded.ok()) << decoded.status();
+  EXPECT_EQ(decoded->size(), kSize);
+}
+
 }  // namespace
 }  // namespace vo
