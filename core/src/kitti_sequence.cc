@@ -127,20 +127,25 @@ absl::StatusOr<std::string> ReadFileToString(const std::string& path) {
 
 namespace {
 
+bool StartsWith(const std::string& bytes, const unsigned char* magic, size_t n) {
+  return bytes.size() >= n && std::memcmp(bytes.data(), magic, n) == 0;
+}
+
 // cv::imdecode picks its codec from the bytes, and besides PNG and JPEG it
 // tries TIFF, WebP, JPEG 2000, OpenEXR, DICOM and more. Debian's DICOM library
 // (GDCM) aborts the process on an assertion for some malformed files (found
 // by fuzz_image_decode), so only the two formats the project reads reach it.
 bool IsPngOrJpeg(const std::string& bytes) {
-  static constexpr unsigned char kPng[] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
-  static constexpr unsigned char kJpeg[] = {0xff, 0xd8, 0xff};
-  auto starts_with = [&](const unsigned char* magic, size_t n) {
-    return bytes.size() >= n && std::memcmp(bytes.data(), magic, n) == 0;
-  };
-  return starts_with(kPng, sizeof(kPng)) || starts_with(kJpeg, sizeof(kJpeg));
+  static constexpr unsigned char kJpeg[] = {0xff, 0xd8, 0xff};  // SOI, then a marker
+  return HasPngSignature(bytes) || StartsWith(bytes, kJpeg, sizeof(kJpeg));
 }
 
 }  // namespace
+
+bool HasPngSignature(const std::string& bytes) {
+  static constexpr unsigned char kPng[] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
+  return StartsWith(bytes, kPng, sizeof(kPng));
+}
 
 absl::StatusOr<cv::Mat> DecodeGrayImage(const std::string& bytes, const std::string& what) {
   if (bytes.empty()) {

@@ -25,11 +25,9 @@ uint32_t ReadBigEndian32(const unsigned char* p) {
 }
 
 absl::StatusOr<cv::Size> PeekPngSize(const std::string& bytes) {
-  static constexpr unsigned char kSignature[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n'};
   const auto* p = reinterpret_cast<const unsigned char*>(bytes.data());
   // Signature, then the IHDR chunk: length (4), "IHDR", width (4), height (4).
-  if (bytes.size() < 24 || std::memcmp(p, kSignature, 8) != 0 ||
-      std::memcmp(p + 12, "IHDR", 4) != 0) {
+  if (bytes.size() < 24 || !HasPngSignature(bytes) || std::memcmp(p + 12, "IHDR", 4) != 0) {
     return absl::InvalidArgumentError("not a PNG file (bad signature or IHDR)");
   }
   const uint32_t width = ReadBigEndian32(p + 16);

@@ -54,8 +54,12 @@ class KittiSequence {
 // Reads a whole file into memory; NotFound / Internal naming the path.
 absl::StatusOr<std::string> ReadFileToString(const std::string& path);
 
+// Whether `bytes` start with the 8-byte PNG signature.
+bool HasPngSignature(const std::string& bytes);
+
 // Decodes PNG/JPEG bytes to 8-bit grey (colour is converted). InvalidArgument
-// for bytes that do not decode; `what` names the source in the message.
+// for bytes that do not decode, and for any other format before OpenCV sees
+// it; `what` names the source in the message.
 absl::StatusOr<cv::Mat> DecodeGrayImage(const std::string& bytes, const std::string& what);
 
 }  // namespace vo
