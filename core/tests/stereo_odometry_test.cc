@@ -11,6 +11,7 @@
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
+#include "absl/strings/match.h"
 #include "stereo_matcher.h"
 #include "test_support.h"
 #include "vo/core/evaluation.h"
@@ -110,7 +111,11 @@ TEST(StereoOdometry, RecoversTrajectoryOnSyntheticDriveWithTurnsAndStop) {
 // reaches from either the constant-velocity or the no-motion prediction.
 // Before the turn guesses (TurnGuesses) the same drive through vo_client
 // synth --seed=11 --trajectory=turns and vo_bench_engine --stride=5 lost 11
-// of 60 frames and scored t_err 16.9 %.
+// of 60 frames and scored t_err 16.9 %. Where the turn starts or ends, the
+// constant-velocity prediction can also lead KLT to a wrong motion that a
+// few matches agree with; such a weak motion now gives way to another
+// prediction's if that one has more inliers: t_err 0.417 % before, 0.317 %
+// with it.
 TEST(StereoOdometry, SharpTurnsAtFiveTimesTheSpeedAreNotLost) {
   constexpr int kStride = 5, kRendered = 300;
   SyntheticSequenceOptions o = MixedDrive(kRendered);
@@ -125,10 +130,12 @@ TEST(StereoOdometry, SharpTurnsAtFiveTimesTheSpeedAreNotLost) {
   }
   const RunOutput run = RunEngine(world->rig(), frames, {});
   ASSERT_EQ(run.poses.size(), frames.size());
-  int lost = 0;
+  int lost = 0, weak_retried = 0;
   double max_turn_deg = 0.0;
   for (size_t i = 0; i < frames.size(); ++i) {
     lost += run.results[i].state == TrackingState::kLost;
+    weak_retried +=
+        absl::StrContains(run.results[i].message, "the constant-velocity one gave only");
     if (i > 0) {
       max_turn_deg =
           std::max(max_turn_deg, (gt[i - 1].Inverse() * gt[i]).AngleRad() * 180.0 / M_PI);
@@ -139,10 +146,11 @@ TEST(StereoOdometry, SharpTurnsAtFiveTimesTheSpeedAreNotLost) {
   auto eval = EvaluateTrajectory(gt, run.poses, ShortSegments());
   ASSERT_TRUE(eval.ok()) << eval.status();
   ASSERT_GT(eval->num_segments, 0);
-  EXPECT_LT(*eval->t_err_pct, 1.0);
+  EXPECT_LT(*eval->t_err_pct, 0.38);
+  EXPECT_GE(weak_retried, 1) << "the drive should contain a weak constant-velocity motion";
   std::cerr << "[ measured ] turns at 5x: " << lost << " lost, t_err " << *eval->t_err_pct
             << " %, r_err " << *eval->r_err_deg_per_m << " deg/m, largest turn " << max_turn_deg
-            << " deg per frame\n";
+            << " deg per frame, " << weak_retried << " weak motions replaced\n";
 }
 
 // A 30 Hz camera at 10 m/s moves 0.33 m between frames. Each new reference
