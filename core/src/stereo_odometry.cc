@@ -548,6 +548,77 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& 
   result->num_temporal_matches = static_cast<int>(obs->size());
 }
 
+bool StereoOdometry::Impl::IsWeak(const internal::MotionEstimate& motion, int num_matches) const {
+  const int inliers = static_cast<int>(motion.inlier_indices.size());
+  return inliers < kWeakInlierFactor * options_.min_inliers &&
+         inliers < kWeakInlierShare * num_matches;
+}
+
+void StereoOdometry::Impl::RetryOtherPredictions(
+    const CurrentFrame& cur, const Rigid3d& still_guess, const Rigid3d& curr_from_ref_guess,
+    internal::MotionEstimate* motion, std::vector<internal::StereoObservation>* obs,
+    std::vector<Feature>* tracked, TrackResult* result) {
+  // Tracks again from `guess`; takes the new association if it tracks and
+  // (when the current motion succeeded, weakly) has more inliers.
+  const auto retry = [&](const Rigid3d& guess, const DeepPyramids* deep) {
+    std::vector<internal::StereoObservation> retry_obs;
+    std::vector<Feature> retry_tracked;
+    TrackResult retry_result = *result;
+    AssociateKlt(cur, guess, deep, &retry_obs, &retry_tracked, &retry_result);
+    const auto start = std::chrono::steady_clock::now();
+    internal::MotionEstimate retry_motion = EstimateOrExplain(retry_obs, guess);
+    retry_result.timings.motion_ms += MsSince(start);
+    retry_result.timings.temporal_ms += result->timings.temporal_ms;
+    if (!retry_motion.success ||
+        (motion->success && retry_motion.inlier_indices.size() <= motion->inlier_indices.size())) {
+      result->timings = retry_result.timings;  // the try still cost its time
+      return false;
+    }
+    *motion = std::move(retry_motion);
+    *obs = std::move(retry_obs);
+    *tracked = std::move(retry_tracked);
+    *result = retry_result;
+    return true;
+  };
+  const auto good = [&] {
+    return motion->success && !IsWeak(*motion, result->num_temporal_matches);
+  };
+  const bool was_weak = motion->success;
+  const std::string why =
+      was_weak ? absl::StrFormat("the constant-velocity one gave only %d inliers of %d matches",
+                                 static_cast<int>(motion->inlier_indices.size()),
+                                 result->num_temporal_matches)
+               : std::string("the constant-velocity one failed");
+  // A sudden change of motion (braking hard, a kerb, a dropped frame the
+  // timestamps do not show): from "no motion since the last frame". A sharp
+  // turn (or a turn at high frame stride) moves every far point further than
+  // the pyramid reaches: from the rotation that best aligns the two images.
+  if (has_velocity_ && retry(still_guess, nullptr)) {
+    result->message = absl::StrCat("tracked from the no-motion prediction (", why, ")");
+  }
+  std::vector<Rigid3d> turns;
+  if (!good()) turns = TurnGuesses(cur, curr_from_ref_guess);
+  if (!turns.empty()) {
+    // One level more: a turn guess is rougher than a velocity guess.
+    const DeepPyramids deep = BuildDeepPyramids(cur, options_.temporal.klt_pyramid_levels + 1);
+    for (size_t k = 0; k < turns.size() && !good(); ++k) {
+      if (retry(turns[k], &deep)) {
+        result->message = absl::StrFormat("tracked from turn guess %d of %d (%.1f deg; %s)", k + 1,
+                                          turns.size(), turns[k].AngleRad() * 180.0 / M_PI, why);
+      }
+    }
+  }
+  if (was_weak && result->message.empty()) {
+    result->message =
+        absl::StrCat("kept a weak motion: ", why, ", and no other prediction tracked more");
+  }
+  if (!motion->success && (has_velocity_ || !turns.empty())) {
+    absl::StrAppend(&motion->message, " (also tried",
+                    has_velocity_ ? " the no-motion prediction and" : "", " ", turns.size(),
+                    " turn guesses)");
+  }
+}
+
 void StereoOdometry::Impl::UpdateDisparityOffset(
     const std::vector<internal::StereoObservation>& obs, const internal::MotionEstimate& motion) {
   const SelfCalibrationOptions& sc = options_.self_calibration;
@@ -629,81 +700,10 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
       const auto motion_start = std::chrono::steady_clock::now();
       internal::MotionEstimate motion = EstimateOrExplain(obs, curr_from_ref_guess);
       result.timings.motion_ms = MsSince(motion_start);
-      // A motion that explains only a small share of the matches is as
-      // likely a wrong KLT convergence (the prediction was off) as the truth.
-      const auto weak = [&](const internal::MotionEstimate& m, int num_matches) {
-        const int inliers = static_cast<int>(m.inlier_indices.size());
-        return inliers < kWeakInlierFactor * options_.min_inliers &&
-               inliers < kWeakInlierShare * num_matches;
-      };
-      if ((!motion.success || weak(motion, result.num_temporal_matches)) && !UsesDescriptors()) {
-        // KLT searches only as far as its pyramid reaches from the prediction.
-        // Retry from other predictions, until one tracks well; a weak motion
-        // gives way to one with more inliers only.
-        const auto retry = [&](const Rigid3d& guess, const DeepPyramids* deep) {
-          std::vector<internal::StereoObservation> retry_obs;
-          std::vector<Feature> retry_tracked;
-          TrackResult retry_result = result;
-          AssociateKlt(cur, guess, deep, &retry_obs, &retry_tracked, &retry_result);
-          const auto retry_start = std::chrono::steady_clock::now();
-          internal::MotionEstimate retry_motion = EstimateOrExplain(retry_obs, guess);
-          retry_result.timings.motion_ms += MsSince(retry_start);
-          retry_result.timings.temporal_ms += result.timings.temporal_ms;
-          if (!retry_motion.success || (motion.success && retry_motion.inlier_indices.size() <=
-                                                              motion.inlier_indices.size())) {
-            result.timings = retry_result.timings;  // the try still cost its time
-            return false;
-          }
-          motion = std::move(retry_motion);
-          obs = std::move(retry_obs);
-          tracked = std::move(retry_tracked);
-          result = retry_result;
-          return true;
-        };
-        const auto good = [&] {
-          return motion.success && !weak(motion, result.num_temporal_matches);
-        };
-        const bool was_weak = motion.success;
-        const std::string why =
-            was_weak
-                ? absl::StrFormat("the constant-velocity one gave only %d inliers of %d matches",
-                                  static_cast<int>(motion.inlier_indices.size()),
-                                  result.num_temporal_matches)
-                : std::string("the constant-velocity one failed");
-        // A sudden change of motion (braking hard, a kerb, a dropped frame the
-        // timestamps do not show): from "no motion since the last frame". A
-        // sharp turn (or a turn at high frame stride) moves every far point
-        // further than the pyramid reaches: from the rotation that best aligns
-        // the two images.
+      if (!UsesDescriptors() && (!motion.success || IsWeak(motion, result.num_temporal_matches))) {
         const Rigid3d still_guess = world_from_prev.Inverse() * reference_.world_from_cam;
-        if (has_velocity_ && retry(still_guess, nullptr)) {
-          result.message = absl::StrCat("tracked from the no-motion prediction (", why, ")");
-        }
-        std::vector<Rigid3d> turns;
-        if (!good()) {
-          turns = TurnGuesses(cur, curr_from_ref_guess);
-          if (!turns.empty()) {
-            // One level more: a turn guess is rougher than a velocity guess.
-            const DeepPyramids deep =
-                BuildDeepPyramids(cur, options_.temporal.klt_pyramid_levels + 1);
-            for (size_t k = 0; k < turns.size() && !good(); ++k) {
-              if (retry(turns[k], &deep)) {
-                result.message =
-                    absl::StrFormat("tracked from turn guess %d of %d (%.1f deg; %s)", k + 1,
-                                    turns.size(), turns[k].AngleRad() * 180.0 / M_PI, why);
-              }
-            }
-          }
-        }
-        if (was_weak && result.message.empty()) {
-          result.message =
-              absl::StrCat("kept a weak motion: ", why, ", and no other prediction tracked more");
-        }
-        if (!motion.success && (has_velocity_ || !turns.empty())) {
-          absl::StrAppend(&motion.message, " (also tried",
-                          has_velocity_ ? " the no-motion prediction and" : "", " ", turns.size(),
-                          " turn guesses)");
-        }
+        RetryOtherPredictions(cur, still_guess, curr_from_ref_guess, &motion, &obs, &tracked,
+                              &result);
       }
 
       const double ref_dt_s = SecondsBetween(reference_.timestamp_ns, frame.timestamp_ns);

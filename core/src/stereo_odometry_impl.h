@@ -121,6 +121,20 @@ class StereoOdometry::Impl {
   void PreferPredictedMotion(const std::vector<internal::StereoObservation>& obs,
                              const Rigid3d& curr_from_ref_guess, double dt_s,
                              internal::MotionEstimate* motion, TrackResult* result) const;
+  // A motion with few inliers that also explains a small share of the
+  // temporal matches: as likely a wrong KLT convergence (the prediction was
+  // off) as the truth.
+  bool IsWeak(const internal::MotionEstimate& motion, int num_matches) const;
+  // KLT searches only as far as its pyramid reaches from the prediction. When
+  // the constant-velocity prediction failed or gave a weak motion, tracks
+  // again from `still_guess` (no motion since the last frame) and then from
+  // the turn guesses, until one tracks well; a weak motion gives way only to
+  // one with more inliers. Replaces motion, obs, tracked and result when a
+  // retry wins, and says which in result->message.
+  void RetryOtherPredictions(const CurrentFrame& cur, const Rigid3d& still_guess,
+                             const Rigid3d& curr_from_ref_guess, internal::MotionEstimate* motion,
+                             std::vector<internal::StereoObservation>* obs,
+                             std::vector<Feature>* tracked, TrackResult* result);
   // Adds one tracked frame's evidence to the disparity-offset estimate.
   void UpdateDisparityOffset(const std::vector<internal::StereoObservation>& obs,
                              const internal::MotionEstimate& motion);
