@@ -583,7 +583,7 @@ void StereoOdometry::Impl::RetryOtherPredictions(
   const auto good = [&] {
     return motion->success && !IsWeak(*motion, result->num_temporal_matches);
   };
-  const bool was_weak = motion->success;
+  const bool was_weak = motion->success;  // not failed, so here because it is weak
   const std::string why =
       was_weak ? absl::StrFormat("the constant-velocity one gave only %d inliers of %d matches",
                                  static_cast<int>(motion->inlier_indices.size()),

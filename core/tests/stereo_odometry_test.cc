@@ -134,8 +134,9 @@ TEST(StereoOdometry, SharpTurnsAtFiveTimesTheSpeedAreNotLost) {
   double max_turn_deg = 0.0;
   for (size_t i = 0; i < frames.size(); ++i) {
     lost += run.results[i].state == TrackingState::kLost;
-    weak_retried +=
-        absl::StrContains(run.results[i].message, "the constant-velocity one gave only");
+    const std::string& message = run.results[i].message;
+    weak_retried += absl::StartsWith(message, "tracked from") &&
+                    absl::StrContains(message, "the constant-velocity one gave only");
     if (i > 0) {
       max_turn_deg =
           std::max(max_turn_deg, (gt[i - 1].Inverse() * gt[i]).AngleRad() * 180.0 / M_PI);
