@@ -39,6 +39,10 @@ constexpr double kMinTurnShiftPx = 12.0;
 // predictions are tried as well, and the one with the most inliers is kept.
 constexpr int kWeakInlierFactor = 3;
 constexpr double kWeakInlierShare = 0.3;
+// Predictions closer than this (metres, radians: under 2 px for a point 2 m
+// away) start KLT from the same place, so only one of them is tried.
+constexpr double kSamePredictionM = 0.005;
+constexpr double kSamePredictionRad = 0.05 * M_PI / 180.0;
 // PreferPredictedMotion: the prediction's own error, a fixed part (metres)
 // and one growing with the time predicted over (m/s); observations agree
 // with the prediction within this many RANSAC inlier thresholds.
@@ -593,7 +597,12 @@ void StereoOdometry::Impl::RetryOtherPredictions(
   // timestamps do not show): from "no motion since the last frame". A sharp
   // turn (or a turn at high frame stride) moves every far point further than
   // the pyramid reaches: from the rotation that best aligns the two images.
-  if (has_velocity_ && retry(still_guess, nullptr)) {
+  // Standing still, the two predictions are the same one and KLT would only
+  // repeat the pass it just made.
+  const Rigid3d between = curr_from_ref_guess * still_guess.Inverse();
+  const bool try_still = has_velocity_ && (between.translation.norm() >= kSamePredictionM ||
+                                           between.AngleRad() >= kSamePredictionRad);
+  if (try_still && retry(still_guess, nullptr)) {
     result->message = absl::StrCat("tracked from the no-motion prediction (", why, ")");
   }
   std::vector<Rigid3d> turns;
@@ -612,9 +621,9 @@ void StereoOdometry::Impl::RetryOtherPredictions(
     result->message =
         absl::StrCat("kept a weak motion: ", why, ", and no other prediction tracked more");
   }
-  if (!motion->success && (has_velocity_ || !turns.empty())) {
+  if (!motion->success && (try_still || !turns.empty())) {
     absl::StrAppend(&motion->message, " (also tried",
-                    has_velocity_ ? " the no-motion prediction and" : "", " ", turns.size(),
+                    try_still ? " the no-motion prediction and" : "", " ", turns.size(),
                     " turn guesses)");
   }
 }

@@ -23,6 +23,7 @@ namespace vo {
 namespace {
 
 using ::testing::HasSubstr;
+using ::testing::Not;
 
 struct RunOutput {
   std::vector<Rigid3d> poses;
@@ -262,6 +263,36 @@ TEST(StereoOdometry, LostFramesFollowConstantVelocity) {
   }
   ASSERT_EQ(lost.state, TrackingState::kLost);
   EXPECT_THAT(lost.prev_from_curr, testing::Rigid3dNear(before.prev_from_curr, 1e-6, 1e-6));
+  // Moving, the no-motion prediction is a second, different start for KLT.
+  EXPECT_THAT(lost.message, HasSubstr("also tried the no-motion prediction"));
+}
+
+TEST(StereoOdometry, StandingStillTheNoMotionPredictionIsNotTriedTwice) {
+  auto world = SyntheticWorld::Create(MixedDrive(1));
+  ASSERT_TRUE(world.ok());
+  auto odo = StereoOdometry::Create(world->rig(), {});
+  ASSERT_TRUE(odo.ok());
+  const StereoFrame first = world->RenderFrame(0);
+  TrackResult lost;
+  for (int i = 0; i < 6; ++i) {
+    StereoFrame f = first;  // the same view: a car waiting at a junction
+    f.left = first.left.clone();
+    f.right = first.right.clone();
+    f.timestamp_ns = first.timestamp_ns + i * 100'000'000;
+    if (i == 5) {
+      f.left.setTo(0);
+      f.right.setTo(0);
+    }
+    auto r = (*odo)->Track(f);
+    ASSERT_TRUE(r.ok()) << r.status();
+    if (i > 0 && i < 5) ASSERT_EQ(r->state, TrackingState::kTracking) << i;
+    lost = *r;
+  }
+  ASSERT_EQ(lost.state, TrackingState::kLost);
+  // The constant-velocity prediction is "no motion" already: one KLT pass,
+  // and the message does not claim a second.
+  EXPECT_THAT(lost.message, Not(HasSubstr("no-motion")));
+  EXPECT_THAT(lost.prev_from_curr, testing::Rigid3dNear(Rigid3d(), 1e-3, 1e-4));
 }
 
 TEST(StereoOdometry, BadFramesAreRejectedWithoutChangingState) {
