@@ -126,6 +126,16 @@ absl::StatusOr<EvaluationOptions> EvaluationFromFlags() {
   return options;
 }
 
+absl::StatusOr<SequenceFlags> SequenceFlagsFromFlags() {
+  absl::StatusOr<CameraPair> camera = CameraFromFlags();
+  if (!camera.ok()) return camera.status();
+  absl::StatusOr<TrajectoryFormat> format = FormatFromFlags();
+  if (!format.ok()) return format.status();
+  absl::StatusOr<EvaluationOptions> evaluation = EvaluationFromFlags();
+  if (!evaluation.ok()) return evaluation.status();
+  return SequenceFlags{*camera, *format, *std::move(evaluation)};
+}
+
 absl::StatusOr<EngineOptionOverrides> EngineOverridesFromFlags() {
   EngineOptionOverrides overrides;
   if (const std::string v = absl::GetFlag(FLAGS_detector); !v.empty()) {

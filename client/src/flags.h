@@ -74,6 +74,15 @@ absl::StatusOr<TrajectoryFormat> FormatFromFlags();       // --format
 absl::StatusOr<EvaluationOptions> EvaluationFromFlags();  // --lengths
 absl::StatusOr<EngineOptionOverrides> EngineOverridesFromFlags();
 
+// What every command that reads a sequence and writes its trajectory takes:
+// --camera, --format and --lengths, each checked as above.
+struct SequenceFlags {
+  CameraPair camera;
+  TrajectoryFormat format;
+  EvaluationOptions evaluation;
+};
+absl::StatusOr<SequenceFlags> SequenceFlagsFromFlags();
+
 // Engine options: defaults, then the --config file (a failure when it is
 // missing or invalid), then the overrides; validated.
 absl::StatusOr<StereoOdometryOptions> EngineOptionsFromFlags(

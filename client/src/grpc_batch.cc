@@ -176,12 +176,9 @@ int RunBatchCommand() {
                       "--sequences or --root, writes --output_dir/<name>.txt and scores each "
                       "sequence against its own poses.txt");
   }
-  absl::StatusOr<CameraPair> camera = CameraFromFlags();
-  if (!camera.ok()) return UsageError(kCommand, camera.status().message());
-  absl::StatusOr<TrajectoryFormat> format = FormatFromFlags();
-  if (!format.ok()) return UsageError(kCommand, format.status().message());
-  absl::StatusOr<EvaluationOptions> evaluation = EvaluationFromFlags();
-  if (!evaluation.ok()) return UsageError(kCommand, evaluation.status().message());
+  absl::StatusOr<SequenceFlags> common = SequenceFlagsFromFlags();
+  if (!common.ok()) return UsageError(kCommand, common.status().message());
+  const SequenceFlags& sequence_flags = *common;
   absl::StatusOr<SendFlags> send = SendFlagsFromFlags();
   if (!send.ok()) return UsageError(kCommand, send.status().message());
   const StreamOptions& stream_template = send->stream;
@@ -215,7 +212,7 @@ int RunBatchCommand() {
     SequenceInputOptions input_options;
     input_options.dir = (*sequences)[i].dir;
     input_options.calib_path = absl::GetFlag(FLAGS_calib);
-    input_options.camera = *camera;
+    input_options.camera = sequence_flags.camera;
     absl::StatusOr<SequenceInput> input = SequenceInput::Open(input_options);
     if (!input.ok()) return Failure(kCommand, input.status());
     absl::StatusOr<std::optional<GroundTruth>> gt =
@@ -311,12 +308,14 @@ int RunBatchCommand() {
     }
     std::optional<EvaluationResult> score;
     if (ground_truths[job].has_value()) {
-      absl::StatusOr<EvaluationResult> evaluated =
-          EvaluateTrajectory(ground_truths[job]->world_from_cam, PosesOf(trajectory), *evaluation);
+      absl::StatusOr<EvaluationResult> evaluated = EvaluateTrajectory(
+          ground_truths[job]->world_from_cam, PosesOf(trajectory), sequence_flags.evaluation);
       if (!evaluated.ok()) return JobFailed(evaluated.status());
       score = *std::move(evaluated);
     }
-    if (absl::Status s = WriteTrajectoryAtomically(report.output, trajectory, *format); !s.ok()) {
+    if (absl::Status s =
+            WriteTrajectoryAtomically(report.output, trajectory, sequence_flags.format);
+        !s.ok()) {
       return JobFailed(s);
     }
     report.frames = static_cast<int>(trajectory.size());

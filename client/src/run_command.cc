@@ -29,12 +29,9 @@ int RunRunCommand() {
       return UsageError(kCommand, s.message());
     }
   }
-  absl::StatusOr<CameraPair> camera = CameraFromFlags();
-  if (!camera.ok()) return UsageError(kCommand, camera.status().message());
-  absl::StatusOr<TrajectoryFormat> format = FormatFromFlags();
-  if (!format.ok()) return UsageError(kCommand, format.status().message());
-  absl::StatusOr<EvaluationOptions> evaluation = EvaluationFromFlags();
-  if (!evaluation.ok()) return UsageError(kCommand, evaluation.status().message());
+  absl::StatusOr<SequenceFlags> common = SequenceFlagsFromFlags();
+  if (!common.ok()) return UsageError(kCommand, common.status().message());
+  const SequenceFlags& sequence_flags = *common;
 
   absl::StatusOr<StereoOdometryOptions> engine = EngineOptionsFromFlags(*overrides);
   if (!engine.ok()) return Failure(kCommand, engine.status());
@@ -44,10 +41,10 @@ int RunRunCommand() {
   }
 
   RunSequenceOptions options;
-  options.input = SequenceInputFromFlags(*camera);
+  options.input = SequenceInputFromFlags(sequence_flags.camera);
   options.engine = *engine;
   options.ground_truth_path = absl::GetFlag(FLAGS_gt);
-  options.evaluation = *evaluation;
+  options.evaluation = sequence_flags.evaluation;
   options.stats_csv_path = absl::GetFlag(FLAGS_stats);
 
   std::optional<ProgressBar> progress;
@@ -69,7 +66,7 @@ int RunRunCommand() {
 
   absl::StatusOr<std::vector<std::string>> written =
       WriteRunOutputs(report->trajectory, report->ground_truth, absl::GetFlag(FLAGS_output),
-                      *format, absl::GetFlag(FLAGS_plot));
+                      sequence_flags.format, absl::GetFlag(FLAGS_plot));
   if (!written.ok()) return Failure(kCommand, written.status());
 
   const bool json = absl::GetFlag(FLAGS_json);

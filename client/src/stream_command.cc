@@ -36,12 +36,9 @@ int RunStreamCommand() {
   if (absl::Status s = RequireFlag("server", absl::GetFlag(FLAGS_server)); !s.ok()) {
     return UsageError(kCommand, s.message());
   }
-  absl::StatusOr<CameraPair> camera = CameraFromFlags();
-  if (!camera.ok()) return UsageError(kCommand, camera.status().message());
-  absl::StatusOr<TrajectoryFormat> format = FormatFromFlags();
-  if (!format.ok()) return UsageError(kCommand, format.status().message());
-  absl::StatusOr<EvaluationOptions> evaluation = EvaluationFromFlags();
-  if (!evaluation.ok()) return UsageError(kCommand, evaluation.status().message());
+  absl::StatusOr<SequenceFlags> common = SequenceFlagsFromFlags();
+  if (!common.ok()) return UsageError(kCommand, common.status().message());
+  const SequenceFlags& sequence_flags = *common;
   absl::StatusOr<SendFlags> send = SendFlagsFromFlags();
   if (!send.ok()) return UsageError(kCommand, send.status().message());
   const FrameEncoding encoding = send->encoding;
@@ -54,7 +51,8 @@ int RunStreamCommand() {
 
   absl::StatusOr<StereoOdometryOptions> engine = EngineOptionsFromFlags(*overrides);
   if (!engine.ok()) return Failure(kCommand, engine.status());
-  absl::StatusOr<SequenceInput> input = SequenceInput::Open(SequenceInputFromFlags(*camera));
+  absl::StatusOr<SequenceInput> input =
+      SequenceInput::Open(SequenceInputFromFlags(sequence_flags.camera));
   if (!input.ok()) return Failure(kCommand, input.status());
   absl::StatusOr<std::optional<GroundTruth>> ground_truth =
       LoadGroundTruth(absl::GetFlag(FLAGS_gt), input->ground_truth_path(), input->num_frames());
@@ -126,8 +124,8 @@ int RunStreamCommand() {
   if (!result.ok()) {
     std::string kept;
     if (!absl::GetFlag(FLAGS_output).empty() && !answered_poses.empty()) {
-      absl::StatusOr<std::vector<std::string>> written =
-          WriteRunOutputs(answered_poses, std::nullopt, absl::GetFlag(FLAGS_output), *format, "");
+      absl::StatusOr<std::vector<std::string>> written = WriteRunOutputs(
+          answered_poses, std::nullopt, absl::GetFlag(FLAGS_output), sequence_flags.format, "");
       kept =
           written.ok()
               ? absl::StrCat("; the ", answered_poses.size(), " of ", input->num_frames(),
@@ -163,7 +161,7 @@ int RunStreamCommand() {
   report.fps = result->fps;
   report.wall_time_s = result->wall_time_s;
   report.ground_truth = *ground_truth;
-  report.segment_lengths_m = evaluation->segment_lengths_m;
+  report.segment_lengths_m = sequence_flags.evaluation.segment_lengths_m;
   // Like run, a frame that could not be used fails the command: the
   // trajectory would have a hole and its score would be meaningless.
   if (first_error.has_value()) {
@@ -175,14 +173,14 @@ int RunStreamCommand() {
   }
   if (report.ground_truth.has_value()) {
     absl::StatusOr<EvaluationResult> score = EvaluateTrajectory(
-        report.ground_truth->world_from_cam, PosesOf(report.trajectory), *evaluation);
+        report.ground_truth->world_from_cam, PosesOf(report.trajectory), sequence_flags.evaluation);
     if (!score.ok()) return Failure(kCommand, score.status());
     report.evaluation = *std::move(score);
   }
 
   absl::StatusOr<std::vector<std::string>> written =
-      WriteRunOutputs(report.trajectory, report.ground_truth, absl::GetFlag(FLAGS_output), *format,
-                      absl::GetFlag(FLAGS_plot));
+      WriteRunOutputs(report.trajectory, report.ground_truth, absl::GetFlag(FLAGS_output),
+                      sequence_flags.format, absl::GetFlag(FLAGS_plot));
   if (!written.ok()) return Failure(kCommand, written.status());
 
   const bool json = absl::GetFlag(FLAGS_json);
