@@ -52,6 +52,9 @@ ABSL_FLAG(double, noise_sigma, 0.0, "robustness: add Gaussian noise of this sigm
 ABSL_FLAG(
     bool, self_calibration, true,
     "estimate the rig's disparity offset online (self_calibration.estimate_disparity_offset)");
+ABSL_FLAG(bool, radial_distortion, true,
+          "estimate the images' residual radial distortion online "
+          "(self_calibration.estimate_radial_distortion)");
 ABSL_FLAG(double, self_calibration_prior, -1,
           "override self_calibration.prior_information (the weight of the initial offset, in the "
           "units of one frame's evidence)");
@@ -150,6 +153,7 @@ int main(int argc, char** argv) {
   if (absl::GetFlag(FLAGS_klt_levels) >= 0)
     options.temporal.klt_pyramid_levels = absl::GetFlag(FLAGS_klt_levels);
   options.self_calibration.estimate_disparity_offset = absl::GetFlag(FLAGS_self_calibration);
+  options.self_calibration.estimate_radial_distortion = absl::GetFlag(FLAGS_radial_distortion);
   options.self_calibration.initial_disparity_offset_px =
       absl::GetFlag(FLAGS_initial_disparity_offset_px);
   if (absl::GetFlag(FLAGS_self_calibration_prior) > 0)
@@ -181,7 +185,7 @@ int main(int argc, char** argv) {
   std::vector<double> total, pyr, det_ms, stereo, temporal_ms, motion;
   std::vector<vo::Rigid3d> poses;
   int lost = 0;
-  double last_offset = 0.0;
+  double last_offset = 0.0, last_k1 = 0.0;
   for (int r = 0; r < absl::GetFlag(FLAGS_repeat); ++r) {
     auto odo = vo::StereoOdometry::Create(seq->rig(), options);
     if (!odo.ok()) return Fail(odo.status());
@@ -200,6 +204,7 @@ int main(int argc, char** argv) {
       temporal_ms.push_back(res->timings.temporal_ms);
       motion.push_back(res->timings.motion_ms);
       last_offset = res->disparity_offset_px;
+      last_k1 = res->radial_k1;
       if (absl::GetFlag(FLAGS_verbose) && r == 0) {
         const auto& t = res->prev_from_curr.translation;
         std::fprintf(stderr,
@@ -212,7 +217,7 @@ int main(int argc, char** argv) {
       }
     }
   }
-  std::printf("disparity offset at the end: %.3f px\n", last_offset);
+  std::printf("disparity offset at the end: %.3f px, radial k1 %.4f\n", last_offset, last_k1);
   std::printf(
       "frames %d  lost %d  threads %d  median ms/frame: total %.2f | pyramid %.2f "
       "detect %.2f stereo %.2f temporal %.2f motion %.2f\n",

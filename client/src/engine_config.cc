@@ -187,7 +187,8 @@ std::vector<Key> Schema(StereoOdometryOptions* o) {
                          {BoolKey("estimate_disparity_offset", &c.estimate_disparity_offset),
                           DoubleKey("initial_disparity_offset_px", &c.initial_disparity_offset_px),
                           DoubleKey("prior_information", &c.prior_information),
-                          DoubleKey("max_disparity_offset_px", &c.max_disparity_offset_px)}));
+                          DoubleKey("max_disparity_offset_px", &c.max_disparity_offset_px),
+                          BoolKey("estimate_radial_distortion", &c.estimate_radial_distortion)}));
   keys.push_back(IntKey("min_inliers", &o->min_inliers));
   keys.push_back(DoubleKey("max_depth_baselines", &o->max_depth_baselines));
   keys.push_back(DoubleKey("max_acceleration_mps2", &o->max_acceleration_mps2));

@@ -19,9 +19,10 @@ using internal::ByteWriter;
 
 constexpr uint32_t kMagic = 0x54534f56;  // "VOST"
 // Version 2 added the disparity-offset estimate, version 3 the time of the
-// last tracked frame. Older states are still read: the estimate then starts
-// from the options' initial value, and the last frame counts as tracked.
-constexpr uint32_t kVersion = 3;
+// last tracked frame, version 4 the radial-distortion estimate. Older states
+// are still read: the estimates then start from the options' initial value
+// (k1 from 0), and the last frame counts as tracked.
+constexpr uint32_t kVersion = 4;
 constexpr uint32_t kOldestVersion = 1;
 // Bounds far beyond any real state, so that arithmetic on restored values
 // cannot overflow (a hostile file could otherwise hold 1e308 m poses or an
@@ -119,6 +120,9 @@ void StereoOdometry::Impl::SaveState(std::string* out) const {
   w.Put(offset_information_);
   w.Put(offset_weighted_sum_);
   w.Put(last_tracked_timestamp_ns_);
+  w.Put(radial_k1_);
+  w.Put(k1_information_);
+  w.Put(k1_weighted_sum_);
   if (has_reference_) {
     const Reference& ref = reference_;
     w.Put(ref.timestamp_ns);
@@ -193,6 +197,16 @@ absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
   }
   int64_t last_tracked_timestamp_ns = last_timestamp_ns;
   if (version >= 3 && !r.Get(&last_tracked_timestamp_ns)) return corrupt("last tracked time");
+  double k1 = 0.0, k1_information = 0.0, k1_weighted_sum = 0.0;
+  if (version >= 4) {
+    r.Get(&k1);
+    r.Get(&k1_information);
+    r.Get(&k1_weighted_sum);
+    if (!r.ok() || !(std::abs(k1) <= internal::kMaxRadialK1) ||
+        !(k1_information >= 0.0 && k1_information < 1e300) || !std::isfinite(k1_weighted_sum)) {
+      return corrupt("radial distortion");
+    }
+  }
 
   Reference ref;
   if (has_reference) {
@@ -265,6 +279,9 @@ absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
   disparity_offset_px_ = offset_px;
   offset_information_ = offset_information;
   offset_weighted_sum_ = offset_weighted_sum;
+  radial_k1_ = k1;
+  k1_information_ = k1_information;
+  k1_weighted_sum_ = k1_weighted_sum;
   return absl::OkStatus();
 }
 

@@ -144,6 +144,8 @@ absl::Status StereoOdometry::Impl::ValidateFrame(const StereoFrame& frame) const
 
 bool StereoOdometry::Impl::Triangulate(cv::Point2f left, cv::Point2f right,
                                        Eigen::Vector3d* point) const {
+  left = Undistort(left);
+  right = Undistort(right);
   const double disparity = left.x - right.x + disparity_offset_px_;
   if (!(disparity > 0.0)) return false;
   const double z = rig_.fx * rig_.baseline_m / disparity;
@@ -474,8 +476,8 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& 
       const cv::Point2f gr(
           static_cast<float>(rig_.fx * (p.x() - rig_.baseline_m) / p.z() + rig_.cx), gl.y);
       if (inside(gl, 0) && inside(gr, 0)) {
-        guess_left[i] = gl;
-        guess_right[i] = gr;
+        guess_left[i] = Distort(gl);
+        guess_right[i] = Distort(gr);
       }
     }
   }
@@ -541,8 +543,9 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& 
     if (!ok[i]) continue;
     internal::StereoObservation o;
     o.point_in_ref = ref.features[i].point_in_cam;
-    o.left_px = Eigen::Vector2d(guess_left[i].x, guess_left[i].y);
-    o.right_px = Eigen::Vector2d(guess_right[i].x - disparity_offset_px_, guess_right[i].y);
+    const cv::Point2f left = Undistort(guess_left[i]), right = Undistort(guess_right[i]);
+    o.left_px = Eigen::Vector2d(left.x, left.y);
+    o.right_px = Eigen::Vector2d(right.x - disparity_offset_px_, right.y);
     obs->push_back(o);
     Feature f = ref.features[i];
     f.left = guess_left[i];
@@ -628,11 +631,25 @@ void StereoOdometry::Impl::RetryOtherPredictions(
   }
 }
 
-void StereoOdometry::Impl::UpdateDisparityOffset(
+void StereoOdometry::Impl::UpdateSelfCalibration(
     const std::vector<internal::StereoObservation>& obs, const internal::MotionEstimate& motion) {
   const SelfCalibrationOptions& sc = options_.self_calibration;
+  if (sc.estimate_radial_distortion) {
+    const internal::ScalarEvidence k =
+        internal::EstimateRadialK1Evidence(obs, motion.inlier_indices, rig_, motion.curr_from_ref,
+                                           options_.refinement.huber_px, disparity_offset_px_);
+    const double weighted = k.information * radial_k1_ - k.gradient;
+    if (k.information > 0.0 && std::isfinite(weighted)) {
+      k1_information_ += k.information;
+      k1_weighted_sum_ += weighted;
+      const double estimate =
+          k1_weighted_sum_ / (internal::kRadialPriorInformation + k1_information_);
+      if (std::isfinite(estimate))
+        radial_k1_ = std::clamp(estimate, -internal::kMaxRadialK1, internal::kMaxRadialK1);
+    }
+  }
   if (!sc.estimate_disparity_offset) return;
-  const internal::DisparityOffsetEvidence e = internal::EstimateDisparityOffsetEvidence(
+  const internal::ScalarEvidence e = internal::EstimateDisparityOffsetEvidence(
       obs, motion.inlier_indices, rig_, motion.curr_from_ref, options_.refinement.huber_px);
   // The frame's own minimum is offset - gradient / information; weighting it by
   // the information avoids the division, which a frame with almost no
@@ -656,6 +673,7 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
   TrackResult result;
   result.timestamp_ns = frame.timestamp_ns;
   result.disparity_offset_px = disparity_offset_px_;
+  result.radial_k1 = radial_k1_;
 
   try {
     CurrentFrame cur;
@@ -695,9 +713,10 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
           if (!f.point_in_cam.allFinite()) continue;
           internal::StereoObservation o;
           o.point_in_ref = f.point_in_cam;
-          o.left_px = Eigen::Vector2d(current.left_points[ci].x, current.left_points[ci].y);
-          o.right_px = Eigen::Vector2d(current.right_points[ci].x - disparity_offset_px_,
-                                       current.right_points[ci].y);
+          const cv::Point2f left = Undistort(current.left_points[ci]);
+          const cv::Point2f right = Undistort(current.right_points[ci]);
+          o.left_px = Eigen::Vector2d(left.x, left.y);
+          o.right_px = Eigen::Vector2d(right.x - disparity_offset_px_, right.y);
           obs.push_back(o);
         }
         result.num_temporal_matches = static_cast<int>(obs.size());
@@ -733,7 +752,7 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
       }
 
       if (motion.success) {
-        UpdateDisparityOffset(obs, motion);
+        UpdateSelfCalibration(obs, motion);
         result.state = TrackingState::kTracking;
         result.num_inliers = static_cast<int>(motion.inlier_indices.size());
         result.reprojection_rmse_px = motion.rmse_px;

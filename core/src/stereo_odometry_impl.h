@@ -18,6 +18,16 @@
 namespace vo {
 namespace internal {
 
+// Residual radial distortion (SelfCalibrationOptions::estimate_radial_distortion):
+// the prior at k1 = 0 weighs about as much as 25 turning or 80 straight KITTI
+// frames (in the units of a frame's evidence, px^2 per unit k1^2): a weaker
+// one (5e5) lets the estimate wander on pinhole images at speed, and a full
+// sequence has thousands of frames to overrule it. The estimate is clamped to
+// +-kMaxRadialK1 (4 % at KITTI's corners: beyond that the images are not
+// rectified).
+inline constexpr double kRadialPriorInformation = 2e6;
+inline constexpr double kMaxRadialK1 = 0.05;
+
 struct Feature {
   cv::Point2f left;
   cv::Point2f right;
@@ -135,8 +145,9 @@ class StereoOdometry::Impl {
                              const Rigid3d& curr_from_ref_guess, internal::MotionEstimate* motion,
                              std::vector<internal::StereoObservation>* obs,
                              std::vector<Feature>* tracked, TrackResult* result);
-  // Adds one tracked frame's evidence to the disparity-offset estimate.
-  void UpdateDisparityOffset(const std::vector<internal::StereoObservation>& obs,
+  // Adds one tracked frame's evidence to the disparity-offset and the
+  // radial-distortion estimates.
+  void UpdateSelfCalibration(const std::vector<internal::StereoObservation>& obs,
                              const internal::MotionEstimate& motion);
   // Associates reference features with the current frame (KLT or dense).
   // KLT pyramids deeper than the options' (see TurnGuesses), built on demand.
@@ -169,6 +180,23 @@ class StereoOdometry::Impl {
   double disparity_offset_px_ = 0.0;
   double offset_information_ = 0.0;
   double offset_weighted_sum_ = 0.0;
+  double radial_k1_ = 0.0;
+  double k1_information_ = 0.0;
+  double k1_weighted_sum_ = 0.0;
+  // Rectified pixel -> pinhole pixel, with the estimated residual radial
+  // distortion removed; and its first-order inverse (for KLT's predictions).
+  cv::Point2f Undistort(cv::Point2f p) const {
+    const double x = (p.x - rig_.cx) / rig_.fx, y = (p.y - rig_.cy) / rig_.fx;
+    const double s = 1.0 + radial_k1_ * (x * x + y * y);
+    return cv::Point2f(static_cast<float>(rig_.cx + (p.x - rig_.cx) * s),
+                       static_cast<float>(rig_.cy + (p.y - rig_.cy) * s));
+  }
+  cv::Point2f Distort(cv::Point2f p) const {
+    const double x = (p.x - rig_.cx) / rig_.fx, y = (p.y - rig_.cy) / rig_.fx;
+    const double s = 1.0 / (1.0 + radial_k1_ * (x * x + y * y));
+    return cv::Point2f(static_cast<float>(rig_.cx + (p.x - rig_.cx) * s),
+                       static_cast<float>(rig_.cy + (p.y - rig_.cy) * s));
+  }
 };
 
 }  // namespace vo

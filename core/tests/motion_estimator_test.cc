@@ -454,7 +454,7 @@ TEST(DisparityOffsetEvidence, MeasuresTheOffsetOfAMiscalibratedRig) {
     const MotionEstimate e = EstimateMotion(scene.observations, rig, RansacOptions(),
                                             RefinementOptions(), Rigid3d(), 12);
     ASSERT_TRUE(e.success) << e.message;
-    const DisparityOffsetEvidence evidence = EstimateDisparityOffsetEvidence(
+    const ScalarEvidence evidence = EstimateDisparityOffsetEvidence(
         scene.observations, e.inlier_indices, rig, e.curr_from_ref, RefinementOptions().huber_px);
     ASSERT_GT(evidence.information, 0.0);
     // One Gauss-Newton step from offset 0: exact up to the second-order terms.
@@ -470,10 +470,10 @@ TEST(DisparityOffsetEvidence, HasNoInformationWithoutMotionOrInliers) {
   const Scene still = MiscalibratedScene(rig, Rigid3d(), 0.3, 200);
   std::vector<int> all(still.observations.size());
   for (size_t i = 0; i < all.size(); ++i) all[i] = static_cast<int>(i);
-  const DisparityOffsetEvidence none = EstimateDisparityOffsetEvidence(
+  const ScalarEvidence none = EstimateDisparityOffsetEvidence(
       still.observations, all, rig, Rigid3d(), RefinementOptions().huber_px);
   EXPECT_LT(none.information, 1e-6);
-  const DisparityOffsetEvidence empty = EstimateDisparityOffsetEvidence(
+  const ScalarEvidence empty = EstimateDisparityOffsetEvidence(
       still.observations, {}, rig, Rigid3d(), RefinementOptions().huber_px);
   EXPECT_EQ(empty.information, 0.0);
   EXPECT_EQ(empty.gradient, 0.0);

@@ -195,9 +195,11 @@ TEST_F(OdometryStateTest, DisparityOffsetIsSavedAndVersionOneStatesStillLoad) {
   EXPECT_EQ(next->disparity_offset_px, saved_offset);
   EXPECT_NE(saved_offset, 0.0) << "seven real frames should have moved the estimate";
 
-  // A version 1 state (no estimate: three doubles fewer, and no time of the
-  // last tracked frame) loads and starts from the options' initial offset.
-  const std::string v1 = AsVersion(state, 1, kOffsetAt, 3 * sizeof(double) + sizeof(int64_t));
+  // A version 1 state (no estimate: three doubles fewer, no time of the last
+  // tracked frame and no radial-distortion estimate) loads and starts from the
+  // options' initial offset.
+  const std::string v1 =
+      AsVersion(state, 1, kOffsetAt, 3 * sizeof(double) + sizeof(int64_t) + 3 * sizeof(double));
   auto old = NewEngine();
   ASSERT_TRUE(old->RestoreState(v1).ok());
   auto first = old->Track((*frames_)[kSplit]);
@@ -217,7 +219,10 @@ TEST_F(OdometryStateTest, DisparityOffsetIsSavedAndVersionOneStatesStillLoad) {
 constexpr size_t kLastTrackedAt = kOffsetAt + 3 * 8;
 
 TEST_F(OdometryStateTest, LastTrackedTimeIsSavedAndVersionTwoStatesStillLoad) {
-  auto source = NewEngine();
+  // Without the radial-distortion estimate, which version 2 lacks as well.
+  StereoOdometryOptions options;
+  options.self_calibration.estimate_radial_distortion = false;
+  auto source = NewEngine(options);
   TrackRange(source.get(), 0, kSplit);
   const std::string state = source->SaveState();
   int64_t saved = 0;
@@ -225,8 +230,8 @@ TEST_F(OdometryStateTest, LastTrackedTimeIsSavedAndVersionTwoStatesStillLoad) {
   EXPECT_EQ(saved, (*frames_)[kSplit - 1].timestamp_ns);
 
   // Version 2 (without it) loads, and the engine goes on as the source does.
-  const std::string v2 = AsVersion(state, 2, kLastTrackedAt, sizeof(int64_t));
-  auto old = NewEngine();
+  const std::string v2 = AsVersion(state, 2, kLastTrackedAt, sizeof(int64_t) + 3 * sizeof(double));
+  auto old = NewEngine(options);
   ASSERT_TRUE(old->RestoreState(v2).ok());
   auto from_old = old->Track((*frames_)[kSplit]);
   auto from_source = source->Track((*frames_)[kSplit]);
@@ -236,6 +241,36 @@ TEST_F(OdometryStateTest, LastTrackedTimeIsSavedAndVersionTwoStatesStillLoad) {
   // Truncated right after the estimate: corrupt, not a version 2 state.
   std::string truncated = state.substr(0, kLastTrackedAt + 3);
   EXPECT_EQ(NewEngine()->RestoreState(truncated).code(), absl::StatusCode::kInvalidArgument);
+}
+
+// Version 4 added the radial-distortion estimate, after the last tracked time.
+constexpr size_t kRadialAt = kLastTrackedAt + 8;
+
+TEST_F(OdometryStateTest, RadialDistortionIsSavedAndVersionThreeStatesStillLoad) {
+  auto source = NewEngine();
+  TrackRange(source.get(), 0, kSplit);
+  const std::string state = source->SaveState();
+  double saved_k1 = 0.0;
+  std::memcpy(&saved_k1, &state[kRadialAt], sizeof(saved_k1));
+  EXPECT_NE(saved_k1, 0.0) << "seven real frames should have moved the estimate";
+  auto next = source->Track((*frames_)[kSplit]);
+  ASSERT_TRUE(next.ok()) << next.status();
+  EXPECT_EQ(next->radial_k1, saved_k1);
+
+  // Version 3 (without it) loads, and k1 starts from 0 again.
+  const std::string v3 = AsVersion(state, 3, kRadialAt, 3 * sizeof(double));
+  auto old = NewEngine();
+  ASSERT_TRUE(old->RestoreState(v3).ok());
+  auto first = old->Track((*frames_)[kSplit]);
+  ASSERT_TRUE(first.ok()) << first.status();
+  EXPECT_EQ(first->radial_k1, 0.0);
+
+  // An estimate that is not finite, or beyond the clamp, is corrupt.
+  for (const double bad : {std::numeric_limits<double>::quiet_NaN(), 0.2}) {
+    std::string damaged = state;
+    std::memcpy(&damaged[kRadialAt], &bad, sizeof(bad));
+    EXPECT_EQ(NewEngine()->RestoreState(damaged).code(), absl::StatusCode::kInvalidArgument) << bad;
+  }
 }
 
 TEST_F(OdometryStateTest, StateOfAnotherPipelineIsRefused) {

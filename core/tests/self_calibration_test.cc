@@ -1,5 +1,6 @@
-// Online estimation of the rig's disparity offset (SelfCalibrationOptions) on
-// a rendered drive whose right camera is slightly off.
+// Online estimation of the rig's disparity offset and of a residual radial
+// distortion (SelfCalibrationOptions) on rendered drives whose cameras are
+// slightly off.
 #include <gtest/gtest.h>
 
 #include <cmath>
@@ -36,9 +37,38 @@ std::vector<StereoFrame> RenderWithRightShift(const SyntheticWorld& world, doubl
   return frames;
 }
 
+// Both images as a camera whose rectification left a radial distortion k1
+// would see them: the pixel at u shows what a pinhole camera sees at
+// cx + (u - cx) (1 + k1 |x|^2), x = (u - c) / fx, the engine's model.
+std::vector<StereoFrame> RenderWithRadialDistortion(const SyntheticWorld& world, double k1) {
+  const StereoRig& rig = world.rig();
+  cv::Mat map_x(rig.image_size, CV_32F), map_y(rig.image_size, CV_32F);
+  for (int v = 0; v < rig.image_size.height; ++v) {
+    for (int u = 0; u < rig.image_size.width; ++u) {
+      const double x = (u - rig.cx) / rig.fx, y = (v - rig.cy) / rig.fx;
+      const double s = 1.0 + k1 * (x * x + y * y);
+      map_x.at<float>(v, u) = static_cast<float>(rig.cx + (u - rig.cx) * s);
+      map_y.at<float>(v, u) = static_cast<float>(rig.cy + (v - rig.cy) * s);
+    }
+  }
+  std::vector<StereoFrame> frames;
+  for (int i = 0; i < kFrames; ++i) {
+    StereoFrame f = world.RenderFrame(i);
+    for (cv::Mat* image : {&f.left, &f.right}) {
+      cv::Mat warped;
+      cv::remap(*image, warped, map_x, map_y, cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+      *image = warped;
+    }
+    frames.push_back(f);
+  }
+  return frames;
+}
+
 struct RunResult {
   double t_err_pct = 0.0;
+  double r_err_deg_per_m = 0.0;
   double final_offset_px = 0.0;
+  double final_k1 = 0.0;
   int lost = 0;
 };
 
@@ -56,6 +86,7 @@ RunResult Track(const SyntheticWorld& world, const std::vector<StereoFrame>& fra
     EXPECT_TRUE(std::isfinite(r->disparity_offset_px));
     run.lost += r->state == TrackingState::kLost;
     run.final_offset_px = r->disparity_offset_px;
+    run.final_k1 = r->radial_k1;
     poses.push_back(r->world_from_cam);
   }
   EvaluationOptions eval_options;
@@ -63,7 +94,10 @@ RunResult Track(const SyntheticWorld& world, const std::vector<StereoFrame>& fra
   const auto& gt = world.world_from_cam();
   auto eval = EvaluateTrajectory({gt.begin(), gt.begin() + kFrames}, poses, eval_options);
   EXPECT_TRUE(eval.ok()) << eval.status();
-  if (eval.ok() && eval->num_segments > 0) run.t_err_pct = *eval->t_err_pct;
+  if (eval.ok() && eval->num_segments > 0) {
+    run.t_err_pct = *eval->t_err_pct;
+    run.r_err_deg_per_m = *eval->r_err_deg_per_m;
+  }
   return run;
 }
 
@@ -132,6 +166,44 @@ TEST(SelfCalibration, OptionsOutsideTheirRangeAreRefused) {
   o.self_calibration.prior_information = 0.0;
   EXPECT_EQ(o.Validate().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_TRUE(StereoOdometryOptions().Validate().ok());
+}
+
+SyntheticSequenceOptions TurnsDrive() {
+  SyntheticSequenceOptions o = Drive();
+  o.seed = 11;
+  o.trajectory = SyntheticTrajectory::kTurns;
+  return o;
+}
+
+TEST(SelfCalibration, MeasuresAResidualRadialDistortionAndRemovesTheTurnError) {
+  auto world = SyntheticWorld::Create(TurnsDrive());
+  ASSERT_TRUE(world.ok()) << world.status();
+  // KITTI's sequences 04-10 want about -0.01 (docs/BENCHMARKS.md).
+  constexpr double kK1 = -0.01;
+  const std::vector<StereoFrame> frames = RenderWithRadialDistortion(*world, kK1);
+  StereoOdometryOptions fixed;
+  fixed.self_calibration.estimate_radial_distortion = false;
+  const RunResult without = Track(*world, frames, fixed);
+  const RunResult with = Track(*world, frames, StereoOdometryOptions());
+  std::cerr << "[ measured ] radial distortion k1 " << kK1 << ": estimate " << with.final_k1
+            << ", r_err " << with.r_err_deg_per_m << " deg/m, t_err " << with.t_err_pct
+            << " % (without: " << without.r_err_deg_per_m << " deg/m, " << without.t_err_pct
+            << " %)\n";
+  EXPECT_EQ(without.lost, 0);
+  EXPECT_EQ(with.lost, 0);
+  EXPECT_EQ(without.final_k1, 0.0);
+  EXPECT_NEAR(with.final_k1, kK1, 0.003);
+  EXPECT_LT(with.r_err_deg_per_m, 0.7 * without.r_err_deg_per_m);
+  EXPECT_LT(with.t_err_pct, without.t_err_pct);
+}
+
+TEST(SelfCalibration, FindsNoRadialDistortionInPinholeImages) {
+  auto world = SyntheticWorld::Create(TurnsDrive());
+  ASSERT_TRUE(world.ok()) << world.status();
+  const RunResult run = Track(*world, RenderWithRightShift(*world, 0.0), StereoOdometryOptions());
+  std::cerr << "[ measured ] pinhole images: k1 estimate " << run.final_k1 << "\n";
+  EXPECT_EQ(run.lost, 0);
+  EXPECT_LT(std::abs(run.final_k1), 0.0015);
 }
 
 }  // namespace

@@ -129,7 +129,11 @@ TEST(StereoOdometry, SharpTurnsAtFiveTimesTheSpeedAreNotLost) {
     frames.push_back(world->RenderFrame(i));
     gt.push_back(world->world_from_cam()[i]);
   }
-  const RunOutput run = RunEngine(world->rig(), frames, {});
+  // The turn logic alone: on pinhole images the radial-distortion estimate
+  // can only add noise (0.317 -> 0.396 % here; docs/BENCHMARKS.md).
+  StereoOdometryOptions options;
+  options.self_calibration.estimate_radial_distortion = false;
+  const RunOutput run = RunEngine(world->rig(), frames, options);
   ASSERT_EQ(run.poses.size(), frames.size());
   int lost = 0, weak_retried = 0;
   double max_turn_deg = 0.0;
@@ -285,7 +289,9 @@ TEST(StereoOdometry, StandingStillTheNoMotionPredictionIsNotTriedTwice) {
     }
     auto r = (*odo)->Track(f);
     ASSERT_TRUE(r.ok()) << r.status();
-    if (i > 0 && i < 5) ASSERT_EQ(r->state, TrackingState::kTracking) << i;
+    if (i > 0 && i < 5) {
+      ASSERT_EQ(r->state, TrackingState::kTracking) << i;
+    }
     lost = *r;
   }
   ASSERT_EQ(lost.state, TrackingState::kLost);

@@ -309,6 +309,7 @@ absl::Status ApplyOptionsProto(const v1::OdometryOptions& proto, StereoOdometryO
   VO_APPLY(c, initial_disparity_offset_px, options->self_calibration);
   VO_APPLY(c, prior_information, options->self_calibration);
   VO_APPLY(c, max_disparity_offset_px, options->self_calibration);
+  VO_APPLY(c, estimate_radial_distortion, options->self_calibration);
 
   VO_APPLY(proto, min_inliers, *options);
   VO_APPLY(proto, max_depth_baselines, *options);
@@ -371,6 +372,7 @@ void OptionsToProto(const StereoOdometryOptions& o, v1::OdometryOptions* proto) 
   c->set_initial_disparity_offset_px(o.self_calibration.initial_disparity_offset_px);
   c->set_prior_information(o.self_calibration.prior_information);
   c->set_max_disparity_offset_px(o.self_calibration.max_disparity_offset_px);
+  c->set_estimate_radial_distortion(o.self_calibration.estimate_radial_distortion);
 
   proto->set_min_inliers(o.min_inliers);
   proto->set_max_depth_baselines(o.max_depth_baselines);

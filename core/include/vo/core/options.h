@@ -145,6 +145,16 @@ struct SelfCalibrationOptions {
   // calls for a new calibration.
   double max_disparity_offset_px = 1.5;
 
+  // Residual radial distortion of the rectified images: a measured position x
+  // (normalised, about the principal point) is taken to be x (1 + k1 |x|^2).
+  // KITTI's sequences 04-10 keep k1 of about -0.01 (0.8 % at the corners):
+  // uncorrected, seq 05 turns 95.1 deg where ground truth turns 94.5, and the
+  // images' own reprojection error is lowest at that k1. It is estimated like
+  // the disparity offset (information-weighted mean of every tracked frame's
+  // evidence, from a prior at 0 worth kRadialPriorInformation, clamped to
+  // +-kMaxRadialK1 in core/src/stereo_odometry.cc); off keeps k1 at 0.
+  bool estimate_radial_distortion = true;
+
   absl::Status Validate() const;
 };
 

@@ -59,6 +59,9 @@ struct TrackResult {
   // Disparity offset this frame was measured with, pixels (the self-calibration
   // estimate before this frame's evidence; SelfCalibrationOptions).
   double disparity_offset_px = 0.0;
+  // Residual radial distortion k1 this frame was measured with (the same
+  // way; SelfCalibrationOptions::estimate_radial_distortion).
+  double radial_k1 = 0.0;
   // True when this frame became the new reference frame.
   bool is_keyframe = false;
   // Why a frame is kLost; for a kTracking frame, which fallback prediction
