@@ -50,6 +50,7 @@ self_calibration:
   initial_disparity_offset_px: -0.25
   prior_information: 40
   max_disparity_offset_px: 0.75
+  estimate_radial_distortion: false
 min_inliers: 20
 max_depth_baselines: 80.5
 max_acceleration_mps2: 40
@@ -97,6 +98,7 @@ TEST(ParseEngineOptionsYaml, ReadsEveryField) {
   EXPECT_EQ(o.self_calibration.initial_disparity_offset_px, -0.25);
   EXPECT_EQ(o.self_calibration.prior_information, 40.0);
   EXPECT_EQ(o.self_calibration.max_disparity_offset_px, 0.75);
+  EXPECT_FALSE(o.self_calibration.estimate_radial_distortion);
   EXPECT_EQ(o.min_inliers, 20);
   EXPECT_EQ(o.max_depth_baselines, 80.5);
   EXPECT_EQ(o.max_acceleration_mps2, 40.0);

@@ -26,6 +26,7 @@ TEST(OptionsProto, ResolvedOptionsReadBackToTheSameOptions) {
   options.min_inliers = 20;
   options.self_calibration.estimate_disparity_offset = false;
   options.self_calibration.initial_disparity_offset_px = 0.4;
+  options.self_calibration.estimate_radial_distortion = false;
   options.max_acceleration_mps2 = 0.0;  // off: a value that differs from the default
   v1::OdometryOptions proto;
   OptionsToProto(options, &proto);
@@ -40,6 +41,7 @@ TEST(OptionsProto, ResolvedOptionsReadBackToTheSameOptions) {
   EXPECT_EQ(back.depth, DepthSource::kStereoBm);
   EXPECT_FALSE(back.self_calibration.estimate_disparity_offset);
   EXPECT_EQ(back.self_calibration.initial_disparity_offset_px, 0.4);
+  EXPECT_FALSE(back.self_calibration.estimate_radial_distortion);
   EXPECT_EQ(back.max_acceleration_mps2, 0.0);
 }
 
@@ -54,6 +56,7 @@ TEST(OptionsProto, UnsetFieldsKeepDefaultsAndUnknownEnumsAreRefused) {
   // Old clients send no self_calibration: the engine still estimates; nor
   // an acceleration limit: the engine keeps its default.
   EXPECT_TRUE(options.self_calibration.estimate_disparity_offset);
+  EXPECT_TRUE(options.self_calibration.estimate_radial_distortion);
   EXPECT_EQ(options.max_acceleration_mps2, StereoOdometryOptions().max_acceleration_mps2);
 
   proto.set_depth(static_cast<v1::DepthSource>(42));
