@@ -185,15 +185,14 @@ class StereoOdometry::Impl {
   double k1_weighted_sum_ = 0.0;
   // Rectified pixel -> pinhole pixel, with the estimated residual radial
   // distortion removed; and its first-order inverse (for KLT's predictions).
-  cv::Point2f Undistort(cv::Point2f p) const {
+  cv::Point2f Undistort(cv::Point2f p) const { return ScaledAboutCentre(p, RadialFactor(p)); }
+  cv::Point2f Distort(cv::Point2f p) const { return ScaledAboutCentre(p, 1.0 / RadialFactor(p)); }
+  // 1 + k1 |x|^2, x normalised about the principal point.
+  double RadialFactor(cv::Point2f p) const {
     const double x = (p.x - rig_.cx) / rig_.fx, y = (p.y - rig_.cy) / rig_.fx;
-    const double s = 1.0 + radial_k1_ * (x * x + y * y);
-    return cv::Point2f(static_cast<float>(rig_.cx + (p.x - rig_.cx) * s),
-                       static_cast<float>(rig_.cy + (p.y - rig_.cy) * s));
+    return 1.0 + radial_k1_ * (x * x + y * y);
   }
-  cv::Point2f Distort(cv::Point2f p) const {
-    const double x = (p.x - rig_.cx) / rig_.fx, y = (p.y - rig_.cy) / rig_.fx;
-    const double s = 1.0 / (1.0 + radial_k1_ * (x * x + y * y));
+  cv::Point2f ScaledAboutCentre(cv::Point2f p, double s) const {
     return cv::Point2f(static_cast<float>(rig_.cx + (p.x - rig_.cx) * s),
                        static_cast<float>(rig_.cy + (p.y - rig_.cy) * s));
   }
