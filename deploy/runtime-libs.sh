@@ -108,7 +108,7 @@ for soname in $(printf '%s\n' "${!SEEN[@]}" | sort); do
     nm -D --defined-only "${real}" | awk '{ print $3, $2 }' | sed 's/@[^ ]*//' | sort -u > /tmp/defined.txt
     join /tmp/undefined.txt /tmp/defined.txt > /tmp/imported.txt
     [[ -s /tmp/imported.txt ]] || die "nothing imports from ${soname}: drop it from STUB_LIBS"
-    if awk '$2 != "T"' /tmp/imported.txt | grep -q .; then
+    if awk '$2 != "T"' /tmp/imported.txt | grep . >/dev/null; then
       die "${soname}: non-function symbols imported, cannot stub: $(awk '$2 != "T"' /tmp/imported.txt | tr '\n' ' ')"
     fi
     stub_c="/tmp/stub-${soname}.c"

@@ -37,7 +37,7 @@ trap cleanup EXIT
 
 log() { echo "[$(date '+%H:%M:%S')] bench-service: $*" >&2; }
 # JSON number field of the last line of a file.
-field() { tail -n 1 "$1" | grep -o "\"$2\": *[-0-9.e+]*" | head -1 | sed 's/.*: *//'; }
+field() { tail -n 1 "$1" | grep -o "\"$2\": *[-0-9.e+]*" | sed -n 1p | sed 's/.*: *//'; }
 median() { sort -g | awk '{a[NR]=$1} END {if (NR%2) print a[(NR+1)/2]; else print (a[NR/2]+a[NR/2+1])/2}'; }
 rss_kb() { awk '/^VmRSS/ {print $2}' "/proc/$1/status"; }
 

@@ -136,7 +136,7 @@ EOF
 # it behind when the last container goes. Undo what this run created, and
 # only when no container network is in use any more.
 NET_HAD_RULES=0
-iptables -t nat -S 2>/dev/null | grep -q NETAVARK && NET_HAD_RULES=1
+iptables -t nat -S 2>/dev/null | grep NETAVARK >/dev/null && NET_HAD_RULES=1
 NET_IP_FORWARD="$(cat /proc/sys/net/ipv4/ip_forward)"
 NET_HAD_RUN_DIR=0
 [[ -e /run/containers/networks ]] && NET_HAD_RUN_DIR=1
@@ -147,7 +147,7 @@ restore_network() {
   [[ "${NET_HAD_RULES}" == "0" ]] || return 0
   [[ -z "$(podman ps -q 2>/dev/null)" ]] || return 0
   # A per-network chain (NETAVARK-<hex id>) means some network is still up.
-  if iptables -t nat -S 2>/dev/null | grep -qE '^-N NETAVARK-[0-9A-F]{8,}'; then return 0; fi
+  if iptables -t nat -S 2>/dev/null | grep -E '^-N NETAVARK-[0-9A-F]{8,}' >/dev/null; then return 0; fi
   local table line chain
   for table in nat filter; do
     iptables -t "${table}" -S 2>/dev/null \
@@ -231,7 +231,7 @@ if [[ ${#need[@]} -gt 0 ]]; then
 fi
 [[ -x "${CLIENT}" ]] || fail "no host vo_client at ${CLIENT} (run scripts/build.sh, or pass --client=PATH)"
 [[ -f "${SEQUENCE}/times.txt" ]] || fail "no KITTI-layout sequence at ${SEQUENCE}"
-log "$(podman --version), runc $(runc --version | head -1 | awk '{print $3}'), cache ${CACHE}"
+log "$(podman --version), runc $(runc --version | awk 'NR == 1 {print $3}'), cache ${CACHE}"
 # Leftovers of an interrupted run.
 podman rm -f -t 0 "${CONTAINER}" >/dev/null 2>&1 || true
 
@@ -278,7 +278,7 @@ grep -E "runtime-libs:|tests passed|tests failed" "${TMP}/build.log" | sed 's/^/
 stage "image checks"
 user="$(podman image inspect -f '{{.Config.User}}' "${IMAGE}")"
 [[ -n "${user}" && "${user%%:*}" != "0" && "${user%%:*}" != "root" ]] || fail "image runs as '${user}'"
-podman image inspect -f '{{json .Config.ExposedPorts}}' "${IMAGE}" | grep -q '50051/tcp' \
+podman image inspect -f '{{json .Config.ExposedPorts}}' "${IMAGE}" | grep '50051/tcp' >/dev/null \
   || fail "image does not expose 50051/tcp"
 health="$(podman image inspect -f '{{json .Config.Healthcheck}}' "${IMAGE}")"
 [[ "${health}" == *"vo_client"*"health"* ]] || fail "image has no vo_client HEALTHCHECK: ${health}"
@@ -296,7 +296,7 @@ stage "container start"
 # run once by hand below.
 quiet_podman() { podman "$@" 2> >(grep -v 'systemd connection' >&2); }
 quiet_podman run -d --name "${CONTAINER}" -p 127.0.0.1::50051 "${IMAGE}" >/dev/null
-address="$(podman port "${CONTAINER}" 50051/tcp | head -1)"
+address="$(podman port "${CONTAINER}" 50051/tcp | sed -n 1p)"
 [[ "${address}" == 127.0.0.1:* ]] || fail "unexpected published address '${address}'"
 log "server at ${address}"
 serving=0
@@ -323,7 +323,7 @@ lengths="--lengths=5,10,15,20"
   "${lengths}" --json > "${TMP}/stream.json" 2> "${TMP}/stream.err" \
   || { cat "${TMP}/stream.err"; fail "vo_client stream"; }
 frames="$(wc -l < "${SEQUENCE}/times.txt")"
-field() { tail -1 "$1" | grep -o "\"$2\": [^,}]*" | head -1 | sed 's/.*: //'; }
+field() { tail -1 "$1" | grep -o "\"$2\": [^,}]*" | sed -n 1p | sed 's/.*: //'; }
 [[ "$(field "${TMP}/run.json" frames)" == "${frames}" ]] || fail "run tracked $(field "${TMP}/run.json" frames) of ${frames} frames"
 [[ "$(field "${TMP}/stream.json" frames)" == "${frames}" ]] || fail "stream answered $(field "${TMP}/stream.json" frames) of ${frames} frames"
 [[ "$(wc -l < "${TMP}/stream.txt")" -eq "${frames}" ]] || fail "stream pose file has $(wc -l < "${TMP}/stream.txt") lines"
@@ -342,7 +342,9 @@ stage "SIGTERM"
 quiet_podman kill --signal TERM "${CONTAINER}" >/dev/null
 code="$(timeout 60 podman wait "${CONTAINER}")" || fail "container still running 60 s after SIGTERM"
 [[ "${code}" == "0" ]] || { podman logs --tail 20 "${CONTAINER}" 2>&1 | sed 's/^/  | /'; fail "exit code ${code} after SIGTERM"; }
-podman logs "${CONTAINER}" 2>&1 | grep -q "SIGTERM" || fail "server log does not mention SIGTERM"
+# grep without -q: under pipefail, grep -q exiting at the first match can kill
+# podman logs with SIGPIPE while it still writes, failing the check at random.
+podman logs "${CONTAINER}" 2>&1 | grep "SIGTERM" >/dev/null || fail "server log does not mention SIGTERM"
 log "exit code 0 after SIGTERM"
 quiet_podman rm -f "${CONTAINER}" >/dev/null
 

@@ -72,7 +72,7 @@ fi
 
 # --- 1. render ----------------------------------------------------------------
 if command -v kubectl >/dev/null 2>&1 && kubectl kustomize --help >/dev/null 2>&1; then
-  log "render: $(kubectl version --client 2>/dev/null | head -1)"
+  log "render: $(kubectl version --client 2>/dev/null | sed -n 1p)"
   kubectl kustomize "${K8S}" > "${TMP}/service.yaml"
 else
   # Debian's kubernetes-client (1.20) bundles a kustomize too old for the
