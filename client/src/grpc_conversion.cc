@@ -137,6 +137,7 @@ absl::StatusOr<TrackResult> TrackResultFromProto(const v1::PoseUpdate& update) {
   r.is_keyframe = s.is_keyframe();
   r.message = s.message();
   r.disparity_offset_px = s.disparity_offset_px();
+  r.radial_k1 = s.radial_k1();
   const v1::StageTimings& t = update.timings();
   r.timings.pyramid_ms = t.pyramid_ms();
   r.timings.detect_ms = t.detect_ms();

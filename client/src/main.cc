@@ -142,6 +142,9 @@ const std::vector<Command>& Commands() {
                {"lengths"},
                {"output"},
                {"format"},
+               {"stats", false,
+                "per-frame CSV, as run writes it; decode_ms and track_ms are the "
+                "server's (decoding the frame, Track())"},
                {"plot"},
                {"json"}},
               EngineFlags()),

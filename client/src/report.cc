@@ -1,6 +1,7 @@
 #include "vo/client/report.h"
 
 #include <algorithm>
+#include <cerrno>
 #include <filesystem>
 #include <system_error>
 
@@ -109,23 +110,62 @@ std::string FormatRunReport(const RunReport& report) {
 }
 
 std::string StatsCsvHeader() {
-  return "frame,timestamp_ns,state,num_features,num_stereo_matches,num_"
-         "temporal_matches,"
-         "num_inliers,reprojection_rmse_px,keyframe,decode_ms,track_ms,pyramid_"
-         "ms,"
-         "detect_ms,stereo_ms,temporal_ms,motion_ms,total_ms,disparity_offset_"
-         "px\n";
+  return "frame,timestamp_ns,state,num_features,num_stereo_matches,num_temporal_matches,"
+         "num_inliers,reprojection_rmse_px,keyframe,decode_ms,track_ms,pyramid_ms,detect_ms,"
+         "stereo_ms,temporal_ms,motion_ms,total_ms,disparity_offset_px,radial_k1\n";
 }
 
-std::string StatsCsvRow(int frame_index, const TrackResult& r, double decode_ms, double track_ms) {
+std::string StatsCsvRow(int64_t frame_index, const TrackResult& r, double decode_ms,
+                        double track_ms) {
   const StageTimings& t = r.timings;
   return absl::StrFormat(
-      "%d,%d,%s,%d,%d,%d,%d,%.4f,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%."
-      "4f\n",
+      "%d,%d,%s,%d,%d,%d,%d,%.4f,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.4f,%.6f\n",
       frame_index, r.timestamp_ns, ToString(r.state), r.num_features, r.num_stereo_matches,
       r.num_temporal_matches, r.num_inliers, r.reprojection_rmse_px, r.is_keyframe ? 1 : 0,
       decode_ms, track_ms, t.pyramid_ms, t.detect_ms, t.stereo_ms, t.temporal_ms, t.motion_ms,
-      t.total_ms, r.disparity_offset_px);
+      t.total_ms, r.disparity_offset_px, r.radial_k1);
+}
+
+absl::StatusOr<std::unique_ptr<StatsCsvFile>> StatsCsvFile::Open(const std::string& path) {
+  if (absl::Status s = CreateParentFolder(path); !s.ok()) return s;
+  std::FILE* file = std::fopen(path.c_str(), "w");
+  if (file == nullptr) {
+    return absl::ErrnoToStatus(errno, absl::StrCat("could not create '", path, "'"));
+  }
+  auto stats = std::unique_ptr<StatsCsvFile>(new StatsCsvFile(path, file));
+  if (absl::Status s = stats->Write(StatsCsvHeader()); !s.ok()) return s;
+  return stats;
+}
+
+StatsCsvFile::~StatsCsvFile() {
+  if (file_ != nullptr) std::fclose(file_);
+}
+
+absl::Status StatsCsvFile::WriteRow(int64_t frame_index, const TrackResult& result,
+                                    double decode_ms, double track_ms) {
+  return Write(StatsCsvRow(frame_index, result, decode_ms, track_ms));
+}
+
+absl::Status StatsCsvFile::Write(const std::string& text) {
+  if (file_ == nullptr) {
+    return absl::FailedPreconditionError(absl::StrCat("'", path_, "' is already closed"));
+  }
+  if (std::fwrite(text.data(), 1, text.size(), file_) != text.size() || std::fflush(file_) != 0) {
+    return absl::ErrnoToStatus(errno, absl::StrCat("could not write '", path_, "'"));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status StatsCsvFile::Close() {
+  if (file_ == nullptr) {
+    return absl::FailedPreconditionError(absl::StrCat("'", path_, "' is already closed"));
+  }
+  std::FILE* file = file_;
+  file_ = nullptr;
+  if (std::fclose(file) != 0) {
+    return absl::ErrnoToStatus(errno, absl::StrCat("could not close '", path_, "'"));
+  }
+  return absl::OkStatus();
 }
 
 absl::Status CreateParentFolder(const std::string& path) {

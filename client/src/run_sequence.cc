@@ -1,8 +1,6 @@
 #include "vo/client/run_sequence.h"
 
-#include <cerrno>
 #include <chrono>
-#include <cstdio>
 #include <memory>
 #include <string>
 #include <utility>
@@ -18,46 +16,6 @@ using Clock = std::chrono::steady_clock;
 double MsSince(Clock::time_point start) {
   return std::chrono::duration<double, std::milli>(Clock::now() - start).count();
 }
-
-// The stats CSV, flushed after every row.
-class StatsFile {
- public:
-  static absl::StatusOr<std::unique_ptr<StatsFile>> Open(const std::string& path) {
-    if (absl::Status s = CreateParentFolder(path); !s.ok()) return s;
-    std::FILE* file = std::fopen(path.c_str(), "w");
-    if (file == nullptr) {
-      return absl::ErrnoToStatus(errno, absl::StrCat("could not create '", path, "'"));
-    }
-    auto stats = std::unique_ptr<StatsFile>(new StatsFile(path, file));
-    if (absl::Status s = stats->Write(StatsCsvHeader()); !s.ok()) return s;
-    return stats;
-  }
-  ~StatsFile() {
-    if (file_ != nullptr) std::fclose(file_);
-  }
-  StatsFile(const StatsFile&) = delete;
-  StatsFile& operator=(const StatsFile&) = delete;
-
-  absl::Status Write(const std::string& text) {
-    if (std::fwrite(text.data(), 1, text.size(), file_) != text.size() || std::fflush(file_) != 0) {
-      return absl::ErrnoToStatus(errno, absl::StrCat("could not write '", path_, "'"));
-    }
-    return absl::OkStatus();
-  }
-  absl::Status Close() {
-    std::FILE* file = file_;
-    file_ = nullptr;
-    if (std::fclose(file) != 0) {
-      return absl::ErrnoToStatus(errno, absl::StrCat("could not close '", path_, "'"));
-    }
-    return absl::OkStatus();
-  }
-
- private:
-  StatsFile(std::string path, std::FILE* file) : path_(std::move(path)), file_(file) {}
-  std::string path_;
-  std::FILE* file_;
-};
 
 }  // namespace
 
@@ -77,9 +35,10 @@ absl::StatusOr<RunReport> RunSequence(const RunSequenceOptions& options) {
       StereoOdometry::Create(input->rig(), options.engine);
   if (!engine.ok()) return engine.status();
 
-  std::unique_ptr<StatsFile> stats;
+  std::unique_ptr<StatsCsvFile> stats;
   if (!options.stats_csv_path.empty()) {
-    absl::StatusOr<std::unique_ptr<StatsFile>> opened = StatsFile::Open(options.stats_csv_path);
+    absl::StatusOr<std::unique_ptr<StatsCsvFile>> opened =
+        StatsCsvFile::Open(options.stats_csv_path);
     if (!opened.ok()) return opened.status();
     stats = *std::move(opened);
   }
@@ -112,8 +71,7 @@ absl::StatusOr<RunReport> RunSequence(const RunSequenceOptions& options) {
     report.trajectory.push_back(pose);
 
     if (stats != nullptr) {
-      if (absl::Status s = stats->Write(StatsCsvRow(i, *result, decode_ms[i], track_ms[i]));
-          !s.ok()) {
+      if (absl::Status s = stats->WriteRow(i, *result, decode_ms[i], track_ms[i]); !s.ok()) {
         return s;
       }
     }

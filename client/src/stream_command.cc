@@ -4,6 +4,7 @@
 #include <glog/logging.h>
 
 #include <iostream>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -57,6 +58,13 @@ int RunStreamCommand() {
   absl::StatusOr<std::optional<GroundTruth>> ground_truth =
       LoadGroundTruth(absl::GetFlag(FLAGS_gt), input->ground_truth_path(), input->num_frames());
   if (!ground_truth.ok()) return Failure(kCommand, ground_truth.status());
+  // Opened before any frame is sent, so a bad path costs no server time.
+  std::unique_ptr<StatsCsvFile> stats;
+  if (const std::string path = absl::GetFlag(FLAGS_stats); !path.empty()) {
+    absl::StatusOr<std::unique_ptr<StatsCsvFile>> opened = StatsCsvFile::Open(path);
+    if (!opened.ok()) return Failure(kCommand, opened.status());
+    stats = *std::move(opened);
+  }
 
   std::unique_ptr<FrameSource> source =
       MakeSequenceFrameSource(&*input, encoding, send->jpeg_quality);
@@ -96,11 +104,17 @@ int RunStreamCommand() {
   // Kept as they arrive: if the stream fails for good (the server died and
   // never came back) the frames answered so far are still written.
   Trajectory answered_poses;
-  stream.on_pose = [&progress, &answered, &answered_poses](const PoseRecord& pose) {
+  absl::Status stats_status;
+  stream.on_pose = [&](const PoseRecord& pose) {
     ++answered;
     if (pose.error.ok()) {
       answered_poses.push_back(StampedPose{static_cast<double>(pose.result.timestamp_ns) * 1e-9,
                                            pose.result.world_from_cam});
+      // The server's decode and engine times: the client decodes nothing.
+      if (stats != nullptr && stats_status.ok()) {
+        stats_status = stats->WriteRow(static_cast<int64_t>(pose.frame_index), pose.result,
+                                       pose.server_decode_ms, pose.result.timings.total_ms);
+      }
     }
     progress->Update(
         answered, pose.error.ok()
@@ -134,6 +148,11 @@ int RunStreamCommand() {
     }
     return Failure(kCommand, absl::Status(result.status().code(),
                                           absl::StrCat(result.status().message(), kept)));
+  }
+
+  if (stats != nullptr) {
+    if (stats_status.ok()) stats_status = stats->Close();
+    if (!stats_status.ok()) return Failure(kCommand, stats_status);
   }
 
   RunReport report;

@@ -170,6 +170,7 @@ std::string EncodeTrajectoryEntry(const TrajectoryEntry& e) {
     Put(&payload, v);
   }
   Put(&payload, r.disparity_offset_px);
+  Put(&payload, r.radial_k1);
   std::string record;
   Put(&record, kRecordMagic);
   Put(&record, static_cast<uint32_t>(payload.size()));
@@ -222,10 +223,15 @@ bool DecodeTrajectoryEntry(absl::string_view* data, TrajectoryEntry* e) {
         &e->timings.queue_ms, &e->timings.decode_ms, &e->timings.total_ms}) {
     if (!Get(&payload, v)) return false;
   }
-  // Records written before the self-calibration end here (offset 0).
+  // Records written before the self-calibration end here (offset 0), and
+  // those written before the radial estimate after the offset (k1 0).
   r.disparity_offset_px = 0.0;
+  r.radial_k1 = 0.0;
   if (!payload.empty() && !Get(&payload, &r.disparity_offset_px)) return false;
-  if (!payload.empty() || !std::isfinite(r.disparity_offset_px)) return false;
+  if (!payload.empty() && !Get(&payload, &r.radial_k1)) return false;
+  if (!payload.empty() || !std::isfinite(r.disparity_offset_px) || !std::isfinite(r.radial_k1)) {
+    return false;
+  }
   *data = in;
   return true;
 }

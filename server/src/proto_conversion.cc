@@ -224,6 +224,7 @@ v1::PoseUpdate PoseUpdateFromEntry(const TrajectoryEntry& entry, bool replayed) 
   stats->set_is_keyframe(r.is_keyframe);
   stats->set_message(r.message);
   stats->set_disparity_offset_px(r.disparity_offset_px);
+  stats->set_radial_k1(r.radial_k1);
   v1::StageTimings* t = update.mutable_timings();
   t->set_pyramid_ms(r.timings.pyramid_ms);
   t->set_detect_ms(r.timings.detect_ms);

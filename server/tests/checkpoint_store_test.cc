@@ -32,6 +32,7 @@ TrajectoryEntry MakeEntry(uint64_t index) {
   e.result.num_inliers = 900;
   e.result.reprojection_rmse_px = 0.31;
   e.result.disparity_offset_px = -0.125;
+  e.result.radial_k1 = -0.0061;
   e.result.is_keyframe = index % 2 == 0;
   e.result.message = index == 3 ? "only 4 temporal matches (need 12)" : "";
   e.result.timings.total_ms = 8.5;
@@ -50,6 +51,7 @@ void ExpectSameEntry(const TrajectoryEntry& a, const TrajectoryEntry& b) {
   EXPECT_EQ(a.result.num_inliers, b.result.num_inliers);
   EXPECT_EQ(a.result.reprojection_rmse_px, b.result.reprojection_rmse_px);
   EXPECT_EQ(a.result.disparity_offset_px, b.result.disparity_offset_px);
+  EXPECT_EQ(a.result.radial_k1, b.result.radial_k1);
   EXPECT_EQ(a.result.is_keyframe, b.result.is_keyframe);
   EXPECT_EQ(a.result.message, b.result.message);
   EXPECT_EQ(a.result.timings.total_ms, b.result.timings.total_ms);
@@ -88,6 +90,55 @@ TEST(TrajectoryRecord, RoundTripsEveryFieldAndRejectsDamage) {
     absl::string_view v = flipped;
     EXPECT_FALSE(DecodeTrajectoryEntry(&v, &decoded)) << "flip at " << at;
   }
+}
+
+// Rewraps a record's payload cut to `payload_size` bytes as the writer of an
+// older version would have framed it: magic, size, payload, FNV-1a checksum.
+std::string OlderRecord(const std::string& record, size_t payload_size) {
+  const std::string payload = record.substr(8, payload_size);
+  uint64_t checksum = 1469598103934665603ull;
+  for (unsigned char c : payload) {
+    checksum ^= c;
+    checksum *= 1099511628211ull;
+  }
+  const uint32_t size = static_cast<uint32_t>(payload.size());
+  std::string older = record.substr(0, 4);
+  older.append(reinterpret_cast<const char*>(&size), sizeof(size));
+  older.append(payload);
+  older.append(reinterpret_cast<const char*>(&checksum), sizeof(checksum));
+  return older;
+}
+
+TEST(TrajectoryRecord, RecordsOfOlderVersionsLoadWithTheMissingEstimatesAtZero) {
+  const TrajectoryEntry e = MakeEntry(2);
+  const std::string record = EncodeTrajectoryEntry(e);
+  uint32_t payload_size = 0;
+  std::memcpy(&payload_size, record.data() + 4, sizeof(payload_size));
+  ASSERT_EQ(record.size(), 4 + 4 + payload_size + 8u);
+
+  struct Older {
+    size_t cut;  // bytes missing at the end of the payload
+    double offset, k1;
+  };
+  // Before the radial estimate (no k1), and before the self-calibration (no
+  // offset either).
+  for (const Older& older : {Older{8, -0.125, 0.0}, Older{16, 0.0, 0.0}}) {
+    SCOPED_TRACE(older.cut);
+    const std::string bytes = OlderRecord(record, payload_size - older.cut);
+    absl::string_view view = bytes;
+    TrajectoryEntry decoded;
+    ASSERT_TRUE(DecodeTrajectoryEntry(&view, &decoded));
+    EXPECT_TRUE(view.empty());
+    EXPECT_EQ(decoded.result.disparity_offset_px, older.offset);
+    EXPECT_EQ(decoded.result.radial_k1, older.k1);
+    EXPECT_EQ(decoded.result.num_features, e.result.num_features);
+    EXPECT_EQ(decoded.timings.total_ms, e.timings.total_ms);
+  }
+  // A payload cut inside the offset is damage, not an older version.
+  const std::string torn = OlderRecord(record, payload_size - 12);
+  absl::string_view view = torn;
+  TrajectoryEntry decoded;
+  EXPECT_FALSE(DecodeTrajectoryEntry(&view, &decoded));
 }
 
 class CheckpointStoreTest : public ::testing::Test {

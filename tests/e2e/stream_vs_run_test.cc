@@ -4,15 +4,30 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <fstream>
 #include <opencv2/core.hpp>
 #include <string>
 #include <vector>
 
+#include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
 #include "process_util.h"
 #include "test_support.h"
 
 namespace vo::e2e {
 namespace {
+
+// The --stats rows without the columns that are times (decode_ms .. total_ms,
+// columns 9-16), which differ from run to run.
+std::vector<std::string> StatsWithoutTimes(const std::string& csv) {
+  std::vector<std::string> rows;
+  for (absl::string_view line : absl::StrSplit(csv, '\n', absl::SkipEmpty())) {
+    std::vector<absl::string_view> cells = absl::StrSplit(line, ',');
+    if (cells.size() > 16) cells.erase(cells.begin() + 9, cells.begin() + 17);
+    rows.push_back(absl::StrJoin(cells, ","));
+  }
+  return rows;
+}
 
 // The shared 100-frame KITTI clip when ../shared is there, else the
 // repository's 30-frame excerpt.
@@ -33,9 +48,10 @@ TEST(StreamVsRun, StreamGivesTheSamePosesAsRunForEveryLosslessEncoding) {
   ServerProcess server(dir, {"--workers=2", "--engine_threads=2"});
   ASSERT_GT(server.port(), 0);
 
-  const CommandResult run = RunCommand({VO_CLIENT_BINARY, "run", "--sequence=" + sequence,
-                                        "--output=" + dir + "/run.txt", lengths, "--json"},
-                                       dir, "run");
+  const CommandResult run =
+      RunCommand({VO_CLIENT_BINARY, "run", "--sequence=" + sequence, "--output=" + dir + "/run.txt",
+                  "--stats=" + dir + "/run.csv", lengths, "--json"},
+                 dir, "run");
   ASSERT_EQ(run.exit_code, 0) << run.err;
   const std::string run_json = LastLine(run.out);
   EXPECT_EQ(JsonNumberField(run_json, "frames"), n);
@@ -43,9 +59,10 @@ TEST(StreamVsRun, StreamGivesTheSamePosesAsRunForEveryLosslessEncoding) {
   for (const std::string encoding : {"png", "raw"}) {
     SCOPED_TRACE(encoding);
     const std::string output = dir + "/stream_" + encoding + ".txt";
+    const std::string stats = dir + "/stream_" + encoding + ".csv";
     const CommandResult stream = RunCommand(
         {VO_CLIENT_BINARY, "stream", "--server=" + server.address(), "--sequence=" + sequence,
-         "--encoding=" + encoding, "--output=" + output, lengths, "--json"},
+         "--encoding=" + encoding, "--output=" + output, "--stats=" + stats, lengths, "--json"},
         dir, "stream_" + encoding);
     ASSERT_EQ(stream.exit_code, 0) << stream.err;
     const std::string json = LastLine(stream.out);
@@ -66,6 +83,14 @@ TEST(StreamVsRun, StreamGivesTheSamePosesAsRunForEveryLosslessEncoding) {
     const std::string run_poses = ReadWholeFile(dir + "/run.txt");
     EXPECT_EQ(std::count(run_poses.begin(), run_poses.end(), '\n'), n);
     EXPECT_EQ(ReadWholeFile(output), run_poses) << "stream and run poses differ";
+    // The same counts, states and self-calibration per frame; a header and a
+    // row per frame.
+    const std::vector<std::string> run_stats = StatsWithoutTimes(ReadWholeFile(dir + "/run.csv"));
+    ASSERT_EQ(run_stats.size(), n + 1u);
+    EXPECT_EQ(run_stats[0],
+              "frame,timestamp_ns,state,num_features,num_stereo_matches,num_temporal_matches,"
+              "num_inliers,reprojection_rmse_px,keyframe,disparity_offset_px,radial_k1");
+    EXPECT_EQ(StatsWithoutTimes(ReadWholeFile(stats)), run_stats);
   }
 
   // The stream closed its sessions; the server is healthy.
@@ -77,6 +102,26 @@ TEST(StreamVsRun, StreamGivesTheSamePosesAsRunForEveryLosslessEncoding) {
       RunCommand({VO_CLIENT_BINARY, "health", "--server=" + server.address()}, dir, "health");
   EXPECT_EQ(health.exit_code, 0) << health.err;
   EXPECT_EQ(health.out, "SERVING\n");
+}
+
+TEST(StreamVsRun, StatsPathThatCannotBeWrittenFailsBeforeTheSessionIsCreated) {
+  const std::string dir = vo::testing::MakeTempDir("e2e");
+  int n = 0;
+  const std::string sequence = Sequence(&n);
+  ServerProcess server(dir, {"--workers=1"});
+  ASSERT_GT(server.port(), 0);
+  std::ofstream(dir + "/file") << "a file, not a folder";
+  const CommandResult stream =
+      RunCommand({VO_CLIENT_BINARY, "stream", "--server=" + server.address(),
+                  "--sequence=" + sequence, "--stats=" + dir + "/file/stats.csv"},
+                 dir, "stream_bad_stats");
+  EXPECT_EQ(stream.exit_code, 1);
+  EXPECT_THAT(stream.err, ::testing::HasSubstr(dir + "/file"));
+  const CommandResult sessions = RunCommand(
+      {VO_CLIENT_BINARY, "sessions", "--server=" + server.address(), "--json"}, dir, "sessions");
+  ASSERT_EQ(sessions.exit_code, 0) << sessions.err;
+  EXPECT_EQ(JsonNumberField(LastLine(sessions.out), "sessions"), 0);
+  EXPECT_THAT(server.Log(), ::testing::Not(::testing::HasSubstr("created")));
 }
 
 // A raw calibration for the (already rectified) KITTI excerpt: no

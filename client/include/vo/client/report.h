@@ -1,8 +1,12 @@
 #ifndef VO_CLIENT_REPORT_H_
 #define VO_CLIENT_REPORT_H_
 
+#include <cstdint>
+#include <cstdio>
+#include <memory>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -70,11 +74,35 @@ std::string FormatLengths(const std::vector<double>& lengths_m);
 // Columns: frame, timestamp_ns, state, num_features, num_stereo_matches,
 // num_temporal_matches, num_inliers, reprojection_rmse_px, keyframe,
 // decode_ms, track_ms, then the engine's stage timings pyramid_ms, detect_ms,
-// stereo_ms, temporal_ms, motion_ms, total_ms, and the disparity offset the
-// frame was measured with (SelfCalibrationOptions), disparity_offset_px.
+// stereo_ms, temporal_ms, motion_ms, total_ms, and the self-calibration the
+// frame was measured with (SelfCalibrationOptions): disparity_offset_px and
+// radial_k1.
 std::string StatsCsvHeader();  // with '\n'
-std::string StatsCsvRow(int frame_index, const TrackResult& result, double decode_ms,
+std::string StatsCsvRow(int64_t frame_index, const TrackResult& result, double decode_ms,
                         double track_ms);  // with '\n'
+
+// The --stats file, flushed after every row: a run that fails half-way keeps
+// the rows of the frames before.
+class StatsCsvFile {
+ public:
+  // Creates `path` (and missing parent folders) and writes the header.
+  static absl::StatusOr<std::unique_ptr<StatsCsvFile>> Open(const std::string& path);
+  ~StatsCsvFile();
+  StatsCsvFile(const StatsCsvFile&) = delete;
+  StatsCsvFile& operator=(const StatsCsvFile&) = delete;
+
+  absl::Status WriteRow(int64_t frame_index, const TrackResult& result, double decode_ms,
+                        double track_ms);
+  // FailedPrecondition after Close(), like WriteRow.
+  absl::Status Close();
+
+ private:
+  StatsCsvFile(std::string path, std::FILE* file) : path_(std::move(path)), file_(file) {}
+  absl::Status Write(const std::string& text);
+
+  std::string path_;
+  std::FILE* file_;  // nullptr once closed
+};
 
 // Writes the trajectory (when `output_path` is not empty, in `format`) and
 // the plot (when `plot_path` is not empty, against the ground truth if any),
