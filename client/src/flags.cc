@@ -66,6 +66,9 @@ ABSL_FLAG(std::string, trajectory,
 ABSL_FLAG(double, frame_rate_hz, vo::SyntheticSequenceOptions().frame_rate_hz,
           "frames per second of the synthetic camera; the drive takes frames / rate seconds, "
           "so more frames at a higher rate render the same drive more densely");
+ABSL_FLAG(int32_t, vehicles, vo::SyntheticSequenceOptions().num_vehicles,
+          "traffic in the lane left of the path: alternately a truck overtaking the camera and an "
+          "oncoming car, one every 3.25 s from 1 s on (0..1000)");
 
 namespace vo::client {
 

@@ -52,6 +52,7 @@ ABSL_DECLARE_FLAG(int32_t, frames);
 ABSL_DECLARE_FLAG(uint64_t, seed);
 ABSL_DECLARE_FLAG(std::string, trajectory);
 ABSL_DECLARE_FLAG(double, frame_rate_hz);
+ABSL_DECLARE_FLAG(int32_t, vehicles);
 
 namespace vo::client {
 

@@ -23,6 +23,7 @@ int RunSynthCommand() {
   options.num_frames = absl::GetFlag(FLAGS_frames);
   options.seed = absl::GetFlag(FLAGS_seed);
   options.frame_rate_hz = absl::GetFlag(FLAGS_frame_rate_hz);
+  options.num_vehicles = absl::GetFlag(FLAGS_vehicles);
   absl::StatusOr<SyntheticTrajectory> trajectory =
       ParseSyntheticTrajectory(absl::GetFlag(FLAGS_trajectory));
   if (!trajectory.ok()) {
@@ -33,7 +34,8 @@ int RunSynthCommand() {
 
   LOG(INFO) << "synth: rendering " << options.num_frames << " frames of '"
             << ToString(options.trajectory) << "' (seed " << options.seed << ", "
-            << options.frame_rate_hz << " Hz) to " << output;
+            << options.frame_rate_hz << " Hz, " << options.num_vehicles << " vehicles) to "
+            << output;
   if (absl::Status s = WriteSyntheticSequence(output, options); !s.ok()) {
     return Failure(kCommand, s);
   }

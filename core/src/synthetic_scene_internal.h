@@ -37,7 +37,8 @@ struct PathPoint {
 struct SyntheticPath {
   // Left camera, one per frame; the first one is the identity.
   std::vector<Rigid3d> world_from_cam;
-  std::vector<double> speed_mps;  // per frame.
+  std::vector<double> speed_mps;     // per frame.
+  std::vector<double> arc_length_m;  // per frame: distance driven.
   // Uniform in arc length (kCentreLineStepM), increasing s.
   std::vector<PathPoint> centre_line;
 };
@@ -46,6 +47,26 @@ struct SyntheticPath {
 SyntheticPath GenerateSyntheticPath(const SyntheticSequenceOptions& options);
 
 enum class Camera { kLeft = 0, kRight = 1 };
+
+// A box moving through the static scene (traffic), placed for one frame. Its
+// axes are x right, y down, z forward; the pose is that of its centre.
+struct MovingBox {
+  Rigid3d world_from_box;
+  Eigen::Vector3d half_m = Eigen::Vector3d::Ones();
+  float gain = 0.9f;  // value = shade * (gain * texture + bias), as static objects.
+  float bias = 0.04f;
+  float tex_offset_s = 0.0f;  // where its texture starts, metres.
+  float tex_offset_t = 0.0f;
+};
+
+// The traffic of SyntheticSequenceOptions::num_vehicles at frame `index`:
+// vehicles in the lane left of the path, alternately a truck overtaking at
+// 5 m/s more than the camera's speed (also while it stands still) and an
+// oncoming car at 12 m/s. Vehicle k enters at 1 + 3.25 k s: a truck 12 m
+// behind the camera, a car 100 m ahead. Those not on the road's extent are
+// left out.
+std::vector<MovingBox> TrafficAt(const SyntheticSequenceOptions& options, const SyntheticPath& path,
+                                 int index);
 
 // What a pixel centre sees. Surface ids: 0 sky, 1 road, 2 + 8 * box + face
 // for a box face (face = 2 * axis + (0 for the -axis side, 1 for +axis)).
@@ -81,16 +102,21 @@ class SyntheticScene {
   // images of a pair show the same geometry. Pixel (u, v) integer is the
   // centre of a pixel; rays go through K^-1 (u, v, 1). Uses cv::parallel_for_
   // over rows; the result does not depend on the number of threads.
-  RenderedView Render(const Rigid3d& world_from_left, const StereoRig& rig, Camera camera) const;
+  // `movers` (traffic) are drawn with the static boxes; their surface ids
+  // follow those of the static boxes, in order.
+  RenderedView Render(const Rigid3d& world_from_left, const StereoRig& rig, Camera camera,
+                      const std::vector<MovingBox>& movers = {}) const;
 
   // Render(...) followed by ApplySensorEffects(...), the way
   // SyntheticWorld::RenderFrame does it: same pixels, less memory traffic.
   cv::Mat RenderImage(const Rigid3d& world_from_left, const StereoRig& rig, Camera camera,
-                      double blur_sigma, double noise_sigma, uint64_t noise_seed) const;
+                      double blur_sigma, double noise_sigma, uint64_t noise_seed,
+                      const std::vector<MovingBox>& movers = {}) const;
 
   // Ground truth for tests: the nearest surface through pixel (u, v) of
   // `camera`, found by testing every box in double precision (no culling
   // beyond the per-object draw distance, no screen tiles). nullopt for sky.
+  // Static boxes only.
   std::optional<RayHit> CastRay(const Rigid3d& world_from_left, const StereoRig& rig, Camera camera,
                                 double u, double v) const;
 

@@ -245,6 +245,7 @@ SyntheticPath GenerateSyntheticPath(const SyntheticSequenceOptions& options) {
     const MotionProfile::Motion m = profile.At(i * kSubsteps * dt);
     path.world_from_cam.push_back(i == 0 ? Rigid3d() : CameraPose(x, z, s, m));
     path.speed_mps.push_back(m.speed_mps);
+    path.arc_length_m.push_back(s);
     if (i == n - 1) break;
     for (int k = 0; k < kSubsteps; ++k) {
       const double ta = (static_cast<double>(i) * kSubsteps + k) * dt;
@@ -295,6 +296,49 @@ SyntheticPath GenerateSyntheticPath(const SyntheticSequenceOptions& options) {
     path.centre_line.push_back(p);
   }
   return path;
+}
+
+std::vector<MovingBox> TrafficAt(const SyntheticSequenceOptions& options, const SyntheticPath& path,
+                                 int index) {
+  std::vector<MovingBox> movers;
+  const int num_frames = static_cast<int>(path.arc_length_m.size());
+  if (index < 0 || index >= num_frames || path.centre_line.size() < 2) return movers;
+  // Centre of the lane left of the path: clear of the parked cars, which
+  // stay off the left side when there is traffic.
+  constexpr double kLaneOffsetM = -3.3;
+  const std::vector<PathPoint>& line = path.centre_line;
+  for (int k = 0; k < options.num_vehicles; ++k) {
+    const int entry = static_cast<int>(std::lround((1.0 + 3.25 * k) * options.frame_rate_hz));
+    if (entry >= num_frames) break;
+    if (index < entry) continue;
+    const double dt = (index - entry) / options.frame_rate_hz;
+    const bool truck = k % 2 == 0;
+    // Relative to the camera a truck gains 5 m/s, whatever the camera does;
+    // a car keeps its own speed towards it.
+    const double s = truck ? path.arc_length_m[index] - 12.0 + 5.0 * dt
+                           : path.arc_length_m[entry] + 100.0 - 12.0 * dt;
+    const double f = (s - line.front().s_m) / kCentreLineStepM;
+    if (!(f >= 0.0) || f >= static_cast<double>(line.size() - 1)) continue;
+    const size_t i = static_cast<size_t>(f);
+    const double w = f - static_cast<double>(i);
+    const PathPoint& a = line[i];
+    const PathPoint& b = line[i + 1];
+    const double heading = a.heading_rad + w * (b.heading_rad - a.heading_rad);
+    MovingBox m;
+    m.half_m = truck ? Eigen::Vector3d(1.2, 1.6, 5.0) : Eigen::Vector3d(0.9, 0.75, 2.3);
+    const Eigen::Quaterniond rotation(Eigen::AngleAxisd(heading, Eigen::Vector3d::UnitY()));
+    const Eigen::Vector3d on_line(a.x_m + w * (b.x_m - a.x_m), 0.0, a.z_m + w * (b.z_m - a.z_m));
+    m.world_from_box = Rigid3d(
+        rotation, on_line + rotation * Eigen::Vector3d(kLaneOffsetM,
+                                                       kCameraHeightM - m.half_m.y() - 0.02, 0.0));
+    Rng rng(Hash(options.seed, static_cast<uint64_t>(k), 0x7a11c));
+    m.gain = rng.UniformF(0.6f, 1.0f);
+    m.bias = rng.UniformF(0.0f, 0.08f);
+    m.tex_offset_s = rng.UniformF(0.0f, 10.0f);
+    m.tex_offset_t = rng.UniformF(0.0f, 10.0f);
+    movers.push_back(m);
+  }
+  return movers;
 }
 
 namespace {
@@ -847,6 +891,38 @@ Eigen::Matrix3d SegmentRotation(double heading) {
   return Eigen::AngleAxisd(heading, Eigen::Vector3d::UnitY()).toRotationMatrix();
 }
 
+// Lambertian shade of the six faces (2 * axis + side) of a box with this
+// rotation under the sun.
+std::array<float, 6> FaceShades(const Eigen::Matrix3d& world_from_box) {
+  std::array<float, 6> shades;
+  for (int f = 0; f < 6; ++f) {
+    const Eigen::Vector3d n = world_from_box.col(f / 2) * (f % 2 == 0 ? -1.0 : 1.0);
+    shades[f] = kAmbient + kDiffuse * static_cast<float>(std::max(0.0, n.dot(kSunDirection)));
+  }
+  return shades;
+}
+
+std::vector<Box> BoxesOf(const std::vector<MovingBox>& movers) {
+  std::vector<Box> boxes;
+  boxes.reserve(movers.size());
+  for (const MovingBox& m : movers) {
+    Box box;
+    box.world_from_box_rotation = m.world_from_box.rotation.toRotationMatrix();
+    box.centre_world = m.world_from_box.translation;
+    box.half_m = m.half_m;
+    box.material = Material::kObject;
+    box.gain = m.gain;
+    box.bias = m.bias;
+    box.tex_offset_s = m.tex_offset_s;
+    box.tex_offset_t = m.tex_offset_t;
+    box.face_shade = FaceShades(box.world_from_box_rotation);
+    box.max_range_m = kMaxDrawRangeM;
+    box.footprint_radius_m = std::hypot(m.half_m.x(), m.half_m.z());
+    boxes.push_back(box);
+  }
+  return boxes;
+}
+
 // A box proposed in segment coordinates, before the clearance check.
 struct Proposal {
   Eigen::Vector3d centre;  // segment frame.
@@ -902,7 +978,7 @@ void LayoutScene(const SyntheticSequenceOptions& options, const std::vector<Path
 
     Segment segment;
     segment.first_box = static_cast<int>(scene->boxes.size());
-    auto accept = [&](const std::vector<Proposal>& group, double fence_phase) {
+    auto accept = [&](const std::vector<Proposal>& group, double fence_phase, bool wanted = true) {
       // Drawn whether or not the group is kept, so that a rejection (which
       // depends on where the path goes later) changes nothing else.
       std::vector<std::pair<float, float>> offsets;
@@ -910,6 +986,7 @@ void LayoutScene(const SyntheticSequenceOptions& options, const std::vector<Path
         const float s = rng.UniformF(0.0f, static_cast<float>(kTilePeriodM));
         offsets.push_back({s, rng.UniformF(0.0f, static_cast<float>(kTilePeriodM))});
       }
+      if (!wanted) return;
       for (const Proposal& p : group) {
         const Eigen::Vector3d c = origin + rotation * p.centre;
         if (grid.DistanceToFootprint({c.x(), c.z()}, heading, p.half.x(), p.half.z()) <
@@ -929,11 +1006,7 @@ void LayoutScene(const SyntheticSequenceOptions& options, const std::vector<Path
         box.tex_offset_s = offsets[i].first;
         box.tex_offset_t = offsets[i].second;
         box.fence_phase_m = fence_phase;
-        for (int f = 0; f < 6; ++f) {
-          const Eigen::Vector3d n = rotation.col(f / 2) * (f % 2 == 0 ? -1.0 : 1.0);
-          box.face_shade[f] =
-              kAmbient + kDiffuse * static_cast<float>(std::max(0.0, n.dot(kSunDirection)));
-        }
+        box.face_shade = FaceShades(rotation);
         box.max_range_m = p.max_range_m;
         box.footprint_radius_m = std::hypot(p.half.x(), p.half.z());
         scene->boxes.push_back(box);
@@ -1013,7 +1086,10 @@ void LayoutScene(const SyntheticSequenceOptions& options, const std::vector<Path
       }
       // A parked car: body, cabin and two axle blocks, with road visible
       // under the body.
+      // With traffic the left lane is kept clear (the draws are kept, so the
+      // rest of the world does not change).
       if (rng.Uniform() < 0.4) {
+        const bool lane_clear = side < 0 && options.num_vehicles > 0;
         const double x = side * rng.Uniform(3.2, 3.8);
         const double z = rng.Uniform(2.5, std::max(2.6, length - 2.5));
         const float gain = rng.UniformF(0.5f, 1.05f);
@@ -1041,7 +1117,7 @@ void LayoutScene(const SyntheticSequenceOptions& options, const std::vector<Path
                  0.02f,
                  150.0,
                  2.2}},
-               0.0);
+               0.0, !lane_clear);
       }
       // A pole, sometimes with a sign facing the traffic.
       if (rng.Uniform() < 0.45) {
@@ -1160,8 +1236,8 @@ struct Shaded {
 
 class Tracer {
  public:
-  Tracer(const SyntheticScene::Impl& scene, const Frame& frame)
-      : scene_(scene), frame_(frame), textures_(*scene.textures) {}
+  Tracer(const SyntheticScene::Impl& scene, const std::vector<Box>& movers, const Frame& frame)
+      : scene_(scene), movers_(movers), frame_(frame), textures_(*scene.textures) {}
 
   // Nearest surface along the ray through (u, v), tested against the boxes
   // of `tile` only.
@@ -1284,7 +1360,7 @@ class Tracer {
   }
 
   void ShadeBox(const BoxView& b, int face, float u, float v, Shaded* out) const {
-    const Box& box = scene_.boxes[b.box];
+    const Box& box = BoxAt(b.box);
     const int axis = face >> 1;
     float d[3];
     for (int k = 0; k < 3; ++k) d[k] = b.d0[k] + u * b.du[k] + v * b.dv[k];
@@ -1365,7 +1441,14 @@ class Tracer {
     return static_cast<float>(x - static_cast<double>(i) * kTilePeriodM);
   }
 
+  // Static boxes first, then the frame's moving ones.
+  const Box& BoxAt(int index) const {
+    const int num_static = static_cast<int>(scene_.boxes.size());
+    return index < num_static ? scene_.boxes[index] : movers_[index - num_static];
+  }
+
   const SyntheticScene::Impl& scene_;
+  const std::vector<Box>& movers_;
   const Frame& frame_;
   const TextureBank& textures_;
   const float road_shade_ =
@@ -1374,8 +1457,9 @@ class Tracer {
 
 // Builds the per-camera view of the scene: box transforms, near-plane
 // clipping, projection and tile binning.
-Frame PrepareFrame(const SyntheticScene::Impl& scene, const Rigid3d& world_from_cam,
-                   const Eigen::Vector3d& left_centre, const StereoRig& rig) {
+Frame PrepareFrame(const SyntheticScene::Impl& scene, const std::vector<Box>& movers,
+                   const Rigid3d& world_from_cam, const Eigen::Vector3d& left_centre,
+                   const StereoRig& rig) {
   Frame f;
   f.width = rig.image_size.width;
   f.height = rig.image_size.height;
@@ -1397,87 +1481,89 @@ Frame PrepareFrame(const SyntheticScene::Impl& scene, const Rigid3d& world_from_
 
   const Eigen::Vector2d cam_xz(left_centre.x(), left_centre.z());
   std::vector<std::array<int, 4>> ranges;  // tile range of each view.
-  for (const Segment& segment : scene.segments) {
-    if ((segment.centre_xz - cam_xz).norm() > segment.radius_m + kMaxDrawRangeM) continue;
-    for (int bi = segment.first_box; bi < segment.end_box; ++bi) {
-      const Box& box = scene.boxes[bi];
-      if (!scene.InRange(box, left_centre)) continue;
-      const Eigen::Matrix3d cam_from_box = cam_from_world_r * box.world_from_box_rotation;
-      const Eigen::Vector3d box_in_cam = cam_from_world_r * (box.centre_world - origin);
-      std::array<Eigen::Vector3d, 8> corners;
-      for (int c = 0; c < 8; ++c) {
-        const Eigen::Vector3d local((c & 1) ? box.half_m.x() : -box.half_m.x(),
-                                    (c & 2) ? box.half_m.y() : -box.half_m.y(),
-                                    (c & 4) ? box.half_m.z() : -box.half_m.z());
-        corners[c] = cam_from_box * local + box_in_cam;
-      }
-      // Vertices of (box ∩ {z >= near}): the corners in front and the points
-      // where edges cross the near plane. Its projection bounds the box.
-      double u_min = std::numeric_limits<double>::infinity(), u_max = -u_min;
-      double v_min = u_min, v_max = -u_min, z_min = u_min;
-      auto add = [&](const Eigen::Vector3d& p) {
-        const double z = std::max(p.z(), kNearM);
-        const double u = rig.fx * p.x() / z + rig.cx;
-        const double v = rig.fy * p.y() / z + rig.cy;
-        u_min = std::min(u_min, u), u_max = std::max(u_max, u);
-        v_min = std::min(v_min, v), v_max = std::max(v_max, v);
-        z_min = std::min(z_min, z);
-      };
-      for (int c = 0; c < 8; ++c) {
-        if (corners[c].z() >= kNearM) add(corners[c]);
-        for (int bit = 1; bit < 8; bit <<= 1) {
-          const int e = c | bit;
-          if (e == c) continue;
-          const Eigen::Vector3d& p = corners[c];
-          const Eigen::Vector3d& q = corners[e];
-          if ((p.z() < kNearM) != (q.z() < kNearM)) {
-            const double w = (kNearM - p.z()) / (q.z() - p.z());
-            add(p + w * (q - p));
-          }
+  auto add_view = [&](const Box& box, int bi) {
+    if (!scene.InRange(box, left_centre)) return;
+    const Eigen::Matrix3d cam_from_box = cam_from_world_r * box.world_from_box_rotation;
+    const Eigen::Vector3d box_in_cam = cam_from_world_r * (box.centre_world - origin);
+    std::array<Eigen::Vector3d, 8> corners;
+    for (int c = 0; c < 8; ++c) {
+      const Eigen::Vector3d local((c & 1) ? box.half_m.x() : -box.half_m.x(),
+                                  (c & 2) ? box.half_m.y() : -box.half_m.y(),
+                                  (c & 4) ? box.half_m.z() : -box.half_m.z());
+      corners[c] = cam_from_box * local + box_in_cam;
+    }
+    // Vertices of (box ∩ {z >= near}): the corners in front and the points
+    // where edges cross the near plane. Its projection bounds the box.
+    double u_min = std::numeric_limits<double>::infinity(), u_max = -u_min;
+    double v_min = u_min, v_max = -u_min, z_min = u_min;
+    auto add = [&](const Eigen::Vector3d& p) {
+      const double z = std::max(p.z(), kNearM);
+      const double u = rig.fx * p.x() / z + rig.cx;
+      const double v = rig.fy * p.y() / z + rig.cy;
+      u_min = std::min(u_min, u), u_max = std::max(u_max, u);
+      v_min = std::min(v_min, v), v_max = std::max(v_max, v);
+      z_min = std::min(z_min, z);
+    };
+    for (int c = 0; c < 8; ++c) {
+      if (corners[c].z() >= kNearM) add(corners[c]);
+      for (int bit = 1; bit < 8; bit <<= 1) {
+        const int e = c | bit;
+        if (e == c) continue;
+        const Eigen::Vector3d& p = corners[c];
+        const Eigen::Vector3d& q = corners[e];
+        if ((p.z() < kNearM) != (q.z() < kNearM)) {
+          const double w = (kNearM - p.z()) / (q.z() - p.z());
+          add(p + w * (q - p));
         }
       }
-      if (!(z_min < std::numeric_limits<double>::infinity())) continue;
-      // 1.5 px margin: the edge samples reach half a pixel beyond a centre.
-      const int tx0 = std::max(0, static_cast<int>(std::floor((u_min - 1.5) / kTilePx)));
-      const int tx1 =
-          std::min(f.tiles_x - 1, static_cast<int>(std::floor((u_max + 1.5) / kTilePx)));
-      const int ty0 = std::max(0, static_cast<int>(std::floor((v_min - 1.5) / kTilePx)));
-      const int ty1 =
-          std::min(f.tiles_y - 1, static_cast<int>(std::floor((v_max + 1.5) / kTilePx)));
-      if (u_max < -1.5 || v_max < -1.5 || u_min > f.width + 0.5 || v_min > f.height + 0.5 ||
-          tx0 > tx1 || ty0 > ty1) {
-        continue;
-      }
-      BoxView view;
-      const Eigen::Matrix3d box_from_world = box.world_from_box_rotation.transpose();
-      const Eigen::Vector3d o = box_from_world * (origin - box.centre_world);
-      const Eigen::Vector3d d0 = box_from_world * a0;
-      const Eigen::Vector3d du = box_from_world * au;
-      const Eigen::Vector3d dv = box_from_world * av;
-      for (int k = 0; k < 3; ++k) {
-        view.o[k] = static_cast<float>(o[k]);
-        view.d0[k] = static_cast<float>(d0[k]);
-        view.du[k] = static_cast<float>(du[k]);
-        view.dv[k] = static_cast<float>(dv[k]);
-        view.half[k] = static_cast<float>(box.half_m[k]);
-      }
-      view.o[3] = 0.0f;
-      view.d0[3] = 1.0f;
-      view.du[3] = view.dv[3] = 0.0f;
-      view.half[3] = 1e30f;
-      view.lo = -view.half - view.o;
-      view.hi = view.half - view.o;
-      // Slightly lowered so that float rounding in the ray test can never
-      // make the early exit skip the true nearest box.
-      view.z_min = static_cast<float>(z_min * (1.0 - 1e-5));
-      view.u_min = static_cast<float>(u_min - 0.01);
-      view.u_max = static_cast<float>(u_max + 0.01);
-      view.v_min = static_cast<float>(v_min - 0.01);
-      view.v_max = static_cast<float>(v_max + 0.01);
-      view.box = bi;
-      f.views.push_back(view);
-      ranges.push_back({tx0, tx1, ty0, ty1});
     }
+    if (!(z_min < std::numeric_limits<double>::infinity())) return;
+    // 1.5 px margin: the edge samples reach half a pixel beyond a centre.
+    const int tx0 = std::max(0, static_cast<int>(std::floor((u_min - 1.5) / kTilePx)));
+    const int tx1 = std::min(f.tiles_x - 1, static_cast<int>(std::floor((u_max + 1.5) / kTilePx)));
+    const int ty0 = std::max(0, static_cast<int>(std::floor((v_min - 1.5) / kTilePx)));
+    const int ty1 = std::min(f.tiles_y - 1, static_cast<int>(std::floor((v_max + 1.5) / kTilePx)));
+    if (u_max < -1.5 || v_max < -1.5 || u_min > f.width + 0.5 || v_min > f.height + 0.5 ||
+        tx0 > tx1 || ty0 > ty1) {
+      return;
+    }
+    BoxView view;
+    const Eigen::Matrix3d box_from_world = box.world_from_box_rotation.transpose();
+    const Eigen::Vector3d o = box_from_world * (origin - box.centre_world);
+    const Eigen::Vector3d d0 = box_from_world * a0;
+    const Eigen::Vector3d du = box_from_world * au;
+    const Eigen::Vector3d dv = box_from_world * av;
+    for (int k = 0; k < 3; ++k) {
+      view.o[k] = static_cast<float>(o[k]);
+      view.d0[k] = static_cast<float>(d0[k]);
+      view.du[k] = static_cast<float>(du[k]);
+      view.dv[k] = static_cast<float>(dv[k]);
+      view.half[k] = static_cast<float>(box.half_m[k]);
+    }
+    view.o[3] = 0.0f;
+    view.d0[3] = 1.0f;
+    view.du[3] = view.dv[3] = 0.0f;
+    view.half[3] = 1e30f;
+    view.lo = -view.half - view.o;
+    view.hi = view.half - view.o;
+    // Slightly lowered so that float rounding in the ray test can never
+    // make the early exit skip the true nearest box.
+    view.z_min = static_cast<float>(z_min * (1.0 - 1e-5));
+    view.u_min = static_cast<float>(u_min - 0.01);
+    view.u_max = static_cast<float>(u_max + 0.01);
+    view.v_min = static_cast<float>(v_min - 0.01);
+    view.v_max = static_cast<float>(v_max + 0.01);
+    view.box = bi;
+    f.views.push_back(view);
+    ranges.push_back({tx0, tx1, ty0, ty1});
+  };
+  for (const Segment& segment : scene.segments) {
+    if ((segment.centre_xz - cam_xz).norm() > segment.radius_m + kMaxDrawRangeM) continue;
+    for (int bi = segment.first_box; bi < segment.end_box; ++bi) add_view(scene.boxes[bi], bi);
+  }
+  const int num_static = static_cast<int>(scene.boxes.size());
+  for (size_t i = 0; i < movers.size(); ++i) {
+    add_view(movers[i], num_static + static_cast<int>(i));
   }
 
   // Sort by nearest depth (ties by box index, for determinism), then bin.
@@ -1525,12 +1611,12 @@ int NumStripes(int rows) { return std::max(1, rows / kRowsPerStripe); }
 // of one camera into the given images, reusing their memory when they have
 // the right size already. Surface ids are frame-local (Tracer::LocalId)
 // unless `global_ids`.
-void RenderInto(const SyntheticScene::Impl& scene, const Rigid3d& world_from_left,
-                const StereoRig& rig, Camera camera, cv::Mat* radiance, cv::Mat* surface_id,
-                cv::Mat* depth, bool global_ids) {
-  const Frame frame = PrepareFrame(scene, WorldFromCamera(world_from_left, rig, camera),
+void RenderInto(const SyntheticScene::Impl& scene, const std::vector<Box>& movers,
+                const Rigid3d& world_from_left, const StereoRig& rig, Camera camera,
+                cv::Mat* radiance, cv::Mat* surface_id, cv::Mat* depth, bool global_ids) {
+  const Frame frame = PrepareFrame(scene, movers, WorldFromCamera(world_from_left, rig, camera),
                                    world_from_left.translation, rig);
-  const Tracer tracer(scene, frame);
+  const Tracer tracer(scene, movers, frame);
   const int width = frame.width;
   const int height = frame.height;
   radiance->create(height, width, CV_32FC1);
@@ -1828,22 +1914,23 @@ Rigid3d WorldFromCamera(const Rigid3d& world_from_left, const StereoRig& rig, Ca
 }
 
 RenderedView SyntheticScene::Render(const Rigid3d& world_from_left, const StereoRig& rig,
-                                    Camera camera) const {
+                                    Camera camera, const std::vector<MovingBox>& movers) const {
   RenderedView out;
-  RenderInto(*impl_, world_from_left, rig, camera, &out.radiance, &out.surface_id, &out.depth,
-             /*global_ids=*/true);
+  RenderInto(*impl_, BoxesOf(movers), world_from_left, rig, camera, &out.radiance, &out.surface_id,
+             &out.depth, /*global_ids=*/true);
   return out;
 }
 
 cv::Mat SyntheticScene::RenderImage(const Rigid3d& world_from_left, const StereoRig& rig,
                                     Camera camera, double blur_sigma, double noise_sigma,
-                                    uint64_t noise_seed) const {
+                                    uint64_t noise_seed,
+                                    const std::vector<MovingBox>& movers) const {
   // Scratch images come from a small pool: fresh multi-megabyte buffers
   // cost a page fault per 4 KB on first touch, ~10% of a frame here.
   cv::Mat radiance = impl_->TakeScratch();
   cv::Mat ids = impl_->TakeScratch();
   cv::Mat blurred = impl_->TakeScratch();
-  RenderInto(*impl_, world_from_left, rig, camera, &radiance, &ids, nullptr,
+  RenderInto(*impl_, BoxesOf(movers), world_from_left, rig, camera, &radiance, &ids, nullptr,
              /*global_ids=*/false);
   cv::Mat image;
   SensorEffectsInto(radiance, blur_sigma, noise_sigma, noise_seed, &blurred, &image);
@@ -1908,6 +1995,7 @@ cv::Mat ApplySensorEffects(const cv::Mat& radiance, double blur_sigma, double no
 namespace {
 
 constexpr double kMaxDurationS = 1e4;
+constexpr int kMaxVehicles = 1000;
 
 constexpr std::array<std::pair<SyntheticTrajectory, absl::string_view>, 5> kTrajectoryNames = {{
     {SyntheticTrajectory::kMixed, "mixed"},
@@ -1984,6 +2072,9 @@ absl::Status SyntheticSequenceOptions::Validate() const {
   if (!(blur_sigma >= 0.0) || !std::isfinite(blur_sigma)) {
     return bad("blur_sigma", ">= 0 and finite", blur_sigma);
   }
+  if (num_vehicles < 0 || num_vehicles > kMaxVehicles) {
+    return bad("num_vehicles", absl::StrCat("in [0, ", kMaxVehicles, "]"), num_vehicles);
+  }
   if (ToString(trajectory) == "unknown") {
     return bad("trajectory", "one of " + SyntheticTrajectoryNames(), static_cast<int>(trajectory));
   }
@@ -1998,10 +2089,10 @@ absl::Status SyntheticSequenceOptions::Validate() const {
 }
 
 struct SyntheticWorld::Scene {
-  Scene(const SyntheticSequenceOptions& options,
-        const std::vector<synthetic_internal::PathPoint>& centre_line)
-      : scene(options, centre_line) {}
+  Scene(const SyntheticSequenceOptions& options, synthetic_internal::SyntheticPath path_in)
+      : scene(options, path_in.centre_line), path(std::move(path_in)) {}
   synthetic_internal::SyntheticScene scene;
+  synthetic_internal::SyntheticPath path;  // for the traffic
 };
 
 absl::StatusOr<SyntheticWorld> SyntheticWorld::Create(const SyntheticSequenceOptions& options) {
@@ -2017,8 +2108,8 @@ absl::StatusOr<SyntheticWorld> SyntheticWorld::Create(const SyntheticSequenceOpt
   world.rig_.baseline_m = options.baseline_m;
   world.rig_.image_size = options.image_size;
   synthetic_internal::SyntheticPath path = synthetic_internal::GenerateSyntheticPath(options);
-  world.poses_ = std::move(path.world_from_cam);
-  world.scene_ = std::make_shared<const Scene>(options, path.centre_line);
+  world.poses_ = path.world_from_cam;
+  world.scene_ = std::make_shared<const Scene>(options, std::move(path));
   return world;
 }
 
@@ -2027,10 +2118,12 @@ StereoFrame SyntheticWorld::RenderFrame(int index) const {
   if (index < 0 || index >= static_cast<int>(poses_.size())) return frame;
   frame.timestamp_ns = std::llround(index * 1e9 / options_.frame_rate_hz);
   using synthetic_internal::Camera;
+  const std::vector<synthetic_internal::MovingBox> traffic =
+      synthetic_internal::TrafficAt(options_, scene_->path, index);
   for (const Camera camera : {Camera::kLeft, Camera::kRight}) {
     cv::Mat image = scene_->scene.RenderImage(
         poses_[index], rig_, camera, options_.blur_sigma, options_.noise_sigma,
-        synthetic_internal::NoiseSeed(options_.seed, index, camera));
+        synthetic_internal::NoiseSeed(options_.seed, index, camera), traffic);
     (camera == Camera::kLeft ? frame.left : frame.right) = std::move(image);
   }
   return frame;

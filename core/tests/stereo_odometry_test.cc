@@ -107,6 +107,41 @@ TEST(StereoOdometry, RecoversTrajectoryOnSyntheticDriveWithTurnsAndStop) {
             << " frames\n";
 }
 
+// Traffic beside the car: the world is not all static. A truck in the left
+// lane covers a third of the view while the car waits at the stop (frames
+// 96-115); its features move together, a second motion that RANSAC must not
+// take for the car's. An oncoming car passes before it.
+TEST(StereoOdometry, TrafficPassingTheWaitingCarIsNotFollowed) {
+  SyntheticSequenceOptions o = MixedDrive(130);
+  o.num_vehicles = 3;
+  auto world = SyntheticWorld::Create(o);
+  ASSERT_TRUE(world.ok()) << world.status();
+  const RunOutput run = RunEngine(world->rig(), RenderAll(*world, 130), {});
+  ASSERT_EQ(run.poses.size(), 130u);
+  int lost = 0;
+  for (const auto& r : run.results) lost += r.state == TrackingState::kLost;
+  EXPECT_EQ(lost, 0);
+
+  const auto& gt = world->world_from_cam();
+  auto eval = EvaluateTrajectory({gt.begin(), gt.begin() + 130}, run.poses, ShortSegments());
+  ASSERT_TRUE(eval.ok()) << eval.status();
+  ASSERT_GT(eval->num_segments, 0);
+  EXPECT_LT(*eval->t_err_pct, 0.15);
+  int stopped = 0;
+  double drift_m = 0.0;
+  for (int i = 1; i < 130; ++i) {
+    if ((gt[i].translation - gt[i - 1].translation).norm() < 1e-9) {
+      ++stopped;
+      drift_m += (run.poses[i].translation - run.poses[i - 1].translation).norm();
+    }
+  }
+  ASSERT_GE(stopped, 10);
+  EXPECT_LT(drift_m, 0.01) << "over " << stopped << " stopped frames";
+  std::cerr << "[ measured ] with traffic: t_err " << *eval->t_err_pct << " %, r_err "
+            << *eval->r_err_deg_per_m << " deg/m; drift while stopped " << drift_m << " m over "
+            << stopped << " frames\n";
+}
+
 // Every 5th frame of a drive through sharp turns: the view turns by up to
 // 20 deg between frames, which moves the image further than the KLT pyramid
 // reaches from either the constant-velocity or the no-motion prediction.

@@ -139,6 +139,8 @@ TEST(SyntheticSequenceOptions, RejectsBadFieldsNamingThem) {
       {"noise_sigma", [](SyntheticSequenceOptions* o) { o->noise_sigma = -1.0; }},
       {"blur_sigma", [](SyntheticSequenceOptions* o) { o->blur_sigma = -0.1; }},
       {"blur_sigma", [](SyntheticSequenceOptions* o) { o->blur_sigma = INFINITY; }},
+      {"num_vehicles", [](SyntheticSequenceOptions* o) { o->num_vehicles = -1; }},
+      {"num_vehicles", [](SyntheticSequenceOptions* o) { o->num_vehicles = 1001; }},
   };
   for (const Case& c : cases) {
     SyntheticSequenceOptions options;
@@ -336,6 +338,89 @@ TEST(SyntheticWorld, ImagesDoNotDependOnThreadCount) {
   cv::setNumThreads(threads);
   EXPECT_TRUE(SameImage(one.left, many.left));
   EXPECT_TRUE(SameImage(one.right, many.right));
+}
+
+TEST(SyntheticTraffic, TrucksOvertakeAndCarsComeTheOtherWayInTheLeftLane) {
+  SyntheticSequenceOptions options = CleanOptions();
+  options.trajectory = SyntheticTrajectory::kStraight;
+  options.num_frames = 200;
+  options.num_vehicles = 4;
+  const si::SyntheticPath path = si::GenerateSyntheticPath(options);
+  // Vehicle k enters at 1 + 3.25 k s: frames 10, 43, 75 and 108 at 10 Hz.
+  EXPECT_TRUE(si::TrafficAt(options, path, 9).empty());
+  ASSERT_EQ(si::TrafficAt(options, path, 10).size(), 1u);
+  ASSERT_EQ(si::TrafficAt(options, path, 43).size(), 2u);
+  EXPECT_EQ(si::TrafficAt(options, path, 108).size(), 4u);
+  EXPECT_TRUE(si::TrafficAt(options, path, 200).empty());
+
+  // In the camera frame: the truck enters 12 m behind and 3.3 m to the
+  // left, standing on the road, and gains 5 m/s; the car enters 100 m ahead
+  // and comes at 12 m/s more than the camera's own speed.
+  auto in_camera = [&](int frame, int vehicle) {
+    const si::MovingBox m = si::TrafficAt(options, path, frame)[vehicle];
+    return Eigen::Vector3d(path.world_from_cam[frame].Inverse() * m.world_from_box.translation);
+  };
+  const Eigen::Vector3d truck = in_camera(10, 0);
+  EXPECT_NEAR(truck.x(), -3.3, 0.02);
+  EXPECT_NEAR(truck.z(), -12.0, 0.05);
+  const si::MovingBox first = si::TrafficAt(options, path, 10)[0];
+  EXPECT_NEAR(first.world_from_box.translation.y() + first.half_m.y(), si::kCameraHeightM, 0.03);
+  EXPECT_NEAR(in_camera(20, 0).z() - truck.z(), 5.0, 0.05);
+  const Eigen::Vector3d car = in_camera(43, 1);
+  EXPECT_NEAR(car.x(), -3.3, 0.05);
+  EXPECT_NEAR(car.z(), 100.0, 0.1);
+  const double camera_m = path.arc_length_m[48] - path.arc_length_m[43];
+  EXPECT_NEAR(car.z() - in_camera(48, 1).z(), 6.0 + camera_m, 0.1);
+}
+
+TEST(SyntheticTraffic, TruckCoversTheLeftOfTheViewWhileTheCarStandsStill) {
+  SyntheticSequenceOptions options = CleanOptions();
+  options.num_frames = 130;
+  options.num_vehicles = 3;
+  const si::SyntheticPath path = si::GenerateSyntheticPath(options);
+  const si::SyntheticScene scene(options, path.centre_line);
+  const SyntheticWorld world = MakeWorld(options);
+  // Frame 105 is in the stop (frames 96-115); the third vehicle, a truck,
+  // passes then.
+  ASSERT_LT((path.world_from_cam[105].translation - path.world_from_cam[100].translation).norm(),
+            1e-9);
+  const std::vector<si::MovingBox> traffic = si::TrafficAt(options, path, 105);
+  ASSERT_EQ(traffic.size(), 3u);
+  for (const si::Camera camera : {si::Camera::kLeft, si::Camera::kRight}) {
+    const si::RenderedView view =
+        scene.Render(path.world_from_cam[105], world.rig(), camera, traffic);
+    const int first_mover_id = 2 + 8 * scene.num_boxes();
+    int on_traffic = 0, on_traffic_right_half = 0;
+    for (int v = 0; v < view.surface_id.rows; ++v) {
+      for (int u = 0; u < view.surface_id.cols; ++u) {
+        if (view.surface_id.at<int>(v, u) < first_mover_id) continue;
+        ++on_traffic;
+        on_traffic_right_half += u >= view.surface_id.cols / 2;
+      }
+    }
+    const double share = on_traffic / static_cast<double>(view.surface_id.total());
+    std::cerr << "[ measured ] traffic covers " << 100.0 * share << " % of the "
+              << (camera == si::Camera::kLeft ? "left" : "right") << " image\n";
+    EXPECT_GT(share, 0.2);
+    EXPECT_LT(share, 0.5);
+    EXPECT_EQ(on_traffic_right_half, 0);
+  }
+  // The rest of the image is the static world, unchanged.
+  const si::RenderedView with =
+      scene.Render(path.world_from_cam[105], world.rig(), si::Camera::kLeft, traffic);
+  const si::RenderedView without =
+      scene.Render(path.world_from_cam[105], world.rig(), si::Camera::kLeft);
+  const cv::Mat right_half =
+      cv::Mat(with.radiance,
+              cv::Rect(with.radiance.cols / 2, 0, with.radiance.cols / 2, with.radiance.rows));
+  const cv::Mat right_half_without =
+      cv::Mat(without.radiance,
+              cv::Rect(with.radiance.cols / 2, 0, with.radiance.cols / 2, with.radiance.rows));
+  EXPECT_EQ(cv::norm(right_half, right_half_without, cv::NORM_INF), 0.0);
+  // SyntheticWorld draws the same traffic.
+  const StereoFrame frame = world.RenderFrame(105);
+  const cv::Mat expected = si::ApplySensorEffects(with.radiance, 0.0, 0.0, 0);
+  EXPECT_TRUE(SameImage(frame.left, expected));
 }
 
 TEST(SyntheticSensor, NoiseHasTheRequestedSigmaAndChangesWithSeed) {

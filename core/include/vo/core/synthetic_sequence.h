@@ -42,6 +42,11 @@ struct SyntheticSequenceOptions {
   double blur_sigma = 0.6;   // pixels, Gaussian (0 for none).
   // A stretch of the road side with periodic texture (stereo-ambiguous).
   bool repetitive_texture = true;
+  // Traffic in the lane left of the path (0..1000): alternately a truck
+  // that overtakes the camera and an oncoming car, one entering every
+  // 3.25 s from 1 s on. Independently moving objects that a visual odometry
+  // must not follow. With traffic no cars park on the left.
+  int num_vehicles = 0;
 
   // InvalidArgument naming the bad field; also when num_frames /
   // frame_rate_hz exceeds 10^4 s (the world is laid out up front).
