@@ -193,6 +193,8 @@ TEST_F(CliTest, BadFlagValuesAreUsageErrors) {
                                              {"synth", "--output=x", "--trajectory=loop"},
                                              {"synth", "--output=x", "--frame_rate_hz=0"},
                                              {"synth", "--output=x", "--frame_rate_hz=nan"},
+                                             {"synth", "--output=x", "--vehicles=-1"},
+                                             {"synth", "--output=x", "--vehicles=5000"},
                                              {"eval", "--gt=a", "--estimate"}}) {
     const CliResult r = Run(args);
     EXPECT_EQ(r.exit_code, 2) << args.back() << "\n" << r.err;
