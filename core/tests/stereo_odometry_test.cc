@@ -71,6 +71,24 @@ EvaluationOptions ShortSegments() {
   return e;
 }
 
+// How far the estimate moved, summed over the frames where ground truth
+// stands still.
+struct StandStill {
+  int frames = 0;
+  double drift_m = 0.0;
+};
+
+StandStill DriftWhileStopped(const std::vector<Rigid3d>& gt, const std::vector<Rigid3d>& poses) {
+  StandStill still;
+  for (size_t i = 1; i < poses.size() && i < gt.size(); ++i) {
+    if ((gt[i].translation - gt[i - 1].translation).norm() < 1e-9) {
+      ++still.frames;
+      still.drift_m += (poses[i].translation - poses[i - 1].translation).norm();
+    }
+  }
+  return still;
+}
+
 // The whole pipeline on a rendered drive with turns, a stop, sensor noise,
 // blur and repetitive texture.
 TEST(StereoOdometry, RecoversTrajectoryOnSyntheticDriveWithTurnsAndStop) {
@@ -91,19 +109,11 @@ TEST(StereoOdometry, RecoversTrajectoryOnSyntheticDriveWithTurnsAndStop) {
   std::cerr << "[ measured ] synthetic mixed drive: t_err " << *eval->t_err_pct << " %, r_err "
             << *eval->r_err_deg_per_m << " deg/m over " << eval->num_segments << " segments\n";
 
-  // No drift while stopped: find frames where ground truth does not move and
-  // check the estimate does not either.
-  int stopped = 0;
-  double drift_m = 0.0;
-  for (int i = 1; i < 160; ++i) {
-    if ((gt[i].translation - gt[i - 1].translation).norm() < 1e-9) {
-      ++stopped;
-      drift_m += (run.poses[i].translation - run.poses[i - 1].translation).norm();
-    }
-  }
-  ASSERT_GE(stopped, 10) << "the mixed drive should contain a stop";
-  EXPECT_LT(drift_m, 0.01) << "over " << stopped << " stopped frames";
-  std::cerr << "[ measured ] drift while stopped: " << drift_m << " m over " << stopped
+  // No drift while stopped.
+  const StandStill still = DriftWhileStopped(gt, run.poses);
+  ASSERT_GE(still.frames, 10) << "the mixed drive should contain a stop";
+  EXPECT_LT(still.drift_m, 0.01) << "over " << still.frames << " stopped frames";
+  std::cerr << "[ measured ] drift while stopped: " << still.drift_m << " m over " << still.frames
             << " frames\n";
 }
 
@@ -127,19 +137,12 @@ TEST(StereoOdometry, TrafficPassingTheWaitingCarIsNotFollowed) {
   ASSERT_TRUE(eval.ok()) << eval.status();
   ASSERT_GT(eval->num_segments, 0);
   EXPECT_LT(*eval->t_err_pct, 0.15);
-  int stopped = 0;
-  double drift_m = 0.0;
-  for (int i = 1; i < 130; ++i) {
-    if ((gt[i].translation - gt[i - 1].translation).norm() < 1e-9) {
-      ++stopped;
-      drift_m += (run.poses[i].translation - run.poses[i - 1].translation).norm();
-    }
-  }
-  ASSERT_GE(stopped, 10);
-  EXPECT_LT(drift_m, 0.01) << "over " << stopped << " stopped frames";
+  const StandStill still = DriftWhileStopped(gt, run.poses);
+  ASSERT_GE(still.frames, 10);
+  EXPECT_LT(still.drift_m, 0.01) << "over " << still.frames << " stopped frames";
   std::cerr << "[ measured ] with traffic: t_err " << *eval->t_err_pct << " %, r_err "
-            << *eval->r_err_deg_per_m << " deg/m; drift while stopped " << drift_m << " m over "
-            << stopped << " frames\n";
+            << *eval->r_err_deg_per_m << " deg/m; drift while stopped " << still.drift_m
+            << " m over " << still.frames << " frames\n";
 }
 
 // Every 5th frame of a drive through sharp turns: the view turns by up to
