@@ -12,6 +12,7 @@
 
 #include <atomic>
 #include <filesystem>
+#include <functional>
 #include <iostream>
 #include <memory>
 #include <mutex>
@@ -51,6 +52,9 @@ ABSL_FLAG(std::string, root, "",
 ABSL_FLAG(std::string, output_dir, "",
           "batch: folder for the pose files, one OUTPUT_DIR/<sequence folder "
           "name>.txt each");
+ABSL_FLAG(bool, write_stats, false,
+          "batch: also write each sequence's per-frame CSV (the columns of run --stats, with the "
+          "server's decode and Track() times) to OUTPUT_DIR/<sequence folder name>.csv");
 ABSL_FLAG(int32_t, parallel, 0,
           "batch: sequences streamed at once over all servers; 0 = one per server");
 ABSL_FLAG(int32_t, max_attempts, 3,
@@ -137,22 +141,38 @@ class BatchProgress {
   ProgressBar bar_;
 };
 
-// Writes `trajectory` to `path` through a temporary file in the same folder
-// and rename(2), so a pose file either is complete or does not exist.
-absl::Status WriteTrajectoryAtomically(const std::string& path, const Trajectory& trajectory,
-                                       TrajectoryFormat format) {
+// Writes `path` through `write(temporary path)` and a rename, so that a
+// reader never sees half a file and a failed attempt leaves none.
+absl::Status WriteAtomically(const std::string& path,
+                             const std::function<absl::Status(const std::string&)>& write) {
   namespace fs = std::filesystem;
   const fs::path final_path(path);
   const fs::path tmp =
       final_path.parent_path() / ("." + final_path.filename().string() + ".partial");
-  if (absl::Status s = WriteTrajectory(tmp.string(), trajectory, format); !s.ok()) return s;
   std::error_code ec;
+  if (absl::Status s = write(tmp.string()); !s.ok()) {
+    fs::remove(tmp, ec);
+    return s;
+  }
   fs::rename(tmp, final_path, ec);
   if (ec) {
     fs::remove(tmp, ec);
     return absl::InternalError(absl::StrCat("cannot rename to '", path, "': ", ec.message()));
   }
   return absl::OkStatus();
+}
+
+absl::Status WriteStats(const std::string& path, const std::vector<PoseRecord>& poses) {
+  absl::StatusOr<std::unique_ptr<StatsCsvFile>> stats = StatsCsvFile::Open(path);
+  if (!stats.ok()) return stats.status();
+  for (const PoseRecord& pose : poses) {
+    if (absl::Status s = (*stats)->WriteRow(static_cast<int64_t>(pose.frame_index), pose.result,
+                                            pose.server_decode_ms, pose.result.timings.total_ms);
+        !s.ok()) {
+      return s;
+    }
+  }
+  return (*stats)->Close();
 }
 
 }  // namespace
@@ -165,6 +185,7 @@ int RunBatchCommand() {
   if (servers.empty()) servers = SplitList(absl::GetFlag(FLAGS_server));
   if (servers.empty()) return UsageError(kCommand, "--servers is required");
   const std::string output_dir = absl::GetFlag(FLAGS_output_dir);
+  const bool write_stats = absl::GetFlag(FLAGS_write_stats);
   if (absl::Status s = RequireFlag("output_dir", output_dir); !s.ok()) {
     return UsageError(kCommand, s.message());
   }
@@ -313,10 +334,21 @@ int RunBatchCommand() {
       if (!evaluated.ok()) return JobFailed(evaluated.status());
       score = *std::move(evaluated);
     }
-    if (absl::Status s =
-            WriteTrajectoryAtomically(report.output, trajectory, sequence_flags.format);
+    if (absl::Status s = WriteAtomically(report.output,
+                                         [&](const std::string& tmp) {
+                                           return WriteTrajectory(tmp, trajectory,
+                                                                  sequence_flags.format);
+                                         });
         !s.ok()) {
       return JobFailed(s);
+    }
+    if (write_stats) {
+      const std::string csv = std::filesystem::path(report.output).replace_extension(".csv");
+      if (absl::Status s = WriteAtomically(
+              csv, [&](const std::string& tmp) { return WriteStats(tmp, result->poses); });
+          !s.ok()) {
+        return JobFailed(s);
+      }
     }
     report.frames = static_cast<int>(trajectory.size());
     report.lost_frames = lost;

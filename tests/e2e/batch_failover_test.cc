@@ -96,10 +96,10 @@ TEST(BatchFailover, AllSequencesCompleteIdenticallyWhenAServerDiesMidRun) {
   }
 
   // Paced at 6 Hz so a sequence lasts ~2.7 s and the kill lands mid-sequence.
-  ChildProcess batch(
-      {VO_CLIENT_BINARY, "batch", "--servers=" + absl::StrJoin(addresses, ","), "--root=" + root,
-       "--output_dir=" + out, "--parallel=3", "--rate_hz=6", "--max_reconnects=1", "--json"},
-      dir + "/batch.stdout", dir + "/batch.stderr");
+  ChildProcess batch({VO_CLIENT_BINARY, "batch", "--servers=" + absl::StrJoin(addresses, ","),
+                      "--root=" + root, "--output_dir=" + out, "--write_stats", "--parallel=3",
+                      "--rate_hz=6", "--max_reconnects=1", "--json"},
+                     dir + "/batch.stdout", dir + "/batch.stderr");
 
   // Kill server 1 once it has processed a few frames of its sequence.
   const std::string victim = addresses[1];
@@ -144,12 +144,22 @@ TEST(BatchFailover, AllSequencesCompleteIdenticallyWhenAServerDiesMidRun) {
     const std::string poses = ReadWholeFile(absl::StrCat(out, "/", name, ".txt"));
     EXPECT_EQ(std::count(poses.begin(), poses.end(), '\n'), kFrames);
     EXPECT_EQ(poses, reference[name]) << "batch and run poses differ";
+    // The stats of the attempt that finished: a header and each frame once,
+    // in order, also for the sequence that was moved.
+    const std::vector<std::string> rows = absl::StrSplit(
+        ReadWholeFile(absl::StrCat(out, "/", name, ".csv")), '\n', absl::SkipEmpty());
+    ASSERT_EQ(rows.size(), kFrames + 1u);
+    EXPECT_EQ(rows[0].substr(0, 19), "frame,timestamp_ns,");
+    for (int f = 0; f < kFrames; ++f) {
+      EXPECT_EQ(rows[f + 1].substr(0, rows[f + 1].find(',')), std::to_string(f));
+    }
   }
   EXPECT_GE(retried, 1) << "the killed server's sequence was not resubmitted";
   EXPECT_EQ(servers_used.size(), 2u);
   // No partial files left behind.
   for (const auto& entry : std::filesystem::directory_iterator(out)) {
-    EXPECT_EQ(entry.path().extension(), ".txt") << entry.path();
+    EXPECT_TRUE(entry.path().extension() == ".txt" || entry.path().extension() == ".csv")
+        << entry.path();
     EXPECT_NE(entry.path().filename().string()[0], '.') << entry.path();
   }
   // The survivors closed every session they were given.
