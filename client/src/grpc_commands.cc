@@ -3,6 +3,7 @@
 
 #include <cstdint>
 #include <iostream>
+#include <memory>
 #include <optional>
 #include <string>
 
@@ -53,6 +54,13 @@ int RunWatchCommand() {
 
   absl::StatusOr<ChannelOptions> channel = ChannelOptionsFromFlags();
   if (!channel.ok()) return UsageError(kCommand, channel.status().message());
+  std::unique_ptr<StatsCsvFile> stats;
+  if (const std::string path = absl::GetFlag(FLAGS_stats); !path.empty()) {
+    absl::StatusOr<std::unique_ptr<StatsCsvFile>> opened = StatsCsvFile::Open(path);
+    if (!opened.ok()) return Failure(kCommand, opened.status());
+    stats = *std::move(opened);
+  }
+  absl::Status stats_status;
   std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(*channel);
   Trajectory trajectory;
   int64_t num_poses = 0;
@@ -88,17 +96,31 @@ int RunWatchCommand() {
           trajectory.push_back(
               StampedPose{static_cast<double>(update.timestamp_ns()) * 1e-9, *pose});
         }
+        if (stats != nullptr && stats_status.ok()) {
+          if (absl::StatusOr<TrackResult> r = TrackResultFromProto(update); r.ok()) {
+            stats_status =
+                stats->WriteRow(static_cast<int64_t>(update.frame_index()), *r,
+                                update.server_timings().decode_ms(), r->timings.total_ms);
+          }
+        }
         return max_poses == 0 || num_poses < max_poses;
       });
-  if (!status.ok()) return Failure(kCommand, status);
+  if (stats != nullptr && stats_status.ok()) stats_status = stats->Close();
+  // A watch that fails after poses arrived (the server went away) still
+  // writes them: they are the session's history up to there.
   const std::string output = absl::GetFlag(FLAGS_output);
-  if (!output.empty()) {
-    if (absl::Status s = CreateParentFolder(output); !s.ok()) return Failure(kCommand, s);
-    if (absl::Status s = WriteTrajectory(output, trajectory, *format); !s.ok()) {
-      return Failure(kCommand, s);
-    }
+  std::string kept;
+  if (!output.empty() && (status.ok() || !trajectory.empty())) {
+    absl::Status written = CreateParentFolder(output);
+    if (written.ok()) written = WriteTrajectory(output, trajectory, *format);
+    if (!written.ok()) return Failure(kCommand, written);
     std::cerr << absl::StrFormat("%-18s %s\n", "wrote", output);
+    kept = absl::StrCat("; the ", trajectory.size(), " poses received are in ", output);
   }
+  if (!status.ok()) {
+    return Failure(kCommand, absl::Status(status.code(), absl::StrCat(status.message(), kept)));
+  }
+  if (!stats_status.ok()) return Failure(kCommand, stats_status);
   if (json) {
     JsonObject summary;
     summary.AddInt("frames", num_poses);

@@ -154,7 +154,14 @@ const std::vector<Command>& Commands() {
        "--server=HOST:PORT --session=ID",
        "follow a live session on vo_server",
        &RunWatchCommand,
-       {{"output"}, {"format"}, {"json"}},
+       {{"output", false,
+         "write the watched poses here (see --format), also those received "
+         "before a watch that fails"},
+        {"format"},
+        {"stats", false,
+         "per-frame CSV of the watched poses, the columns of run --stats with the server's "
+         "decode and Track() times"},
+        {"json"}},
        true},
       {"sessions",
        "--server=HOST:PORT",

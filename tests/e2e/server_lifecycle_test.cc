@@ -5,12 +5,15 @@
 #include <gtest/gtest.h>
 #include <signal.h>
 
+#include <algorithm>
 #include <memory>
+#include <optional>
 #include <regex>
 #include <string>
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
 #include "process_util.h"
 #include "sample_session.h"
 #include "test_support.h"
@@ -163,7 +166,8 @@ TEST(ServerLifecycle, WatcherAndMetricsFollowAStream) {
       absl::Seconds(60)));
   // Started mid-sequence: every later pose, in order, until the session closes.
   ChildProcess watch(
-      {VO_CLIENT_BINARY, "watch", "--server=" + server.address(), "--session=" + id, "--json"},
+      {VO_CLIENT_BINARY, "watch", "--server=" + server.address(), "--session=" + id,
+       "--output=" + dir + "/watched.txt", "--stats=" + dir + "/watched.csv", "--json"},
       dir + "/watch.stdout", dir + "/watch.stderr");
   const std::optional<int> stream_code = stream.WaitFor(absl::Seconds(120));
   ASSERT_TRUE(stream_code.has_value());
@@ -183,6 +187,16 @@ TEST(ServerLifecycle, WatcherAndMetricsFollowAStream) {
   for (int k = 0; k + 1 < static_cast<int>(lines.size()); ++k) {
     EXPECT_EQ(JsonNumberField(lines[k], "frame"), first + k) << lines[k];
   }
+  // The same poses in the files: one line each, and a stats row each after
+  // the header, starting at the first watched frame.
+  const std::string poses = ReadWholeFile(dir + "/watched.txt");
+  EXPECT_EQ(std::count(poses.begin(), poses.end(), '\n'), 30 - first);
+  const std::vector<std::string> rows =
+      absl::StrSplit(ReadWholeFile(dir + "/watched.csv"), '\n', absl::SkipEmpty());
+  ASSERT_EQ(static_cast<int>(rows.size()), 30 - first + 1);
+  EXPECT_EQ(rows[0].substr(0, 19), "frame,timestamp_ns,");
+  EXPECT_EQ(rows[1].substr(0, rows[1].find(',')), std::to_string(first));
+  EXPECT_EQ(rows.back().substr(0, 3), "29,");
 
   const std::string metrics = Metrics(server);
   std::smatch match;
@@ -197,6 +211,49 @@ TEST(ServerLifecycle, WatcherAndMetricsFollowAStream) {
   EXPECT_EQ(std::stoi(match[1]) + std::stoi(init[1]) + std::stoi(lost[1]), 30);
   EXPECT_THAT(metrics, HasSubstr("vo_stage_duration_seconds_count{stage=\"track\"} 30\n"));
   EXPECT_THAT(metrics, HasSubstr("vo_sessions_ended_total{reason=\"closed\"} 1\n"));
+}
+
+// A watcher whose server dies mid-session exits non-zero and still writes
+// the poses it received.
+TEST(ServerLifecycle, WatchThatLosesItsServerKeepsThePosesItGot) {
+  const std::string dir = vo::testing::MakeTempDir("e2e");
+  ServerProcess server(dir, {});
+  ASSERT_GT(server.port(), 0);
+  std::unique_ptr<VoServiceClient> client = Connect(server);
+  // Paced, so the server is killed with frames still to come.
+  ChildProcess stream(
+      {VO_CLIENT_BINARY, "stream", "--server=" + server.address(), "--sequence=" + Sample(),
+       "--rate_hz=5", "--keep_session", "--max_reconnects=0"},
+      dir + "/stream.stdout", dir + "/stream.stderr");
+  std::string id;
+  ASSERT_TRUE(PollUntil(
+      [&] {
+        absl::StatusOr<std::vector<vo::v1::SessionInfo>> s = client->ListSessions();
+        if (!s.ok() || s->empty()) return false;
+        id = s->front().session_id();
+        return true;
+      },
+      absl::Seconds(60)));
+  ChildProcess watch({VO_CLIENT_BINARY, "watch", "--server=" + server.address(), "--session=" + id,
+                      "--from_frame=0", "--output=" + dir + "/watched.txt", "--json"},
+                     dir + "/watch.stdout", dir + "/watch.stderr");
+  auto watched = [&] {
+    const std::string out = watch.Stdout();
+    return static_cast<int>(std::count(out.begin(), out.end(), '\n'));
+  };
+  ASSERT_TRUE(PollUntil([&] { return watched() >= 5; }, absl::Seconds(60))) << watch.Stderr();
+  server.process().Signal(SIGKILL);
+  const std::optional<int> code = watch.WaitFor(absl::Seconds(30));
+  ASSERT_TRUE(code.has_value());
+  EXPECT_EQ(*code, 1);
+  const int received = watched();
+  EXPECT_GE(received, 5);
+  EXPECT_LT(received, 30);
+  EXPECT_THAT(watch.Stderr(), HasSubstr(absl::StrCat("the ", received, " poses received are in")));
+  const std::string poses = ReadWholeFile(dir + "/watched.txt");
+  EXPECT_EQ(std::count(poses.begin(), poses.end(), '\n'), received);
+  stream.Signal(SIGKILL);
+  stream.WaitFor(absl::Seconds(10));
 }
 
 }  // namespace
