@@ -110,7 +110,7 @@ int RunStreamCommand() {
     if (pose.error.ok()) {
       answered_poses.push_back(StampedPose{static_cast<double>(pose.result.timestamp_ns) * 1e-9,
                                            pose.result.world_from_cam});
-      // The server's decode and engine times: the client decodes nothing.
+      // With the server's times: its decoding of the frame and Track().
       if (stats != nullptr && stats_status.ok()) {
         stats_status = stats->WriteRow(static_cast<int64_t>(pose.frame_index), pose.result,
                                        pose.server_decode_ms, pose.result.timings.total_ms);
