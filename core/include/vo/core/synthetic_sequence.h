@@ -55,8 +55,9 @@ struct SyntheticSequenceOptions {
 
 // A textured 3D world (road, facades, boxes and poles, procedural texture)
 // rendered by ray casting. Deterministic for the options (the world along
-// the path depends on seed, trajectory, num_frames and frame_rate_hz; the
-// noise on seed and frame index).
+// the path depends on seed, trajectory, num_frames and frame_rate_hz, and
+// its left-side parked cars on whether there is traffic; the noise on seed
+// and frame index).
 //
 // Frames: the world is the first left camera (x right, y down, z forward);
 // the road is the plane y = +1.65 m. The rig has fx = fy = options.fx and
