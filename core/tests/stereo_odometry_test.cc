@@ -89,19 +89,36 @@ StandStill DriftWhileStopped(const std::vector<Rigid3d>& gt, const std::vector<R
   return still;
 }
 
+// A whole rendered drive through the engine with its default options,
+// scored over ShortSegments.
+struct ScoredDrive {
+  std::vector<Rigid3d> gt;
+  RunOutput run;
+  int lost = 0;
+  absl::StatusOr<EvaluationResult> eval = absl::UnknownError("not run");
+};
+
+ScoredDrive RunAndScore(const SyntheticSequenceOptions& options) {
+  ScoredDrive drive;
+  absl::StatusOr<SyntheticWorld> world = SyntheticWorld::Create(options);
+  EXPECT_TRUE(world.ok()) << world.status();
+  if (!world.ok()) return drive;
+  drive.gt = world->world_from_cam();
+  drive.run = RunEngine(world->rig(), RenderAll(*world, options.num_frames), {});
+  for (const TrackResult& r : drive.run.results) drive.lost += r.state == TrackingState::kLost;
+  if (drive.run.poses.size() == drive.gt.size()) {
+    drive.eval = EvaluateTrajectory(drive.gt, drive.run.poses, ShortSegments());
+  }
+  return drive;
+}
+
 // The whole pipeline on a rendered drive with turns, a stop, sensor noise,
 // blur and repetitive texture.
 TEST(StereoOdometry, RecoversTrajectoryOnSyntheticDriveWithTurnsAndStop) {
-  auto world = SyntheticWorld::Create(MixedDrive(160));
-  ASSERT_TRUE(world.ok()) << world.status();
-  const RunOutput run = RunEngine(world->rig(), RenderAll(*world, 160), {});
-  ASSERT_EQ(run.poses.size(), 160u);
-  int lost = 0;
-  for (const auto& r : run.results) lost += r.state == TrackingState::kLost;
-  EXPECT_EQ(lost, 0);
-
-  const auto& gt = world->world_from_cam();
-  auto eval = EvaluateTrajectory({gt.begin(), gt.begin() + 160}, run.poses, ShortSegments());
+  const ScoredDrive drive = RunAndScore(MixedDrive(160));
+  ASSERT_EQ(drive.run.poses.size(), 160u);
+  EXPECT_EQ(drive.lost, 0);
+  const auto& eval = drive.eval;
   ASSERT_TRUE(eval.ok()) << eval.status();
   ASSERT_GT(eval->num_segments, 0);
   EXPECT_LT(*eval->t_err_pct, 0.2);
@@ -110,7 +127,7 @@ TEST(StereoOdometry, RecoversTrajectoryOnSyntheticDriveWithTurnsAndStop) {
             << *eval->r_err_deg_per_m << " deg/m over " << eval->num_segments << " segments\n";
 
   // No drift while stopped.
-  const StandStill still = DriftWhileStopped(gt, run.poses);
+  const StandStill still = DriftWhileStopped(drive.gt, drive.run.poses);
   ASSERT_GE(still.frames, 10) << "the mixed drive should contain a stop";
   EXPECT_LT(still.drift_m, 0.01) << "over " << still.frames << " stopped frames";
   std::cerr << "[ measured ] drift while stopped: " << still.drift_m << " m over " << still.frames
@@ -124,20 +141,14 @@ TEST(StereoOdometry, RecoversTrajectoryOnSyntheticDriveWithTurnsAndStop) {
 TEST(StereoOdometry, TrafficPassingTheWaitingCarIsNotFollowed) {
   SyntheticSequenceOptions o = MixedDrive(130);
   o.num_vehicles = 3;
-  auto world = SyntheticWorld::Create(o);
-  ASSERT_TRUE(world.ok()) << world.status();
-  const RunOutput run = RunEngine(world->rig(), RenderAll(*world, 130), {});
-  ASSERT_EQ(run.poses.size(), 130u);
-  int lost = 0;
-  for (const auto& r : run.results) lost += r.state == TrackingState::kLost;
-  EXPECT_EQ(lost, 0);
-
-  const auto& gt = world->world_from_cam();
-  auto eval = EvaluateTrajectory({gt.begin(), gt.begin() + 130}, run.poses, ShortSegments());
+  const ScoredDrive drive = RunAndScore(o);
+  ASSERT_EQ(drive.run.poses.size(), 130u);
+  EXPECT_EQ(drive.lost, 0);
+  const auto& eval = drive.eval;
   ASSERT_TRUE(eval.ok()) << eval.status();
   ASSERT_GT(eval->num_segments, 0);
   EXPECT_LT(*eval->t_err_pct, 0.15);
-  const StandStill still = DriftWhileStopped(gt, run.poses);
+  const StandStill still = DriftWhileStopped(drive.gt, drive.run.poses);
   ASSERT_GE(still.frames, 10);
   EXPECT_LT(still.drift_m, 0.01) << "over " << still.frames << " stopped frames";
   std::cerr << "[ measured ] with traffic: t_err " << *eval->t_err_pct << " %, r_err "
