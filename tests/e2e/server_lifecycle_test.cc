@@ -220,10 +220,11 @@ TEST(ServerLifecycle, WatchThatLosesItsServerKeepsThePosesItGot) {
   ServerProcess server(dir, {});
   ASSERT_GT(server.port(), 0);
   std::unique_ptr<VoServiceClient> client = Connect(server);
-  // Paced, so the server is killed with frames still to come.
+  // Paced at 2 Hz (15 s for the 30 frames), so that even on a loaded machine
+  // the server is killed with frames still to come.
   ChildProcess stream(
       {VO_CLIENT_BINARY, "stream", "--server=" + server.address(), "--sequence=" + Sample(),
-       "--rate_hz=5", "--keep_session", "--max_reconnects=0"},
+       "--rate_hz=2", "--keep_session", "--max_reconnects=0"},
       dir + "/stream.stdout", dir + "/stream.stderr");
   std::string id;
   ASSERT_TRUE(PollUntil(
@@ -242,6 +243,9 @@ TEST(ServerLifecycle, WatchThatLosesItsServerKeepsThePosesItGot) {
     return static_cast<int>(std::count(out.begin(), out.end(), '\n'));
   };
   ASSERT_TRUE(PollUntil([&] { return watched() >= 5; }, absl::Seconds(60))) << watch.Stderr();
+  ASSERT_FALSE(stream.WaitFor(absl::ZeroDuration()).has_value())
+      << "the stream ended before the kill:\n"
+      << stream.Stderr();
   server.process().Signal(SIGKILL);
   const std::optional<int> code = watch.WaitFor(absl::Seconds(30));
   ASSERT_TRUE(code.has_value());
