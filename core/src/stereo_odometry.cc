@@ -17,6 +17,22 @@
 namespace vo {
 namespace {
 
+// Adds one frame's evidence to a self-calibrated value kept as the
+// information-weighted mean of a prior and every frame's own minimum,
+// clamped to +-max_abs. The frame's own minimum is value - gradient /
+// information; weighting it by the information avoids the division, which a
+// frame with almost no evidence (standing still) would blow up.
+void AddEvidence(const internal::ScalarEvidence& e, double prior_information, double prior_value,
+                 double max_abs, double* information, double* weighted_sum, double* value) {
+  const double weighted = e.information * *value - e.gradient;
+  if (!(e.information > 0.0) || !std::isfinite(weighted)) return;
+  *information += e.information;
+  *weighted_sum += weighted;
+  const double estimate =
+      (prior_information * prior_value + *weighted_sum) / (prior_information + *information);
+  if (std::isfinite(estimate)) *value = std::clamp(estimate, -max_abs, max_abs);
+}
+
 using internal::ThreadPool;
 
 // Above this speed a measured motion is treated as a failure, not as motion:
@@ -140,6 +156,18 @@ absl::Status StereoOdometry::Impl::ValidateFrame(const StereoFrame& frame) const
                                                       last_timestamp_ns_, " ns)"));
   }
   return absl::OkStatus();
+}
+
+internal::StereoObservation StereoOdometry::Impl::Observe(const Eigen::Vector3d& point_in_ref,
+                                                          cv::Point2f left,
+                                                          cv::Point2f right) const {
+  left = Undistort(left);
+  right = Undistort(right);
+  internal::StereoObservation o;
+  o.point_in_ref = point_in_ref;
+  o.left_px = Eigen::Vector2d(left.x, left.y);
+  o.right_px = Eigen::Vector2d(right.x - disparity_offset_px_, right.y);
+  return o;
 }
 
 bool StereoOdometry::Impl::Triangulate(cv::Point2f left, cv::Point2f right,
@@ -541,12 +569,7 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& 
 
   for (int i = 0; i < n; ++i) {
     if (!ok[i]) continue;
-    internal::StereoObservation o;
-    o.point_in_ref = ref.features[i].point_in_cam;
-    const cv::Point2f left = Undistort(guess_left[i]), right = Undistort(guess_right[i]);
-    o.left_px = Eigen::Vector2d(left.x, left.y);
-    o.right_px = Eigen::Vector2d(right.x - disparity_offset_px_, right.y);
-    obs->push_back(o);
+    obs->push_back(Observe(ref.features[i].point_in_cam, guess_left[i], guess_right[i]));
     Feature f = ref.features[i];
     f.left = guess_left[i];
     f.right = guess_right[i];
@@ -634,36 +657,21 @@ void StereoOdometry::Impl::RetryOtherPredictions(
 void StereoOdometry::Impl::UpdateSelfCalibration(
     const std::vector<internal::StereoObservation>& obs, const internal::MotionEstimate& motion) {
   const SelfCalibrationOptions& sc = options_.self_calibration;
+  // k1 first: its evidence is computed with the offset the observations
+  // were built with.
   if (sc.estimate_radial_distortion) {
-    const internal::ScalarEvidence k =
+    AddEvidence(
         internal::EstimateRadialK1Evidence(obs, motion.inlier_indices, rig_, motion.curr_from_ref,
-                                           options_.refinement.huber_px, disparity_offset_px_);
-    const double weighted = k.information * radial_k1_ - k.gradient;
-    if (k.information > 0.0 && std::isfinite(weighted)) {
-      k1_information_ += k.information;
-      k1_weighted_sum_ += weighted;
-      const double estimate =
-          k1_weighted_sum_ / (internal::kRadialPriorInformation + k1_information_);
-      if (std::isfinite(estimate))
-        radial_k1_ = std::clamp(estimate, -internal::kMaxRadialK1, internal::kMaxRadialK1);
-    }
+                                           options_.refinement.huber_px, disparity_offset_px_),
+        internal::kRadialPriorInformation, 0.0, internal::kMaxRadialK1, &k1_information_,
+        &k1_weighted_sum_, &radial_k1_);
   }
-  if (!sc.estimate_disparity_offset) return;
-  const internal::ScalarEvidence e = internal::EstimateDisparityOffsetEvidence(
-      obs, motion.inlier_indices, rig_, motion.curr_from_ref, options_.refinement.huber_px);
-  // The frame's own minimum is offset - gradient / information; weighting it by
-  // the information avoids the division, which a frame with almost no
-  // evidence (standing still) would blow up.
-  const double weighted = e.information * disparity_offset_px_ - e.gradient;
-  if (!(e.information > 0.0) || !std::isfinite(weighted)) return;
-  offset_information_ += e.information;
-  offset_weighted_sum_ += weighted;
-  const double prior = sc.prior_information;
-  const double estimate = (prior * sc.initial_disparity_offset_px + offset_weighted_sum_) /
-                          (prior + offset_information_);
-  if (std::isfinite(estimate)) {
-    disparity_offset_px_ =
-        std::clamp(estimate, -sc.max_disparity_offset_px, sc.max_disparity_offset_px);
+  if (sc.estimate_disparity_offset) {
+    AddEvidence(
+        internal::EstimateDisparityOffsetEvidence(
+            obs, motion.inlier_indices, rig_, motion.curr_from_ref, options_.refinement.huber_px),
+        sc.prior_information, sc.initial_disparity_offset_px, sc.max_disparity_offset_px,
+        &offset_information_, &offset_weighted_sum_, &disparity_offset_px_);
   }
 }
 
@@ -711,13 +719,7 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
              internal::MatchTemporalCircular(reference_.descriptors, current, options_)) {
           const Feature& f = reference_.features[ri];
           if (!f.point_in_cam.allFinite()) continue;
-          internal::StereoObservation o;
-          o.point_in_ref = f.point_in_cam;
-          const cv::Point2f left = Undistort(current.left_points[ci]);
-          const cv::Point2f right = Undistort(current.right_points[ci]);
-          o.left_px = Eigen::Vector2d(left.x, left.y);
-          o.right_px = Eigen::Vector2d(right.x - disparity_offset_px_, right.y);
-          obs.push_back(o);
+          obs.push_back(Observe(f.point_in_cam, current.left_points[ci], current.right_points[ci]));
         }
         result.num_temporal_matches = static_cast<int>(obs.size());
         result.timings.temporal_ms += MsSince(t1);

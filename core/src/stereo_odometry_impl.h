@@ -145,6 +145,11 @@ class StereoOdometry::Impl {
                              const Rigid3d& curr_from_ref_guess, internal::MotionEstimate* motion,
                              std::vector<internal::StereoObservation>* obs,
                              std::vector<Feature>* tracked, TrackResult* result);
+  // The observation of a reference point at these measured pixels of the
+  // current frame, corrected like the reference's pixels in Triangulate
+  // (radial distortion) and with the right u shifted by the disparity offset.
+  internal::StereoObservation Observe(const Eigen::Vector3d& point_in_ref, cv::Point2f left,
+                                      cv::Point2f right) const;
   // Adds one tracked frame's evidence to the disparity-offset and the
   // radial-distortion estimates.
   void UpdateSelfCalibration(const std::vector<internal::StereoObservation>& obs,
