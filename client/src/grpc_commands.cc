@@ -54,12 +54,10 @@ int RunWatchCommand() {
 
   absl::StatusOr<ChannelOptions> channel = ChannelOptionsFromFlags();
   if (!channel.ok()) return UsageError(kCommand, channel.status().message());
-  std::unique_ptr<StatsCsvFile> stats;
-  if (const std::string path = absl::GetFlag(FLAGS_stats); !path.empty()) {
-    absl::StatusOr<std::unique_ptr<StatsCsvFile>> opened = StatsCsvFile::Open(path);
-    if (!opened.ok()) return Failure(kCommand, opened.status());
-    stats = *std::move(opened);
-  }
+  absl::StatusOr<std::unique_ptr<StatsCsvFile>> opened =
+      StatsCsvFile::OpenIfWanted(absl::GetFlag(FLAGS_stats));
+  if (!opened.ok()) return Failure(kCommand, opened.status());
+  const std::unique_ptr<StatsCsvFile> stats = *std::move(opened);
   absl::Status stats_status;
   std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(*channel);
   Trajectory trajectory;

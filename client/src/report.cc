@@ -137,6 +137,11 @@ absl::StatusOr<std::unique_ptr<StatsCsvFile>> StatsCsvFile::Open(const std::stri
   return stats;
 }
 
+absl::StatusOr<std::unique_ptr<StatsCsvFile>> StatsCsvFile::OpenIfWanted(const std::string& path) {
+  if (path.empty()) return std::unique_ptr<StatsCsvFile>();
+  return Open(path);
+}
+
 StatsCsvFile::~StatsCsvFile() {
   if (file_ != nullptr) std::fclose(file_);
 }

@@ -35,13 +35,10 @@ absl::StatusOr<RunReport> RunSequence(const RunSequenceOptions& options) {
       StereoOdometry::Create(input->rig(), options.engine);
   if (!engine.ok()) return engine.status();
 
-  std::unique_ptr<StatsCsvFile> stats;
-  if (!options.stats_csv_path.empty()) {
-    absl::StatusOr<std::unique_ptr<StatsCsvFile>> opened =
-        StatsCsvFile::Open(options.stats_csv_path);
-    if (!opened.ok()) return opened.status();
-    stats = *std::move(opened);
-  }
+  absl::StatusOr<std::unique_ptr<StatsCsvFile>> opened =
+      StatsCsvFile::OpenIfWanted(options.stats_csv_path);
+  if (!opened.ok()) return opened.status();
+  const std::unique_ptr<StatsCsvFile> stats = *std::move(opened);
 
   std::vector<double> decode_ms(num_frames, 0.0);
   std::vector<double> track_ms(num_frames, 0.0);

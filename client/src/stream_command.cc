@@ -59,12 +59,10 @@ int RunStreamCommand() {
       LoadGroundTruth(absl::GetFlag(FLAGS_gt), input->ground_truth_path(), input->num_frames());
   if (!ground_truth.ok()) return Failure(kCommand, ground_truth.status());
   // Opened before any frame is sent, so a bad path costs no server time.
-  std::unique_ptr<StatsCsvFile> stats;
-  if (const std::string path = absl::GetFlag(FLAGS_stats); !path.empty()) {
-    absl::StatusOr<std::unique_ptr<StatsCsvFile>> opened = StatsCsvFile::Open(path);
-    if (!opened.ok()) return Failure(kCommand, opened.status());
-    stats = *std::move(opened);
-  }
+  absl::StatusOr<std::unique_ptr<StatsCsvFile>> opened =
+      StatsCsvFile::OpenIfWanted(absl::GetFlag(FLAGS_stats));
+  if (!opened.ok()) return Failure(kCommand, opened.status());
+  const std::unique_ptr<StatsCsvFile> stats = *std::move(opened);
 
   std::unique_ptr<FrameSource> source =
       MakeSequenceFrameSource(&*input, encoding, send->jpeg_quality);

@@ -87,6 +87,8 @@ class StatsCsvFile {
  public:
   // Creates `path` (and missing parent folders) and writes the header.
   static absl::StatusOr<std::unique_ptr<StatsCsvFile>> Open(const std::string& path);
+  // Open(path), or null for an empty path (no --stats given).
+  static absl::StatusOr<std::unique_ptr<StatsCsvFile>> OpenIfWanted(const std::string& path);
   ~StatsCsvFile();
   StatsCsvFile(const StatsCsvFile&) = delete;
   StatsCsvFile& operator=(const StatsCsvFile&) = delete;
