@@ -284,9 +284,10 @@ int RunBatchCommand() {
     report.retries = attempt - 1;
     VoServiceClient& client = *clients[server];
     progress.Set(job, 0);
-    absl::StatusOr<CreatedSession> session = client.CreateSession(
-        SessionSpecForSequence(input, *engine, absl::StrCat("vo_client batch ", report.name)),
-        rpc_timeout);
+    SessionSpec spec =
+        SessionSpecForSequence(input, *engine, absl::StrCat("vo_client batch ", report.name));
+    if (ground_truths[job].has_value()) spec.world_from_cam0 = StartPose(ground_truths[job]);
+    absl::StatusOr<CreatedSession> session = client.CreateSession(spec, rpc_timeout);
     if (!session.ok()) {
       return Classify(session.status(), absl::StrCat("CreateSession on ", servers[server]));
     }

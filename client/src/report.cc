@@ -30,6 +30,11 @@ absl::StatusOr<std::optional<GroundTruth>> LoadGroundTruth(
   return std::optional<GroundTruth>(std::move(gt));
 }
 
+Rigid3d StartPose(const std::optional<GroundTruth>& ground_truth) {
+  if (!ground_truth.has_value() || ground_truth->world_from_cam.empty()) return Rigid3d();
+  return ground_truth->world_from_cam.front();
+}
+
 void AddEvaluationJson(const EvaluationResult& result, JsonObject* json) {
   json->AddInt("segments", result.num_segments);
   // The optionals are empty exactly when there are no segments; the check on

@@ -32,7 +32,7 @@ absl::StatusOr<RunReport> RunSequence(const RunSequenceOptions& options) {
   report.ground_truth = *std::move(gt);
 
   absl::StatusOr<std::unique_ptr<StereoOdometry>> engine =
-      StereoOdometry::Create(input->rig(), options.engine);
+      StereoOdometry::Create(input->rig(), options.engine, StartPose(report.ground_truth));
   if (!engine.ok()) return engine.status();
 
   absl::StatusOr<std::unique_ptr<StatsCsvFile>> opened =

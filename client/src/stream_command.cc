@@ -84,8 +84,9 @@ int RunStreamCommand() {
   std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(*channel);
   std::string label = absl::GetFlag(FLAGS_label);
   if (label.empty()) label = absl::StrCat("vo_client stream ", sequence);
-  absl::StatusOr<CreatedSession> session =
-      client->CreateSession(SessionSpecForSequence(*input, *engine, label), RpcTimeoutFromFlags());
+  SessionSpec spec = SessionSpecForSequence(*input, *engine, label);
+  if (ground_truth->has_value()) spec.world_from_cam0 = StartPose(*ground_truth);
+  absl::StatusOr<CreatedSession> session = client->CreateSession(spec, RpcTimeoutFromFlags());
   if (!session.ok()) {
     return Failure(kCommand, absl::Status(session.status().code(),
                                           absl::StrCat("CreateSession on ", server, ": ",

@@ -111,6 +111,41 @@ TEST(RunSequence, CorruptImageStopsTheRunNamingFrameAndFile) {
   EXPECT_EQ(callbacks, 4);
 }
 
+// A clip cut from a sequence keeps the sequence's frame in its poses: the
+// estimate starts at the first of them, so the unaligned ATE and the final
+// error are those of a re-based clip, and the first pose is the ground truth's.
+TEST(RunSequence, EstimateStartsAtTheGroundTruthsFirstPose) {
+  RunSequenceOptions options = SampleOptions();
+  absl::StatusOr<RunReport> rebased = RunSequence(options);
+  ASSERT_TRUE(rebased.ok()) << rebased.status();
+  ASSERT_TRUE(rebased->evaluation.has_value());
+
+  // The sample's poses as seen from 30 deg of yaw and 100 m away.
+  const Rigid3d world_from_clip(
+      Eigen::Quaterniond(Eigen::AngleAxisd(30.0 * M_PI / 180.0, Eigen::Vector3d::UnitY())),
+      Eigen::Vector3d(5.0, -1.0, 100.0));
+  absl::StatusOr<Trajectory> gt =
+      ReadTrajectory(vo::testing::RepoDataDir("kitti00_sample") + "/poses.txt");
+  ASSERT_TRUE(gt.ok()) << gt.status();
+  for (StampedPose& pose : *gt) pose.world_from_cam = world_from_clip * pose.world_from_cam;
+  const std::string path = vo::testing::MakeTempDir("run_sequence") + "/far_gt.txt";
+  ASSERT_TRUE(WriteTrajectory(path, *gt, TrajectoryFormat::kKitti).ok());
+  options.ground_truth_path = path;
+
+  absl::StatusOr<RunReport> far = RunSequence(options);
+  ASSERT_TRUE(far.ok()) << far.status();
+  ASSERT_TRUE(far->evaluation.has_value());
+  const Rigid3d first = far->trajectory.front().world_from_cam;
+  EXPECT_LT((first.translation - Eigen::Vector3d(5.0, -1.0, 100.0)).norm(), 1e-6);
+  EXPECT_LT(first.rotation.angularDistance(world_from_clip.rotation), 1e-6);
+  EXPECT_NEAR(far->evaluation->ate_rmse_m, rebased->evaluation->ate_rmse_m, 1e-3);
+  EXPECT_NEAR(far->evaluation->final_err_m, rebased->evaluation->final_err_m, 1e-3);
+  ASSERT_TRUE(far->evaluation->t_err_pct.has_value());
+  EXPECT_NEAR(*far->evaluation->t_err_pct, *rebased->evaluation->t_err_pct, 1e-3);
+  // Not a trivially small figure: the clip moves 25 m.
+  EXPECT_GT(far->evaluation->ate_rmse_m, 0.05);
+}
+
 TEST(RunSequence, InvalidEngineOptionsAreInvalidArgument) {
   RunSequenceOptions options = SampleOptions();
   options.engine.dense.num_disparities = 100;

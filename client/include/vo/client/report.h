@@ -33,6 +33,13 @@ absl::StatusOr<std::optional<GroundTruth>> LoadGroundTruth(
     const std::string& explicit_path, const std::optional<std::string>& sequence_path,
     int num_frames);
 
+// The pose an estimate starts from: the ground truth's first pose when there
+// is one, else identity. On a whole KITTI sequence that is identity; on a clip
+// cut from one without re-basing its poses it is not, and starting anywhere
+// else would put the estimate, its plot and its unaligned ATE in another
+// frame than the ground truth (t_err and r_err do not depend on it).
+Rigid3d StartPose(const std::optional<GroundTruth>& ground_truth);
+
 // What a run over a sequence measured; filled by RunSequence (in process) and
 // by the streaming client.
 struct RunReport {
