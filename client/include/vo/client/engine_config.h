@@ -16,7 +16,7 @@ namespace vo::client {
 //
 //   features: {detector: fast, max_features_per_bucket: 6}
 //   depth: sgbm            # sparse | bm | sgbm
-//   temporal: {matcher: klt, klt_window_px: 15}
+//   temporal: {matcher: klt, klt_window_px: 13}
 //   ransac: {max_iterations: 200, seed: 42}
 //   num_threads: 2
 //

@@ -74,7 +74,7 @@ struct DenseStereoOptions {
 
 struct TemporalOptions {
   TemporalMatcher matcher = TemporalMatcher::kKlt;
-  int klt_window_px = 15;  // odd.
+  int klt_window_px = 13;  // odd.
   int klt_pyramid_levels = 3;
   int klt_max_iterations = 10;
   // Circular check (left t-1 -> left t -> right t -> right t-1 -> left t-1):
