@@ -40,6 +40,7 @@ ABSL_FLAG(double, kf_rotation, -1, "override keyframe.min_rotation_deg");
 ABSL_FLAG(double, inlier_px, -1, "override ransac + final inlier thresholds");
 ABSL_FLAG(double, huber_px, -1, "override refinement.huber_px");
 ABSL_FLAG(int, klt_window, -1, "override temporal.klt_window_px");
+ABSL_FLAG(int, klt_iterations, -1, "override temporal.klt_max_iterations");
 ABSL_FLAG(int, klt_levels, -1, "override temporal.klt_pyramid_levels");
 ABSL_FLAG(double, max_depth_baselines, -1, "override max_depth_baselines");
 ABSL_FLAG(double, max_acceleration_mps2, -1, "override max_acceleration_mps2 (0: no limit)");
@@ -150,6 +151,8 @@ int main(int argc, char** argv) {
     options.refinement.huber_px = absl::GetFlag(FLAGS_huber_px);
   if (absl::GetFlag(FLAGS_klt_window) > 0)
     options.temporal.klt_window_px = absl::GetFlag(FLAGS_klt_window);
+  if (absl::GetFlag(FLAGS_klt_iterations) > 0)
+    options.temporal.klt_max_iterations = absl::GetFlag(FLAGS_klt_iterations);
   if (absl::GetFlag(FLAGS_klt_levels) >= 0)
     options.temporal.klt_pyramid_levels = absl::GetFlag(FLAGS_klt_levels);
   options.self_calibration.estimate_disparity_offset = absl::GetFlag(FLAGS_self_calibration);

@@ -22,6 +22,7 @@ namespace {
 namespace fs = std::filesystem;
 using ::testing::EndsWith;
 using ::testing::HasSubstr;
+using ::testing::Not;
 
 constexpr char kGrayCalib[] =
     "P0: 500 0 160 0 0 500 60 0 0 0 1 0\n"
@@ -128,8 +129,12 @@ TEST(KittiSequence, TimestampsAreRoundedToNanoseconds) {
 TEST(KittiSequence, ColorPairIsReadAsGray) {
   const std::string dir = testing::MakeTempDir("kitti");
   MakeSequence(dir, 2, CameraPair::kColor);
-  EXPECT_EQ(KittiSequence::Open(dir, CameraPair::kGray).status().code(),
-            absl::StatusCode::kNotFound);
+  // A colour-only download opened as grey says which pair it has.
+  const absl::Status gray = KittiSequence::Open(dir, CameraPair::kGray).status();
+  EXPECT_EQ(gray.code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(std::string(gray.message()), HasSubstr("image_0' not found"));
+  EXPECT_THAT(std::string(gray.message()), HasSubstr("colour pair image_2/image_3"));
+  EXPECT_THAT(std::string(gray.message()), HasSubstr("--camera=color"));
   const absl::StatusOr<KittiSequence> sequence = KittiSequence::Open(dir, CameraPair::kColor);
   ASSERT_TRUE(sequence.ok()) << sequence.status();
   // (30 - -220) / 500 from P2 / P3.
@@ -158,7 +163,15 @@ TEST(KittiSequence, MissingFrameFileIsNotFound) {
 TEST(KittiSequence, MissingFilesAndFoldersAreNotFound) {
   const std::string dir = testing::MakeTempDir("kitti");
   EXPECT_EQ(KittiSequence::Open(dir + "/nope").status().code(), absl::StatusCode::kNotFound);
+  // An empty folder has neither pair to suggest.
+  const absl::Status empty = KittiSequence::Open(dir).status();
+  EXPECT_EQ(empty.code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(std::string(empty.message()), HasSubstr("image_0' not found"));
+  EXPECT_THAT(std::string(empty.message()), Not(HasSubstr("pair")));
   MakeSequence(dir, 2);
+  const absl::Status color = KittiSequence::Open(dir, CameraPair::kColor).status();
+  EXPECT_EQ(color.code(), absl::StatusCode::kNotFound);
+  EXPECT_THAT(std::string(color.message()), HasSubstr("grey pair image_0/image_1"));
   fs::remove(dir + "/calib.txt");
   absl::StatusOr<KittiSequence> sequence = KittiSequence::Open(dir);
   EXPECT_EQ(sequence.status().code(), absl::StatusCode::kNotFound);
