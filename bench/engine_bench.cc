@@ -185,12 +185,23 @@ int main(int argc, char** argv) {
                 absl::GetFlag(FLAGS_noise_sigma), &frames);
   ShiftRightImages(absl::GetFlag(FLAGS_right_shift_px), &frames);
 
+  // Ground truth, when there is some, is read first: the estimate starts at its
+  // first pose (as vo_client run does), so the unaligned ATE and the final
+  // error also mean something on a clip whose poses were not re-based.
+  std::vector<vo::Rigid3d> all_gt;
+  if (seq->ground_truth_path()) {
+    auto gt = vo::ReadTrajectory(*seq->ground_truth_path());
+    if (!gt.ok()) return Fail(gt.status());
+    all_gt = vo::PosesOf(*gt);
+  }
+  const vo::Rigid3d world_from_cam0 = all_gt.empty() ? vo::Rigid3d() : all_gt.front();
+
   std::vector<double> total, pyr, det_ms, stereo, temporal_ms, motion;
   std::vector<vo::Rigid3d> poses;
   int lost = 0;
   double last_offset = 0.0, last_k1 = 0.0;
   for (int r = 0; r < absl::GetFlag(FLAGS_repeat); ++r) {
-    auto odo = vo::StereoOdometry::Create(seq->rig(), options);
+    auto odo = vo::StereoOdometry::Create(seq->rig(), options, world_from_cam0);
     if (!odo.ok()) return Fail(odo.status());
     poses.clear();
     lost = 0;
@@ -236,15 +247,12 @@ int main(int argc, char** argv) {
       return Fail(s);
     }
   }
-  if (seq->ground_truth_path()) {
-    auto gt = vo::ReadTrajectory(*seq->ground_truth_path());
-    if (!gt.ok()) return Fail(gt.status());
+  if (!all_gt.empty()) {
     auto lengths = vo::ParseSegmentLengths(absl::GetFlag(FLAGS_lengths));
     if (!lengths.ok()) return Fail(lengths.status());
     vo::EvaluationOptions eo;
     eo.segment_lengths_m = *lengths;
     eo.step_frames = std::max(1, 10 / stride);
-    const std::vector<vo::Rigid3d> all_gt = vo::PosesOf(*gt);
     std::vector<vo::Rigid3d> gt_poses;
     for (int id : frame_ids) {
       if (id < static_cast<int>(all_gt.size())) gt_poses.push_back(all_gt[id]);
