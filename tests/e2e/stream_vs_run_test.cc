@@ -172,5 +172,57 @@ TEST(StreamVsRun, RawCalibrationIsRectifiedByTheServerLikeRunDoes) {
             JsonNumberField(LastLine(stream.out), "bytes_sent").value_or(0));
 }
 
+// A clip cut out of a sequence keeps the sequence's poses (MakeSubsequence does
+// not re-base them): run and stream both start the estimate at the first of
+// them, so the two agree byte for byte and the unaligned errors are small.
+TEST(StreamVsRun, BothStartAtTheFirstGroundTruthPoseOfAClip) {
+  const std::string dir = vo::testing::MakeTempDir("e2e");
+  const std::string sequence = dir + "/seq";
+  MakeSubsequence(vo::testing::RepoDataDir("kitti00_sample"), 15, 12, sequence);
+  ServerProcess server(dir, {"--workers=1"});
+  ASSERT_GT(server.port(), 0);
+  const std::string lengths = "--lengths=2,4,6";
+
+  const CommandResult run = RunCommand({VO_CLIENT_BINARY, "run", "--sequence=" + sequence,
+                                        "--output=" + dir + "/run.txt", lengths, "--json"},
+                                       dir, "run");
+  ASSERT_EQ(run.exit_code, 0) << run.err;
+  const CommandResult stream = RunCommand(
+      {VO_CLIENT_BINARY, "stream", "--server=" + server.address(), "--sequence=" + sequence,
+       "--output=" + dir + "/stream.txt", lengths, "--json"},
+      dir, "stream");
+  ASSERT_EQ(stream.exit_code, 0) << stream.err;
+  const std::string run_poses = ReadWholeFile(dir + "/run.txt");
+  EXPECT_EQ(ReadWholeFile(dir + "/stream.txt"), run_poses);
+
+  // The first estimated pose is the clip's first ground-truth pose, about
+  // 12 m down the road from the sequence's origin.
+  auto numbers = [](absl::string_view line) {
+    std::vector<double> values;
+    for (absl::string_view cell : absl::StrSplit(line, ' ', absl::SkipEmpty())) {
+      values.push_back(std::stod(std::string(cell)));
+    }
+    return values;
+  };
+  const std::vector<std::string> gt_lines =
+      absl::StrSplit(ReadWholeFile(sequence + "/poses.txt"), '\n', absl::SkipEmpty());
+  const std::vector<std::string> est_lines = absl::StrSplit(run_poses, '\n', absl::SkipEmpty());
+  ASSERT_EQ(est_lines.size(), 12u);
+  ASSERT_FALSE(gt_lines.empty());
+  const std::vector<double> gt0 = numbers(gt_lines[0]);
+  const std::vector<double> est0 = numbers(est_lines[0]);
+  ASSERT_EQ(gt0.size(), 12u);
+  ASSERT_EQ(est0.size(), 12u);
+  EXPECT_GT(gt0[11], 10.0) << "the clip should start away from the origin";
+  for (int i = 0; i < 12; ++i) EXPECT_NEAR(est0[i], gt0[i], 1e-5) << "element " << i;
+
+  // 12 frames, about 10 m: metres of error would mean an estimate at the origin.
+  for (const CommandResult* result : {&run, &stream}) {
+    const std::string json = LastLine(result->out);
+    EXPECT_LT(JsonNumberField(json, "final_err_m").value_or(1e9), 1.0) << json;
+    EXPECT_LT(JsonNumberField(json, "ate_rmse_m").value_or(1e9), 1.0) << json;
+  }
+}
+
 }  // namespace
 }  // namespace vo::e2e
