@@ -187,10 +187,10 @@ TEST(StreamVsRun, BothStartAtTheFirstGroundTruthPoseOfAClip) {
                                         "--output=" + dir + "/run.txt", lengths, "--json"},
                                        dir, "run");
   ASSERT_EQ(run.exit_code, 0) << run.err;
-  const CommandResult stream = RunCommand(
-      {VO_CLIENT_BINARY, "stream", "--server=" + server.address(), "--sequence=" + sequence,
-       "--output=" + dir + "/stream.txt", lengths, "--json"},
-      dir, "stream");
+  const CommandResult stream =
+      RunCommand({VO_CLIENT_BINARY, "stream", "--server=" + server.address(),
+                  "--sequence=" + sequence, "--output=" + dir + "/stream.txt", lengths, "--json"},
+                 dir, "stream");
   ASSERT_EQ(stream.exit_code, 0) << stream.err;
   const std::string run_poses = ReadWholeFile(dir + "/run.txt");
   EXPECT_EQ(ReadWholeFile(dir + "/stream.txt"), run_poses);
