@@ -13,6 +13,7 @@
 #include "absl/strings/str_split.h"
 #include "process_util.h"
 #include "test_support.h"
+#include "vo/core/trajectory_io.h"
 
 namespace vo::e2e {
 namespace {
@@ -197,24 +198,16 @@ TEST(StreamVsRun, BothStartAtTheFirstGroundTruthPoseOfAClip) {
 
   // The first estimated pose is the clip's first ground-truth pose, about
   // 12 m down the road from the sequence's origin.
-  auto numbers = [](absl::string_view line) {
-    std::vector<double> values;
-    for (absl::string_view cell : absl::StrSplit(line, ' ', absl::SkipEmpty())) {
-      values.push_back(std::stod(std::string(cell)));
-    }
-    return values;
-  };
-  const std::vector<std::string> gt_lines =
-      absl::StrSplit(ReadWholeFile(sequence + "/poses.txt"), '\n', absl::SkipEmpty());
-  const std::vector<std::string> est_lines = absl::StrSplit(run_poses, '\n', absl::SkipEmpty());
-  ASSERT_EQ(est_lines.size(), 12u);
-  ASSERT_FALSE(gt_lines.empty());
-  const std::vector<double> gt0 = numbers(gt_lines[0]);
-  const std::vector<double> est0 = numbers(est_lines[0]);
-  ASSERT_EQ(gt0.size(), 12u);
-  ASSERT_EQ(est0.size(), 12u);
-  EXPECT_GT(gt0[11], 10.0) << "the clip should start away from the origin";
-  for (int i = 0; i < 12; ++i) EXPECT_NEAR(est0[i], gt0[i], 1e-5) << "element " << i;
+  const absl::StatusOr<Trajectory> gt = ReadTrajectory(sequence + "/poses.txt");
+  ASSERT_TRUE(gt.ok()) << gt.status();
+  const absl::StatusOr<Trajectory> estimate = ReadTrajectory(dir + "/run.txt");
+  ASSERT_TRUE(estimate.ok()) << estimate.status();
+  ASSERT_EQ(estimate->size(), 12u);
+  const Rigid3d& gt0 = gt->front().world_from_cam;
+  const Rigid3d& est0 = estimate->front().world_from_cam;
+  EXPECT_GT(gt0.translation.z(), 10.0) << "the clip should start away from the origin";
+  EXPECT_LT((est0.translation - gt0.translation).norm(), 1e-5);
+  EXPECT_LT(est0.rotation.angularDistance(gt0.rotation), 1e-6);
 
   // 12 frames, about 10 m: metres of error would mean an estimate at the origin.
   for (const CommandResult* result : {&run, &stream}) {
