@@ -191,18 +191,18 @@ absl::StatusOr<KittiSequence> KittiSequence::Open(const std::string& dir, Camera
     const fs::path image_dir = fs::path(dir) / folder;
     if (!fs::is_directory(image_dir, ec)) {
       // KITTI ships the grey and the colour pairs as separate downloads.
-      const CameraPair other = camera == CameraPair::kGray ? CameraPair::kColor : CameraPair::kGray;
-      const bool other_present = fs::is_directory(fs::path(dir) / LeftFolder(other), ec) &&
-                                 fs::is_directory(fs::path(dir) / RightFolder(other), ec);
-      return absl::NotFoundError(absl::StrCat(
-          "image folder '", image_dir.string(), "' not found",
-          other_present
-              ? absl::StrCat(" (this sequence has the ",
-                             other == CameraPair::kColor ? "colour" : "grey", " pair ",
-                             LeftFolder(other), "/", RightFolder(other),
-                             "; vo_client reads it with ",
-                             other == CameraPair::kColor ? "--camera=color" : "--camera=gray", ")")
-              : std::string()));
+      const bool gray = camera == CameraPair::kGray;
+      const CameraPair other = gray ? CameraPair::kColor : CameraPair::kGray;
+      std::string hint;
+      if (fs::is_directory(fs::path(dir) / LeftFolder(other), ec) &&
+          fs::is_directory(fs::path(dir) / RightFolder(other), ec)) {
+        hint =
+            absl::StrCat(" (this sequence has the ", gray ? "colour" : "grey", " pair ",
+                         LeftFolder(other), "/", RightFolder(other), "; vo_client reads it with ",
+                         gray ? "--camera=color" : "--camera=gray", ")");
+      }
+      return absl::NotFoundError(
+          absl::StrCat("image folder '", image_dir.string(), "' not found", hint));
     }
   }
 
