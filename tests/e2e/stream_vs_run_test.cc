@@ -200,6 +200,7 @@ TEST(StreamVsRun, BothStartAtTheFirstGroundTruthPoseOfAClip) {
   // 12 m down the road from the sequence's origin.
   const absl::StatusOr<Trajectory> gt = ReadTrajectory(sequence + "/poses.txt");
   ASSERT_TRUE(gt.ok()) << gt.status();
+  ASSERT_EQ(gt->size(), 12u);
   const absl::StatusOr<Trajectory> estimate = ReadTrajectory(dir + "/run.txt");
   ASSERT_TRUE(estimate.ok()) << estimate.status();
   ASSERT_EQ(estimate->size(), 12u);
