@@ -6,6 +6,8 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "cpu_dispatch.h"
+
 namespace vo::internal {
 namespace {
 
@@ -15,9 +17,9 @@ constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 // patches of `b` centred at (x, v) for x in [x_lo, x_hi]. Costs are per pixel
 // (mean absolute difference). The caller guarantees every patch is inside.
 // The loops run over candidates innermost, so they vectorise: this is the
-// engine's hottest loop.
-void ZsadCosts(const cv::Mat& a, const cv::Mat& b, int ua, int v, int r, int x_lo, int x_hi,
-               std::vector<float>* costs) {
+// engine's hottest loop (an AVX2 clone halves its time).
+VO_AVX2_CLONE void ZsadCosts(const cv::Mat& a, const cv::Mat& b, int ua, int v, int r, int x_lo,
+                             int x_hi, std::vector<float>* costs) {
   const int side = 2 * r + 1;
   const int n = side * side;
   const int count = x_hi - x_lo + 1;
@@ -161,8 +163,8 @@ inline float Bilinear(const cv::Mat& img, float x, float y) {
 
 }  // namespace
 
-float RefineAlongRow(const cv::Mat& left, const cv::Mat& right, cv::Point2f p, float right_u_guess,
-                     int radius, float max_shift_px) {
+VO_AVX2_CLONE float RefineAlongRow(const cv::Mat& left, const cv::Mat& right, cv::Point2f p,
+                                   float right_u_guess, int radius, float max_shift_px) {
   const int side = 2 * radius + 1;
   const int n = side * side;
   const float margin = static_cast<float>(radius + 3);
