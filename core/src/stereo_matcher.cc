@@ -17,9 +17,11 @@ constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 // patches of `b` centred at (x, v) for x in [x_lo, x_hi]. Costs are per pixel
 // (mean absolute difference). The caller guarantees every patch is inside.
 // The loops run over candidates innermost, so they vectorise: this is the
-// engine's hottest loop (an AVX2 clone halves its time).
-VO_AVX2_CLONE void ZsadCosts(const cv::Mat& a, const cv::Mat& b, int ua, int v, int r, int x_lo,
-                             int x_hi, std::vector<float>* costs) {
+// engine's hottest loop, so it is also compiled for AVX2 (cpu_dispatch.h),
+// which halves its time.
+[[gnu::always_inline]] inline void ZsadCostsBody(const cv::Mat& a, const cv::Mat& b, int ua, int v,
+                                                 int r, int x_lo, int x_hi,
+                                                 std::vector<float>* costs) {
   const int side = 2 * r + 1;
   const int n = side * side;
   const int count = x_hi - x_lo + 1;
@@ -66,6 +68,20 @@ VO_AVX2_CLONE void ZsadCosts(const cv::Mat& a, const cv::Mat& b, int ua, int v, 
   costs->resize(count);
   const float norm = 1.f / static_cast<float>(n * n);
   for (int i = 0; i < count; ++i) (*costs)[i] = static_cast<float>(acc_p[i]) * norm;
+}
+
+VO_TARGET_AVX2 void ZsadCostsAvx2(const cv::Mat& a, const cv::Mat& b, int ua, int v, int r,
+                                  int x_lo, int x_hi, std::vector<float>* costs) {
+  ZsadCostsBody(a, b, ua, v, r, x_lo, x_hi, costs);
+}
+
+void ZsadCosts(const cv::Mat& a, const cv::Mat& b, int ua, int v, int r, int x_lo, int x_hi,
+               std::vector<float>* costs) {
+  if (UseAvx2()) {
+    ZsadCostsAvx2(a, b, ua, v, r, x_lo, x_hi, costs);
+  } else {
+    ZsadCostsBody(a, b, ua, v, r, x_lo, x_hi, costs);
+  }
 }
 
 // Index of the minimum and the parabola offset in [-0.5, 0.5].
@@ -163,8 +179,8 @@ inline float Bilinear(const cv::Mat& img, float x, float y) {
 
 }  // namespace
 
-VO_AVX2_CLONE float RefineAlongRow(const cv::Mat& left, const cv::Mat& right, cv::Point2f p,
-                                   float right_u_guess, int radius, float max_shift_px) {
+float RefineAlongRow(const cv::Mat& left, const cv::Mat& right, cv::Point2f p, float right_u_guess,
+                     int radius, float max_shift_px) {
   const int side = 2 * radius + 1;
   const int n = side * side;
   const float margin = static_cast<float>(radius + 3);

@@ -5,11 +5,13 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <opencv2/features2d.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
 #include <vector>
 
+#include "cpu_dispatch.h"
 #include "thread_pool.h"
 
 namespace vo::internal {
@@ -164,6 +166,46 @@ TEST(StereoMatcher, ResultsDoNotDependOnThreadCount) {
       EXPECT_EQ(a[i], b[i]);
     }
   }
+}
+
+// The row search has an AVX2 version (cpu_dispatch.h); poses must not depend
+// on which one the CPU picks, so both must give the same bits.
+TEST(StereoMatcher, ResultsDoNotDependOnTheCpu) {
+  if (!UseAvx2()) GTEST_SKIP() << "this CPU has no AVX2: only the baseline row search runs";
+  // A gain and offset between the cameras, so the zero-mean part counts.
+  const KnownPair pair = MakeKnownPair(640, 240, 1.15, -12.0);
+  const std::vector<cv::Point2f> pts = Corners(pair);
+  ASSERT_GT(pts.size(), 200u);
+  StereoMatchOptions options;
+  ThreadPool pool(2);
+  struct Run {
+    std::vector<float> row, near;
+  };
+  const auto run = [&] {
+    Run r;
+    MatchAlongRows(pair.left, pair.right, pts, options, &pool, &r.row);
+    for (size_t i = 0; i < pts.size(); ++i) {
+      // A guess 2 px off the truth, as a KLT track would give.
+      const float guess = pts[i].x - pair.DisparityAt(pts[i].y) + 2.f;
+      r.near.push_back(MatchNearGuess(pair.left, pair.right, pts[i], guess, 3, options));
+    }
+    return r;
+  };
+  const Run avx2 = run();
+  SetAvx2ForTesting(false);
+  const Run baseline = run();
+  SetAvx2ForTesting(true);
+  ASSERT_TRUE(UseAvx2());
+  const auto finite = [](const std::vector<float>& v) {
+    return std::count_if(v.begin(), v.end(), [](float x) { return std::isfinite(x); });
+  };
+  EXPECT_GT(finite(baseline.row), static_cast<long>(0.8 * pts.size()));
+  EXPECT_GT(finite(baseline.near), static_cast<long>(0.8 * pts.size()));
+  ASSERT_EQ(avx2.row.size(), baseline.row.size());
+  // Bitwise: NaN == NaN here, and -0 != +0.
+  EXPECT_EQ(std::memcmp(avx2.row.data(), baseline.row.data(), avx2.row.size() * sizeof(float)), 0);
+  EXPECT_EQ(std::memcmp(avx2.near.data(), baseline.near.data(), avx2.near.size() * sizeof(float)),
+            0);
 }
 
 TEST(SampleDisparity, InterpolatesValidAndRefusesHoles) {
