@@ -14,7 +14,8 @@ set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
 
 # No -march=native and no -ffast-math: results must be identical on every machine
-# of this kind, and -ffast-math would also turn the NaN checks into no-ops.
+# of this kind, and -ffast-math would also turn the NaN checks into no-ops. Hot
+# integer loops pick an AVX2 version at run time instead (core/src/cpu_dispatch.h).
 add_compile_options(-Wall -Wextra)
 
 option(VO_BUILD_TESTS "Build the unit and end-to-end tests" ON)

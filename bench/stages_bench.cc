@@ -7,6 +7,7 @@
 #include <random>
 #include <vector>
 
+#include "cpu_dispatch.h"
 #include "feature_detector.h"
 #include "motion_estimator.h"
 #include "stereo_matcher.h"
@@ -82,7 +83,9 @@ void BM_DetectBucketedCorners(benchmark::State& state) {
 }
 BENCHMARK(BM_DetectBucketedCorners)->Unit(benchmark::kMillisecond);
 
-// Row search with left-right check for 300 corners (a typical refill).
+// Row search with left-right check for 300 corners (a typical refill), on
+// 1 or 2 threads, with the baseline or the AVX2 cost loop (avx2:1 is the
+// baseline too on a CPU without AVX2).
 void BM_MatchAlongRows300(benchmark::State& state) {
   const cv::Mat left = Texture(2);
   cv::Mat right;
@@ -93,12 +96,17 @@ void BM_MatchAlongRows300(benchmark::State& state) {
   pts.resize(std::min<size_t>(pts.size(), 300));
   ThreadPool pool(static_cast<int>(state.range(0)));
   std::vector<float> right_u;
+  SetAvx2ForTesting(state.range(1) != 0);
   for (auto _ : state) {
     MatchAlongRows(left, right, pts, StereoMatchOptions(), &pool, &right_u);
     benchmark::DoNotOptimize(right_u.data());
   }
+  SetAvx2ForTesting(true);
 }
-BENCHMARK(BM_MatchAlongRows300)->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_MatchAlongRows300)
+    ->ArgsProduct({{1, 2}, {0, 1}})
+    ->ArgNames({"threads", "avx2"})
+    ->Unit(benchmark::kMillisecond);
 
 }  // namespace
 }  // namespace vo::internal
