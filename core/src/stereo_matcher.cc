@@ -18,7 +18,7 @@ constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
 // (mean absolute difference). The caller guarantees every patch is inside.
 // The loops run over candidates innermost, so they vectorise: this is the
 // engine's hottest loop, so it is also compiled for AVX2 (cpu_dispatch.h),
-// which halves its time.
+// which runs the row search 2.7x faster (vo_bench_stages).
 [[gnu::always_inline]] inline void ZsadCostsBody(const cv::Mat& a, const cv::Mat& b, int ua, int v,
                                                  int r, int x_lo, int x_hi,
                                                  std::vector<float>* costs) {
