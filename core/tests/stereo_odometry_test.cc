@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "absl/strings/match.h"
+#include "cpu_dispatch.h"
 #include "stereo_matcher.h"
 #include "test_support.h"
 #include "vo/core/evaluation.h"
@@ -461,6 +462,28 @@ TEST(StereoOdometry, ResultsDoNotDependOnThreadCount) {
     EXPECT_EQ(a.poses[i].translation, b.poses[i].translation) << i;
     EXPECT_EQ(a.poses[i].rotation.coeffs(), b.poses[i].rotation.coeffs()) << i;
     EXPECT_EQ(a.results[i].num_inliers, b.results[i].num_inliers) << i;
+  }
+}
+
+// Whole engine, AVX2 loops on and off (cpu_dispatch.h): the same poses to the
+// bit, so a machine without AVX2 (or a future dispatched loop that rounds
+// differently) cannot change a trajectory.
+TEST(StereoOdometry, ResultsDoNotDependOnTheCpu) {
+  if (!internal::UseAvx2()) GTEST_SKIP() << "this CPU has no AVX2: only the baseline loops run";
+  auto world = SyntheticWorld::Create(MixedDrive(15));
+  ASSERT_TRUE(world.ok());
+  const std::vector<StereoFrame> frames = RenderAll(*world, 15);
+  const RunOutput avx2 = RunEngine(world->rig(), frames, {});
+  internal::SetAvx2ForTesting(false);
+  const RunOutput baseline = RunEngine(world->rig(), frames, {});
+  internal::SetAvx2ForTesting(true);
+  ASSERT_EQ(avx2.poses.size(), baseline.poses.size());
+  ASSERT_GT(avx2.poses.back().translation.norm(), 5.0);
+  for (size_t i = 0; i < avx2.poses.size(); ++i) {
+    EXPECT_EQ(avx2.poses[i].translation, baseline.poses[i].translation) << i;
+    EXPECT_EQ(avx2.poses[i].rotation.coeffs(), baseline.poses[i].rotation.coeffs()) << i;
+    EXPECT_EQ(avx2.results[i].num_stereo_matches, baseline.results[i].num_stereo_matches) << i;
+    EXPECT_EQ(avx2.results[i].num_inliers, baseline.results[i].num_inliers) << i;
   }
 }
 
