@@ -49,6 +49,9 @@ ABSL_FLAG(double, exposure_jitter, 0.0,
           "robustness: scale both images of each frame by a random gain in [1-x, 1+x] "
           "(auto-exposure), fixed seed");
 ABSL_FLAG(double, right_gain, 1.0, "robustness: scale every right image by this gain");
+ABSL_FLAG(double, exposure_gain, 1.0,
+          "robustness: scale both images of every frame by this gain (< 1: a dim scene, "
+          "requantized to 8 bits)");
 ABSL_FLAG(double, noise_sigma, 0.0, "robustness: add Gaussian noise of this sigma (grey levels)");
 ABSL_FLAG(
     bool, self_calibration, true,
@@ -81,12 +84,14 @@ int Fail(const absl::Status& s) {
 
 // Photometric perturbations for robustness runs. Deterministic: the same
 // flags give the same images, so accuracy figures stay reproducible.
-void PerturbFrames(double exposure_jitter, double right_gain, double noise_sigma,
-                   std::vector<vo::StereoFrame>* frames) {
-  if (exposure_jitter == 0.0 && right_gain == 1.0 && noise_sigma == 0.0) return;
+void PerturbFrames(double exposure_gain, double exposure_jitter, double right_gain,
+                   double noise_sigma, std::vector<vo::StereoFrame>* frames) {
+  if (exposure_gain == 1.0 && exposure_jitter == 0.0 && right_gain == 1.0 && noise_sigma == 0.0) {
+    return;
+  }
   cv::RNG rng(20261214);
   for (vo::StereoFrame& f : *frames) {
-    const double gain = 1.0 + rng.uniform(-exposure_jitter, exposure_jitter);
+    const double gain = exposure_gain * (1.0 + rng.uniform(-exposure_jitter, exposure_jitter));
     for (int side = 0; side < 2; ++side) {
       cv::Mat& image = side == 0 ? f.left : f.right;
       cv::Mat out;
@@ -181,8 +186,8 @@ int main(int argc, char** argv) {
     frame_ids.push_back(i);
   }
   n = static_cast<int>(frames.size());
-  PerturbFrames(absl::GetFlag(FLAGS_exposure_jitter), absl::GetFlag(FLAGS_right_gain),
-                absl::GetFlag(FLAGS_noise_sigma), &frames);
+  PerturbFrames(absl::GetFlag(FLAGS_exposure_gain), absl::GetFlag(FLAGS_exposure_jitter),
+                absl::GetFlag(FLAGS_right_gain), absl::GetFlag(FLAGS_noise_sigma), &frames);
   ShiftRightImages(absl::GetFlag(FLAGS_right_shift_px), &frames);
 
   // Ground truth, when there is some, is read first: the estimate starts at its
