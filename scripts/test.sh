@@ -87,7 +87,7 @@ log "configure (${BUILD_DIR}/, -DVO_SANITIZE=${SANITIZE})"
 # which costs compile and link time (CI budget) and which reports do not use.
 # No benchmarks: they are not run here.
 cmake -S . -B "${BUILD_DIR}" -DCMAKE_BUILD_TYPE=RelWithDebInfo -DVO_SANITIZE="${SANITIZE}" \
-  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O2 -g1 -DNDEBUG" -DVO_BUILD_BENCH=OFF
+  -DCMAKE_CXX_FLAGS_RELWITHDEBINFO="-O1 -g1 -DNDEBUG" -DVO_BUILD_BENCH=OFF
 if [[ -n "${TARGET_PATTERN}" ]]; then
   # Test targets by name, from the generator's list of targets.
   mapfile -t test_targets < <(cmake --build "${BUILD_DIR}" --target help |
