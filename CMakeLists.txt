@@ -58,6 +58,12 @@ set(VO_SLOW_TESTS
   [[^core/stereo_odometry_test\.StereoOdometry\.HighFrameRateCameraKeepsItsReferenceForHalfAMetre$]]
   # 16 s: a 100-frame synthetic drive, twice per shift, with a miscalibrated right camera.
   [[^core/self_calibration_test\.SelfCalibration\.MeasuresTheOffsetOfAShiftedRightCameraAndRemovesTheScaleError$]]
+  # 8-9 s each (40-45 s under ASan): 100+ frame synthetic drives for the
+  # self-calibrated radial distortion and offset, and a drive past traffic.
+  [[^core/self_calibration_test\.SelfCalibration\.StaysNearZeroOnAPerfectRigAndStartsFromTheGivenValue$]]
+  [[^core/self_calibration_test\.SelfCalibration\.MeasuresAResidualRadialDistortionAndRemovesTheTurnError$]]
+  [[^core/self_calibration_test\.SelfCalibration\.FindsNoRadialDistortionInPinholeImages$]]
+  [[^core/stereo_odometry_test\.StereoOdometry\.TrafficPassingTheWaitingCarIsNotFollowed$]]
   # 9 s, 8 s: two synthetic runs each with a lorry pasted into the frames.
   [[^core/crossing_object_test\.CrossingObject\.StoppedVehicleDoesNotFollowALorryCrossingMostOfTheView$]]
   [[^core/crossing_object_test\.CrossingObject\.DrivingBehindALorryAtTheSameSpeedKeepsTheOwnMotion$]]
