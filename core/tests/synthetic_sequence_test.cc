@@ -624,6 +624,20 @@ std::vector<cv::Point> Corners(const cv::Mat& image, int max_count) {
   return points;
 }
 
+// Patch matches of many corners: how well the true correspondence matches,
+// how well a 3 px shift does, and where the best match lies.
+struct MatchStats {
+  std::vector<double> ncc_true, ncc_shifted, offsets;
+  int good = 0;  // clearly best at the truth.
+
+  void Add(const PatchMatch& m) {
+    ncc_true.push_back(m.ncc_true);
+    ncc_shifted.push_back(m.ncc_shifted);
+    offsets.push_back(std::abs(m.best_offset_px));
+    if (m.ncc_true > 0.9 && m.ncc_shifted < m.ncc_true - 0.1) ++good;
+  }
+};
+
 // The right image shows each left pixel at u - fx * b / z: a patch matches
 // at the true disparity (to a tenth of a pixel) and clearly not 3 px off.
 TEST(SyntheticWorld, StereoPairIsGeometricallyConsistent) {
@@ -631,27 +645,22 @@ TEST(SyntheticWorld, StereoPairIsGeometricallyConsistent) {
   const si::SyntheticPath path = si::GenerateSyntheticPath(options);
   const si::SyntheticScene scene(options, path.centre_line);
   const SyntheticWorld world = MakeWorld(options);
-  std::vector<double> ncc_true, ncc_shifted, offsets;
-  int good = 0;
+  MatchStats stats;
   for (const int frame : {0, 50, 100, 150, 199}) {
     const StereoFrame images = world.RenderFrame(frame);
     for (const cv::Point& p : Corners(images.left, 60)) {
       const std::optional<PatchMatch> m =
           MatchPatch(scene, world.rig(), world.world_from_cam(), frame, si::Camera::kLeft,
                      images.left, frame, si::Camera::kRight, images.right, p.x, p.y, 4);
-      if (!m) continue;
-      ncc_true.push_back(m->ncc_true);
-      ncc_shifted.push_back(m->ncc_shifted);
-      offsets.push_back(std::abs(m->best_offset_px));
-      if (m->ncc_true > 0.9 && m->ncc_shifted < m->ncc_true - 0.1) ++good;
+      if (m) stats.Add(*m);
     }
   }
-  ASSERT_GE(ncc_true.size(), 100u);
-  EXPECT_GE(good, 0.9 * ncc_true.size());
-  EXPECT_GT(Median(ncc_true), 0.98);
-  EXPECT_LT(Median(ncc_shifted), 0.75);
-  EXPECT_LE(Median(offsets), 0.05);
-  EXPECT_LE(Percentile(offsets, 0.9), 0.2);
+  ASSERT_GE(stats.ncc_true.size(), 100u);
+  EXPECT_GE(stats.good, 0.9 * stats.ncc_true.size());
+  EXPECT_GT(Median(stats.ncc_true), 0.98);
+  EXPECT_LT(Median(stats.ncc_shifted), 0.75);
+  EXPECT_LE(Median(stats.offsets), 0.05);
+  EXPECT_LE(Percentile(stats.offsets, 0.9), 0.2);
 }
 
 // A world point projected into frames i and i+1 shows the same texture
@@ -661,8 +670,7 @@ TEST(SyntheticWorld, ConsecutiveFramesAreGeometricallyConsistent) {
   const si::SyntheticPath path = si::GenerateSyntheticPath(options);
   const si::SyntheticScene scene(options, path.centre_line);
   const SyntheticWorld world = MakeWorld(options);
-  std::vector<double> ncc_true, ncc_shifted, offsets;
-  int good = 0;
+  MatchStats stats;
   for (const int frame : {10, 45, 60, 135, 170}) {
     const StereoFrame a = world.RenderFrame(frame);
     const StereoFrame b = world.RenderFrame(frame + 1);
@@ -670,19 +678,15 @@ TEST(SyntheticWorld, ConsecutiveFramesAreGeometricallyConsistent) {
       const std::optional<PatchMatch> m =
           MatchPatch(scene, world.rig(), world.world_from_cam(), frame, si::Camera::kLeft, a.left,
                      frame + 1, si::Camera::kLeft, b.left, p.x, p.y, 4);
-      if (!m) continue;
-      ncc_true.push_back(m->ncc_true);
-      ncc_shifted.push_back(m->ncc_shifted);
-      offsets.push_back(std::abs(m->best_offset_px));
-      if (m->ncc_true > 0.9 && m->ncc_shifted < m->ncc_true - 0.1) ++good;
+      if (m) stats.Add(*m);
     }
   }
-  ASSERT_GE(ncc_true.size(), 100u);
-  EXPECT_GE(good, 0.85 * ncc_true.size());
-  EXPECT_GT(Median(ncc_true), 0.97);
-  EXPECT_LT(Median(ncc_shifted), 0.75);
-  EXPECT_LE(Median(offsets), 0.05);
-  EXPECT_LE(Percentile(offsets, 0.9), 0.2);
+  ASSERT_GE(stats.ncc_true.size(), 100u);
+  EXPECT_GE(stats.good, 0.85 * stats.ncc_true.size());
+  EXPECT_GT(Median(stats.ncc_true), 0.97);
+  EXPECT_LT(Median(stats.ncc_shifted), 0.75);
+  EXPECT_LE(Median(stats.offsets), 0.05);
+  EXPECT_LE(Percentile(stats.offsets, 0.9), 0.2);
 }
 
 // The fence stretch repeats along the road: its patches also match one
