@@ -38,9 +38,13 @@ class OccupancyGrid {
   std::vector<uint8_t> taken_;
 };
 
-// Below this many corners a frame is dark or flat, and a lower FAST threshold
-// still finds usable ones.
+// Below this many corners a frame is dark or flat: the threshold is halved
+// until it finds them (16, 8, 4 by default). A dusk or tunnel frame at an
+// eighth of the light needs two halvings; one left a synthetic drive with
+// a tenth of its inliers (StereoOdometry.DimSceneKeepsTracking).
 constexpr int kMinFastCorners = 400;
+// The lowest threshold tried: a few grey levels above sensor noise.
+constexpr int kMinFastThreshold = 4;
 
 // FAST corners of rows [row_begin, row_end), inside the border. FAST reads a
 // circle of radius 3 around a pixel and its non-maximum suppression compares
@@ -114,9 +118,11 @@ std::vector<Corner> DetectCorners(const cv::Mat& image, const FeatureOptions& op
                                   ThreadPool* pool) {
   if (options.detector == DetectorType::kGftt) return GfttCorners(image, options);
   // FAST for FAST and for the descriptor detectors' keypoint-free paths.
-  std::vector<Corner> corners = FastCorners(image, options.fast_threshold, options.border_px, pool);
-  if (static_cast<int>(corners.size()) < kMinFastCorners) {
-    corners = FastCorners(image, std::max(4, options.fast_threshold / 2), options.border_px, pool);
+  int threshold = options.fast_threshold;
+  std::vector<Corner> corners = FastCorners(image, threshold, options.border_px, pool);
+  while (static_cast<int>(corners.size()) < kMinFastCorners && threshold > kMinFastThreshold) {
+    threshold = std::max(kMinFastThreshold, threshold / 2);
+    corners = FastCorners(image, threshold, options.border_px, pool);
   }
   return corners;
 }

@@ -109,6 +109,23 @@ TEST(DetectCorners, LowContrastFramesRetryAtHalfTheThreshold) {
   ExpectSameCorners(DetectCorners(img, o, &pool), expected);
 }
 
+// Darker still: half the threshold is not enough either, so it halves again,
+// down to 4 grey levels (and no further).
+TEST(DetectCorners, VeryDarkFramesKeepHalvingDownToFourGreyLevels) {
+  cv::Mat img = RandomTexture(400, 241, 7);
+  img.convertTo(img, CV_8U, 0.035, 100);
+  FeatureOptions o;
+  ASSERT_EQ(o.fast_threshold, 16);
+  ASSERT_LT(WholeImageFast(img, 8, o.border_px).size(), 400u);
+  const std::vector<Corner> expected = WholeImageFast(img, 4, o.border_px);
+  ASSERT_GT(expected.size(), 0u);
+  ThreadPool pool(2);
+  ExpectSameCorners(DetectCorners(img, o, &pool), expected);
+
+  cv::Mat flat(241, 400, CV_8UC1, cv::Scalar(90));
+  EXPECT_TRUE(DetectCorners(flat, o, &pool).empty());
+}
+
 TEST(BucketSelect, PrefersLowerRank) {
   FeatureOptions o;
   o.max_features_per_bucket = 1;

@@ -157,6 +157,59 @@ TEST(StereoOdometry, TrafficPassingTheWaitingCarIsNotFollowed) {
             << " m over " << still.frames << " frames\n";
 }
 
+// A dim scene (dusk, a tunnel, an under-exposed camera): every image of the
+// drive scaled by 0.12 and requantized to 8 bits, with a grey level of sensor
+// noise on top, so the brightest pixel is about 30 and most FAST corners of
+// the default threshold are gone. The detector halves its threshold until it
+// finds enough corners (16, 8, 4). With one halving only, this drive kept 41
+// inliers per frame (412 bright) and scored t_err 0.157 %, r_err 0.0050 deg/m;
+// with as many as needed 201 and 0.085 %, 0.0021. docs/BENCHMARKS.md has the
+// same on KITTI.
+TEST(StereoOdometry, DimSceneKeepsTracking) {
+  constexpr int kFrames = 60;
+  const SyntheticSequenceOptions options = MixedDrive(kFrames);
+  absl::StatusOr<SyntheticWorld> world = SyntheticWorld::Create(options);
+  ASSERT_TRUE(world.ok()) << world.status();
+  const std::vector<StereoFrame> bright = RenderAll(*world, kFrames);
+  std::vector<StereoFrame> dim = bright;
+  cv::RNG rng(20261222);
+  for (StereoFrame& f : dim) {
+    for (cv::Mat* image : {&f.left, &f.right}) {
+      cv::Mat scaled, noise(image->size(), CV_32F);
+      image->convertTo(scaled, CV_32F, 0.12);
+      rng.fill(noise, cv::RNG::NORMAL, 0.0, 1.0);
+      cv::Mat out;
+      cv::Mat(scaled + noise).convertTo(out, CV_8U);
+      *image = out;
+    }
+  }
+  double max_grey = 0.0;
+  cv::minMaxLoc(dim[0].left, nullptr, &max_grey);
+  EXPECT_LE(max_grey, 40.0);
+
+  const RunOutput normal = RunEngine(world->rig(), bright, {});
+  const RunOutput dark = RunEngine(world->rig(), dim, {});
+  ASSERT_EQ(dark.poses.size(), static_cast<size_t>(kFrames));
+  ASSERT_EQ(normal.poses.size(), static_cast<size_t>(kFrames));
+  int lost = 0;
+  double inliers_dark = 0.0, inliers_normal = 0.0;
+  for (int i = 0; i < kFrames; ++i) {
+    lost += dark.results[i].state == TrackingState::kLost;
+    inliers_dark += dark.results[i].num_inliers;
+    inliers_normal += normal.results[i].num_inliers;
+  }
+  EXPECT_EQ(lost, 0);
+  EXPECT_GT(inliers_dark / kFrames, 120.0);
+  const auto eval = EvaluateTrajectory(world->world_from_cam(), dark.poses, ShortSegments());
+  ASSERT_TRUE(eval.ok()) << eval.status();
+  ASSERT_GT(eval->num_segments, 0);
+  EXPECT_LT(*eval->t_err_pct, 0.12);
+  EXPECT_LT(*eval->r_err_deg_per_m, 0.0035);
+  std::cerr << "[ measured ] dim scene (gain 0.12): t_err " << *eval->t_err_pct << " %, r_err "
+            << *eval->r_err_deg_per_m << " deg/m; inliers per frame " << inliers_dark / kFrames
+            << " against " << inliers_normal / kFrames << " in the bright drive\n";
+}
+
 // Every 5th frame of a drive through sharp turns: the view turns by up to
 // 20 deg between frames, which moves the image further than the KLT pyramid
 // reaches from either the constant-velocity or the no-motion prediction.
