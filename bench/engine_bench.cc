@@ -64,6 +64,12 @@ ABSL_FLAG(double, self_calibration_prior, -1,
           "units of one frame's evidence)");
 ABSL_FLAG(double, initial_disparity_offset_px, 0.0,
           "self_calibration.initial_disparity_offset_px (the offset used from the first frame)");
+ABSL_FLAG(double, blank_below, 0.0,
+          "robustness: fill the rows below this fraction of the height (0: none) with flat grey, "
+          "as an open road with no texture near the car");
+ABSL_FLAG(double, blank_left, 0.0,
+          "robustness: fill the columns left of this fraction of the width (0: none) with flat "
+          "grey, as a lorry beside the car hiding one side of the view");
 ABSL_FLAG(double, right_shift_px, 0.0,
           "robustness: shift every right image right by this many pixels (bilinear), which "
           "lowers every disparity by as much: a rectification error of the rig");
@@ -118,11 +124,29 @@ void ShiftRightImages(double shift_px, std::vector<vo::StereoFrame>* frames) {
   }
 }
 
+// Flat grey over part of both images: below a row (an open road with nothing
+// near to track) or left of a column (one side of the view hidden).
+void Blank(double below, double left, std::vector<vo::StereoFrame>* frames) {
+  for (vo::StereoFrame& f : *frames) {
+    for (cv::Mat* image : {&f.left, &f.right}) {
+      if (below > 0.0)
+        image->rowRange(static_cast<int>(below * image->rows), image->rows).setTo(128);
+      if (left > 0.0) image->colRange(0, static_cast<int>(left * image->cols)).setTo(128);
+    }
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   absl::ParseCommandLine(argc, argv);
   cv::setNumThreads(1);  // the engine owns its parallelism
+  for (const double f : {absl::GetFlag(FLAGS_blank_below), absl::GetFlag(FLAGS_blank_left)}) {
+    if (!(f >= 0.0 && f <= 1.0)) {
+      return Fail(absl::InvalidArgumentError(
+          absl::StrFormat("--blank_below and --blank_left take a fraction in [0, 1], got %g", f)));
+    }
+  }
   auto seq = vo::KittiSequence::Open(absl::GetFlag(FLAGS_sequence));
   if (!seq.ok()) return Fail(seq.status());
   vo::StereoOdometryOptions options;
@@ -189,6 +213,7 @@ int main(int argc, char** argv) {
   PerturbFrames(absl::GetFlag(FLAGS_exposure_gain), absl::GetFlag(FLAGS_exposure_jitter),
                 absl::GetFlag(FLAGS_right_gain), absl::GetFlag(FLAGS_noise_sigma), &frames);
   ShiftRightImages(absl::GetFlag(FLAGS_right_shift_px), &frames);
+  Blank(absl::GetFlag(FLAGS_blank_below), absl::GetFlag(FLAGS_blank_left), &frames);
 
   // Ground truth, when there is some, is read first: the estimate starts at its
   // first pose (as vo_client run does), so the unaligned ATE and the final

@@ -730,7 +730,16 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
       const auto motion_start = std::chrono::steady_clock::now();
       internal::MotionEstimate motion = EstimateOrExplain(obs, curr_from_ref_guess);
       result.timings.motion_ms = MsSince(motion_start);
-      if (!UsesDescriptors() && (!motion.success || IsWeak(motion, result.num_temporal_matches))) {
+      // A reference with fewer points than a motion needs (a covered lens, a
+      // blank wall) fails from any prediction: retrying would only spend
+      // phase correlations and KLT passes (14 ms a frame on flat frames).
+      const bool can_retry = static_cast<int>(reference_.features.size()) >= options_.min_inliers;
+      if (!can_retry && !motion.success) {
+        absl::StrAppend(&motion.message, "; the reference frame has only ",
+                        reference_.features.size(), " features, so no other prediction was tried");
+      }
+      if (!UsesDescriptors() && can_retry &&
+          (!motion.success || IsWeak(motion, result.num_temporal_matches))) {
         const Rigid3d still_guess = world_from_prev.Inverse() * reference_.world_from_cam;
         RetryOtherPredictions(cur, still_guess, curr_from_ref_guess, &motion, &obs, &tracked,
                               &result);

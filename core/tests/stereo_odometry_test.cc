@@ -5,10 +5,12 @@
 
 #include <cmath>
 #include <cstdint>
+#include <functional>
 #include <iostream>
 #include <limits>
 #include <memory>
 #include <opencv2/imgproc.hpp>
+#include <string>
 #include <vector>
 
 #include "absl/strings/match.h"
@@ -346,6 +348,16 @@ TEST(StereoOdometry, ReportsLostOnTexturelessImagesThenRecovers) {
     if (r->state == TrackingState::kLost) {
       EXPECT_FALSE(r->message.empty());
     }
+    // Frame 10 is tracked against the last textured frame, so the other
+    // predictions are worth a try; frames 11-13 against a black one, where
+    // none can succeed and none is tried.
+    if (i == 10) {
+      EXPECT_THAT(r->message, HasSubstr("also tried the no-motion prediction"));
+    }
+    if (i > 10 && i < 15) {
+      EXPECT_THAT(r->message, HasSubstr("the reference frame has only 0 features")) << i;
+      EXPECT_THAT(r->message, Not(HasSubstr("also tried"))) << i;
+    }
   }
   for (int i = 10; i < 14; ++i) EXPECT_EQ(states[i], TrackingState::kLost) << i;
   // Frame 14 is the first textured one again (a fresh reference), 15 tracks.
@@ -660,36 +672,88 @@ TEST(StereoOdometry, NonFiniteNegativeOrHugeClientDisparityIsNoDepth) {
   EXPECT_NEAR(supplied_m / own_m, 1.0, 0.05);
 }
 
+// The shared KITTI clip through the engine with its default options, every
+// frame first passed through `edit`; scored with the 10-80 m lengths.
+struct ClipRun {
+  int lost = 0;
+  absl::StatusOr<EvaluationResult> eval = absl::UnknownError("not run");
+};
+
+ClipRun RunSharedClip(const std::string& dir, const std::function<void(StereoFrame*)>& edit) {
+  ClipRun run;
+  auto seq = KittiSequence::Open(dir);
+  EXPECT_TRUE(seq.ok()) << seq.status();
+  if (!seq.ok()) return run;
+  auto odo = StereoOdometry::Create(seq->rig(), {});
+  EXPECT_TRUE(odo.ok()) << odo.status();
+  if (!odo.ok()) return run;
+  std::vector<Rigid3d> poses;
+  for (int i = 0; i < seq->num_frames(); ++i) {
+    auto frame = seq->LoadFrame(i);
+    EXPECT_TRUE(frame.ok()) << frame.status();
+    if (!frame.ok()) return run;
+    edit(&*frame);
+    auto r = (*odo)->Track(*frame);
+    EXPECT_TRUE(r.ok()) << r.status();
+    if (!r.ok()) return run;
+    run.lost += r->state == TrackingState::kLost;
+    poses.push_back(r->world_from_cam);
+  }
+  auto gt = ReadTrajectory(*seq->ground_truth_path());
+  EXPECT_TRUE(gt.ok()) << gt.status();
+  if (!gt.ok()) return run;
+  EvaluationOptions e;
+  e.segment_lengths_m = {10, 20, 30, 40, 50, 60, 70, 80};
+  run.eval = EvaluateTrajectory(PosesOf(*gt), poses, e);
+  return run;
+}
+
 TEST(StereoOdometry, SharedKittiClipStaysAccurate) {
   const auto dir = testing::SharedDataDir("kitti_seq00_0000-0099");
   if (!dir)
     GTEST_SKIP() << "../shared/data/kitti_seq00_0000-0099 not found: skipping KITTI accuracy";
-  auto seq = KittiSequence::Open(*dir);
-  ASSERT_TRUE(seq.ok()) << seq.status();
-  auto odo = StereoOdometry::Create(seq->rig(), {});
-  ASSERT_TRUE(odo.ok());
-  std::vector<Rigid3d> poses;
-  int lost = 0;
-  for (int i = 0; i < seq->num_frames(); ++i) {
-    auto frame = seq->LoadFrame(i);
-    ASSERT_TRUE(frame.ok()) << frame.status();
-    auto r = (*odo)->Track(*frame);
-    ASSERT_TRUE(r.ok()) << r.status();
-    lost += r->state == TrackingState::kLost;
-    poses.push_back(r->world_from_cam);
-  }
-  EXPECT_EQ(lost, 0);
-  auto gt = ReadTrajectory(*seq->ground_truth_path());
-  ASSERT_TRUE(gt.ok());
-  EvaluationOptions e;
-  e.segment_lengths_m = {10, 20, 30, 40, 50, 60, 70, 80};
-  auto eval = EvaluateTrajectory(PosesOf(*gt), poses, e);
-  ASSERT_TRUE(eval.ok()) << eval.status();
-  EXPECT_EQ(eval->num_segments, 37);
-  EXPECT_LT(*eval->t_err_pct, 3.0);
-  EXPECT_LT(*eval->r_err_deg_per_m, 0.025);
-  std::cerr << "[ measured ] KITTI 00 clip: t_err " << *eval->t_err_pct << " %, r_err "
-            << *eval->r_err_deg_per_m << " deg/m, ATE " << eval->ate_rmse_m << " m\n";
+  const ClipRun run = RunSharedClip(*dir, [](StereoFrame*) {});
+  EXPECT_EQ(run.lost, 0);
+  ASSERT_TRUE(run.eval.ok()) << run.eval.status();
+  EXPECT_EQ(run.eval->num_segments, 37);
+  EXPECT_LT(*run.eval->t_err_pct, 3.0);
+  EXPECT_LT(*run.eval->r_err_deg_per_m, 0.025);
+  std::cerr << "[ measured ] KITTI 00 clip: t_err " << *run.eval->t_err_pct << " %, r_err "
+            << *run.eval->r_err_deg_per_m << " deg/m, ATE " << run.eval->ate_rmse_m << " m\n";
+}
+
+// An open road with nothing on the ground to track: the lower half of both
+// images (below the horizon: the road, the parked cars) is flat grey. What is
+// left is mostly far, and the far-point limit (max_depth_baselines) must keep
+// enough of it: at 60 baselines instead of 200 r_err is 0.031, at 40 nine
+// frames are lost. Measured 2.559 %, r_err 0.0179 (2026-12-22).
+TEST(StereoOdometry, SharedKittiClipWithOnlyFarPointsStaysAccurate) {
+  const auto dir = testing::SharedDataDir("kitti_seq00_0000-0099");
+  if (!dir) GTEST_SKIP() << "../shared/data/kitti_seq00_0000-0099 not found: skipping";
+  const ClipRun run = RunSharedClip(*dir, [](StereoFrame* f) {
+    for (cv::Mat* image : {&f->left, &f->right}) {
+      image->rowRange(image->rows / 2, image->rows).setTo(128);
+    }
+  });
+  EXPECT_EQ(run.lost, 0);
+  ASSERT_TRUE(run.eval.ok()) << run.eval.status();
+  EXPECT_LT(*run.eval->t_err_pct, 3.0);
+  EXPECT_LT(*run.eval->r_err_deg_per_m, 0.025);
+}
+
+// A lorry beside the car hides the left half of the view (flat grey in both
+// images): half the features, and none on that side to pin the yaw. Measured
+// 2.399 %, r_err 0.0382 (2026-12-22).
+TEST(StereoOdometry, SharedKittiClipWithHalfTheViewHiddenKeepsTracking) {
+  const auto dir = testing::SharedDataDir("kitti_seq00_0000-0099");
+  if (!dir) GTEST_SKIP() << "../shared/data/kitti_seq00_0000-0099 not found: skipping";
+  const ClipRun run = RunSharedClip(*dir, [](StereoFrame* f) {
+    for (cv::Mat* image : {&f->left, &f->right}) image->colRange(0, image->cols / 2).setTo(128);
+  });
+  EXPECT_EQ(run.lost, 0);
+  ASSERT_TRUE(run.eval.ok()) << run.eval.status();
+  EXPECT_LT(*run.eval->t_err_pct, 3.0);
+  EXPECT_LT(*run.eval->r_err_deg_per_m, 0.05);
 }
 
 }  // namespace
