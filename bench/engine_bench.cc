@@ -44,6 +44,7 @@ ABSL_FLAG(int, klt_iterations, -1, "override temporal.klt_max_iterations");
 ABSL_FLAG(int, klt_levels, -1, "override temporal.klt_pyramid_levels");
 ABSL_FLAG(double, max_depth_baselines, -1, "override max_depth_baselines");
 ABSL_FLAG(double, max_acceleration_mps2, -1, "override max_acceleration_mps2 (0: no limit)");
+ABSL_FLAG(double, ratio, -1, "override temporal.ratio (descriptor matching)");
 ABSL_FLAG(double, circular_px, -1, "override temporal.max_circular_error_px");
 ABSL_FLAG(double, exposure_jitter, 0.0,
           "robustness: scale both images of each frame by a random gain in [1-x, 1+x] "
@@ -194,6 +195,7 @@ int main(int argc, char** argv) {
     options.max_depth_baselines = absl::GetFlag(FLAGS_max_depth_baselines);
   if (absl::GetFlag(FLAGS_max_acceleration_mps2) >= 0)
     options.max_acceleration_mps2 = absl::GetFlag(FLAGS_max_acceleration_mps2);
+  if (absl::GetFlag(FLAGS_ratio) > 0) options.temporal.ratio = absl::GetFlag(FLAGS_ratio);
   if (absl::GetFlag(FLAGS_circular_px) > 0)
     options.temporal.max_circular_error_px = absl::GetFlag(FLAGS_circular_px);
   if (absl::Status s = options.Validate(); !s.ok()) return Fail(s);

@@ -1,5 +1,6 @@
 #include "descriptor_tracker.h"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <opencv2/features2d.hpp>
@@ -114,24 +115,76 @@ DescriptorFrame DetectAndMatchStereo(const cv::Mat& left, const cv::Mat& right,
 
 std::vector<std::pair<int, int>> MatchTemporalCircular(const DescriptorFrame& ref,
                                                        const DescriptorFrame& cur,
-                                                       const StereoOdometryOptions& options) {
+                                                       const StereoOdometryOptions& options,
+                                                       const TemporalPrediction* prediction) {
   std::vector<std::pair<int, int>> out;
   if (ref.left_descriptors.empty() || cur.left_descriptors.empty()) return out;
+  const int n_ref = ref.left_descriptors.rows, n_cur = cur.left_descriptors.rows;
   const int norm = NormType(options.features);
-  cv::BFMatcher matcher(norm);
-  std::vector<std::vector<cv::DMatch>> left_knn, right_knn;
-  matcher.knnMatch(ref.left_descriptors, cur.left_descriptors, left_knn, 2);
-  // Backwards on the right: current right -> reference right closes the loop.
-  matcher.knnMatch(cur.right_descriptors, ref.right_descriptors, right_knn, 2);
-  auto passes = [&](const std::vector<cv::DMatch>& m) {
-    return !m.empty() && (m.size() < 2 || m[0].distance < options.temporal.ratio * m[1].distance);
+  // Every pair's distance, both sides (a few hundred points each: cheaper
+  // than any index). OpenCV gives Hamming distances as integers only.
+  const int dtype = norm == cv::NORM_HAMMING ? CV_32S : CV_32F;
+  cv::Mat left_d, right_d;
+  cv::batchDistance(ref.left_descriptors, cur.left_descriptors, left_d, dtype, cv::noArray(), norm);
+  cv::batchDistance(ref.right_descriptors, cur.right_descriptors, right_d, dtype, cv::noArray(),
+                    norm);
+  left_d.convertTo(left_d, CV_32F);
+  right_d.convertTo(right_d, CV_32F);
+  // A prediction of another point set than `ref` would index out of range.
+  const bool windowed = prediction && static_cast<int>(prediction->left.size()) == n_ref &&
+                        static_cast<int>(prediction->right.size()) == n_ref;
+  const float r2 = windowed ? prediction->radius_px * prediction->radius_px : 0.f;
+  // Whether current point p may be reference point i's match, on the side
+  // whose predictions are `predicted`.
+  auto near = [&](const std::vector<cv::Point2f>* predicted, int i, cv::Point2f p) {
+    if (!windowed) return true;
+    const cv::Point2f q = (*predicted)[i];
+    if (!std::isfinite(q.x) || !std::isfinite(q.y)) return true;
+    const cv::Point2f d = p - q;
+    return d.dot(d) <= r2;
   };
-  for (int i = 0; i < static_cast<int>(left_knn.size()); ++i) {
-    if (!passes(left_knn[i])) continue;
-    const int j = left_knn[i][0].trainIdx;
-    if (!passes(right_knn[j]) || right_knn[j][0].trainIdx != i) continue;
-    out.emplace_back(i, j);
+  const std::vector<cv::Point2f>* left_pred = windowed ? &prediction->left : nullptr;
+  const std::vector<cv::Point2f>* right_pred = windowed ? &prediction->right : nullptr;
+  auto ratio_ok = [&](float best, float second) {
+    return best < options.temporal.ratio * second;  // true when second is infinite
+  };
+  constexpr float kInf = std::numeric_limits<float>::infinity();
+  // Reference -> current on the left: best and second best per reference point.
+  std::vector<int> cur_of_ref(n_ref, -1);
+  for (int i = 0; i < n_ref; ++i) {
+    float best = kInf, second = kInf;
+    int arg = -1;
+    const float* row = left_d.ptr<float>(i);
+    for (int j = 0; j < n_cur; ++j) {
+      if (!near(left_pred, i, cur.left_points[j])) continue;
+      if (row[j] < best) {
+        second = best;
+        best = row[j];
+        arg = j;
+      } else if (row[j] < second) {
+        second = row[j];
+      }
+    }
+    if (arg >= 0 && ratio_ok(best, second)) cur_of_ref[i] = arg;
   }
+  // Current -> reference on the right closes the circle.
+  for (int j = 0; j < n_cur; ++j) {
+    float best = kInf, second = kInf;
+    int arg = -1;
+    for (int i = 0; i < n_ref; ++i) {
+      if (!near(right_pred, i, cur.right_points[j])) continue;
+      const float d = right_d.at<float>(i, j);
+      if (d < best) {
+        second = best;
+        best = d;
+        arg = i;
+      } else if (d < second) {
+        second = d;
+      }
+    }
+    if (arg >= 0 && ratio_ok(best, second) && cur_of_ref[arg] == j) out.emplace_back(arg, j);
+  }
+  std::sort(out.begin(), out.end());
   return out;
 }
 

@@ -24,12 +24,24 @@ struct DescriptorFrame {
 DescriptorFrame DetectAndMatchStereo(const cv::Mat& left, const cv::Mat& right,
                                      const StereoOdometryOptions& options, ThreadPool* pool);
 
+// Where each reference point is expected in the current frame (left and
+// right image), and how far from it a match may lie. A point without a
+// prediction (non-finite) may match anywhere.
+struct TemporalPrediction {
+  std::vector<cv::Point2f> left, right;
+  float radius_px = 0.f;
+};
+
 // Temporal matches (reference index, current index) that close the circle
 // left(ref) -> left(t) -> right(t) -> right(ref) -> left(ref): both temporal
-// matches pass the ratio test and agree on the pair.
+// matches pass the ratio test and agree on the pair. With a prediction
+// (non-null, one entry per reference point), the candidates of each search,
+// and so the second best of the ratio test, are only those within its
+// radius: a prediction removes the look-alikes elsewhere in the image.
 std::vector<std::pair<int, int>> MatchTemporalCircular(const DescriptorFrame& ref,
                                                        const DescriptorFrame& cur,
-                                                       const StereoOdometryOptions& options);
+                                                       const StereoOdometryOptions& options,
+                                                       const TemporalPrediction* prediction);
 
 }  // namespace vo::internal
 

@@ -7,9 +7,11 @@
 #include <limits>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/video/tracking.hpp>
+#include <optional>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "descriptor_tracker.h"
 #include "image_shift.h"
 #include "stereo_matcher.h"
 #include "stereo_odometry_impl.h"
@@ -50,6 +52,10 @@ constexpr int kStereoRefineRadiusPx = 5;
 // pyramid's reach of the no-motion try.
 constexpr int kTurnGuesses = 3;
 constexpr double kMinTurnShiftPx = 12.0;
+// Descriptor matching with a velocity: a reference point's match is looked
+// for within this many pixels of where the constant-velocity prediction puts
+// it (both images).
+constexpr float kDescriptorWindowPx = 40.f;
 // A motion with fewer inliers than this many times min_inliers that also
 // explains less than this share of the temporal matches is weak: the other
 // predictions are tried as well, and the one with the most inliers is kept.
@@ -578,6 +584,43 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& 
   result->num_temporal_matches = static_cast<int>(obs->size());
 }
 
+internal::TemporalPrediction StereoOdometry::Impl::PredictReference(
+    const Rigid3d& curr_from_ref) const {
+  constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
+  internal::TemporalPrediction p;
+  p.radius_px = kDescriptorWindowPx;
+  for (const Feature& f : reference_.features) {
+    const Eigen::Vector3d x = curr_from_ref * f.point_in_cam;
+    if (!x.allFinite() || !(x.z() > kMinFeatureDepthM)) {
+      p.left.emplace_back(kNaN, kNaN);
+      p.right.emplace_back(kNaN, kNaN);
+      continue;
+    }
+    const double u = rig_.fx * x.x() / x.z() + rig_.cx;
+    const double v = rig_.fy * x.y() / x.z() + rig_.cy;
+    p.left.emplace_back(static_cast<float>(u), static_cast<float>(v));
+    p.right.emplace_back(static_cast<float>(u - rig_.fx * rig_.baseline_m / x.z()),
+                         static_cast<float>(v));
+  }
+  return p;
+}
+
+void StereoOdometry::Impl::AssociateDescriptors(const internal::DescriptorFrame& current,
+                                                const internal::TemporalPrediction* prediction,
+                                                std::vector<internal::StereoObservation>* obs,
+                                                TrackResult* result) const {
+  const auto start = std::chrono::steady_clock::now();
+  obs->clear();
+  for (const auto& [ri, ci] :
+       internal::MatchTemporalCircular(reference_.descriptors, current, options_, prediction)) {
+    const Feature& f = reference_.features[ri];
+    if (!f.point_in_cam.allFinite()) continue;
+    obs->push_back(Observe(f.point_in_cam, current.left_points[ci], current.right_points[ci]));
+  }
+  result->num_temporal_matches = static_cast<int>(obs->size());
+  result->timings.temporal_ms += MsSince(start);
+}
+
 bool StereoOdometry::Impl::IsWeak(const internal::MotionEstimate& motion, int num_matches) const {
   const int inliers = static_cast<int>(motion.inlier_indices.size());
   return inliers < kWeakInlierFactor * options_.min_inliers &&
@@ -709,20 +752,15 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
 
       std::vector<internal::StereoObservation> obs;
       std::vector<Feature> tracked;
+      internal::DescriptorFrame current;
+      std::optional<internal::TemporalPrediction> predicted;
       if (UsesDescriptors()) {
         const auto t0 = std::chrono::steady_clock::now();
-        internal::DescriptorFrame current =
-            internal::DetectAndMatchStereo(frame.left, frame.right, options_, &pool_);
+        current = internal::DetectAndMatchStereo(frame.left, frame.right, options_, &pool_);
         result.timings.detect_ms += MsSince(t0);
-        const auto t1 = std::chrono::steady_clock::now();
-        for (const auto& [ri, ci] :
-             internal::MatchTemporalCircular(reference_.descriptors, current, options_)) {
-          const Feature& f = reference_.features[ri];
-          if (!f.point_in_cam.allFinite()) continue;
-          obs.push_back(Observe(f.point_in_cam, current.left_points[ci], current.right_points[ci]));
-        }
-        result.num_temporal_matches = static_cast<int>(obs.size());
-        result.timings.temporal_ms += MsSince(t1);
+        // With a velocity, each point is searched for near where it should be.
+        if (has_velocity_) predicted = PredictReference(curr_from_ref_guess);
+        AssociateDescriptors(current, predicted ? &*predicted : nullptr, &obs, &result);
       } else {
         AssociateKlt(cur, curr_from_ref_guess, nullptr, &obs, &tracked, &result);
       }
@@ -737,6 +775,25 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
       if (!can_retry && !motion.success) {
         absl::StrAppend(&motion.message, "; the reference frame has only ",
                         reference_.features.size(), " features, so no other prediction was tried");
+      }
+      if (predicted && can_retry &&
+          (!motion.success || IsWeak(motion, result.num_temporal_matches))) {
+        // The velocity changed more than the window allows: search anywhere.
+        std::vector<internal::StereoObservation> anywhere;
+        TrackResult retry_result = result;
+        AssociateDescriptors(current, nullptr, &anywhere, &retry_result);
+        const auto start = std::chrono::steady_clock::now();
+        internal::MotionEstimate retry = EstimateOrExplain(anywhere, curr_from_ref_guess);
+        retry_result.timings.motion_ms += MsSince(start);
+        if (retry.success &&
+            (!motion.success || retry.inlier_indices.size() > motion.inlier_indices.size())) {
+          motion = std::move(retry);
+          obs = std::move(anywhere);
+          retry_result.message = "matched without the constant-velocity window";
+          result = retry_result;
+        } else {
+          result.timings = retry_result.timings;
+        }
       }
       if (!UsesDescriptors() && can_retry &&
           (!motion.success || IsWeak(motion, result.num_temporal_matches))) {

@@ -135,6 +135,15 @@ class StereoOdometry::Impl {
   // temporal matches: as likely a wrong KLT convergence (the prediction was
   // off) as the truth.
   bool IsWeak(const internal::MotionEstimate& motion, int num_matches) const;
+  // Where the reference's points fall in the current frame if it is at
+  // curr_from_ref, for the descriptor matcher's search windows.
+  internal::TemporalPrediction PredictReference(const Rigid3d& curr_from_ref) const;
+  // Descriptor matches of the reference in `current` (within the
+  // prediction's windows, when given) as observations of reference points.
+  void AssociateDescriptors(const internal::DescriptorFrame& current,
+                            const internal::TemporalPrediction* prediction,
+                            std::vector<internal::StereoObservation>* obs,
+                            TrackResult* result) const;
   // KLT searches only as far as its pyramid reaches from the prediction. When
   // the constant-velocity prediction failed or gave a weak motion, tracks
   // again from `still_guess` (no motion since the last frame) and then from
