@@ -135,12 +135,11 @@ std::vector<std::pair<int, int>> MatchTemporalCircular(const DescriptorFrame& re
                         static_cast<int>(prediction->right.size()) == n_ref;
   const float r2 = windowed ? prediction->radius_px * prediction->radius_px : 0.f;
   // Whether current point p may be reference point i's match, on the side
-  // whose predictions are `predicted`.
+  // whose predictions are `predicted` (false for a NaN prediction: the
+  // comparison fails).
   auto near = [&](const std::vector<cv::Point2f>* predicted, int i, cv::Point2f p) {
     if (!windowed) return true;
-    const cv::Point2f q = (*predicted)[i];
-    if (!std::isfinite(q.x) || !std::isfinite(q.y)) return true;
-    const cv::Point2f d = p - q;
+    const cv::Point2f d = p - (*predicted)[i];
     return d.dot(d) <= r2;
   };
   const std::vector<cv::Point2f>* left_pred = windowed ? &prediction->left : nullptr;

@@ -26,7 +26,7 @@ DescriptorFrame DetectAndMatchStereo(const cv::Mat& left, const cv::Mat& right,
 
 // Where each reference point is expected in the current frame (left and
 // right image), and how far from it a match may lie. A point without a
-// prediction (non-finite) may match anywhere.
+// prediction (NaN: no depth, or expected off the image) matches nothing.
 struct TemporalPrediction {
   std::vector<cv::Point2f> left, right;
   float radius_px = 0.f;

@@ -496,23 +496,20 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& 
 
   // Predict every feature's position from the constant-velocity motion: with a
   // good start KLT converges for the large flow of fast driving and turns.
-  std::vector<cv::Point2f> ref_left(n), ref_right(n), guess_left(n), guess_right(n);
+  // A feature predicted off the image starts where it was.
+  std::vector<cv::Point2f> ref_left(n), ref_right(n), guess_left, guess_right;
+  PredictReference(curr_from_ref_guess, &guess_left, &guess_right);
   for (int i = 0; i < n; ++i) {
     const Feature& f = ref.features[i];
     ref_left[i] = f.left;
     ref_right[i] = f.right;
-    guess_left[i] = f.left;
-    guess_right[i] = f.right;
-    const Eigen::Vector3d p = curr_from_ref_guess * f.point_in_cam;
-    if (p.z() > kMinFeatureDepthM) {
-      const cv::Point2f gl(static_cast<float>(rig_.fx * p.x() / p.z() + rig_.cx),
-                           static_cast<float>(rig_.fy * p.y() / p.z() + rig_.cy));
-      const cv::Point2f gr(
-          static_cast<float>(rig_.fx * (p.x() - rig_.baseline_m) / p.z() + rig_.cx), gl.y);
-      if (inside(gl, 0) && inside(gr, 0)) {
-        guess_left[i] = Distort(gl);
-        guess_right[i] = Distort(gr);
-      }
+    // (NaN fails the test too.)
+    if (inside(guess_left[i], 0) && inside(guess_right[i], 0)) {
+      guess_left[i] = Distort(guess_left[i]);
+      guess_right[i] = Distort(guess_right[i]);
+    } else {
+      guess_left[i] = f.left;
+      guess_right[i] = f.right;
     }
   }
 
@@ -584,25 +581,22 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& 
   result->num_temporal_matches = static_cast<int>(obs->size());
 }
 
-internal::TemporalPrediction StereoOdometry::Impl::PredictReference(
-    const Rigid3d& curr_from_ref) const {
+void StereoOdometry::Impl::PredictReference(const Rigid3d& curr_from_ref,
+                                            std::vector<cv::Point2f>* left,
+                                            std::vector<cv::Point2f>* right) const {
   constexpr float kNaN = std::numeric_limits<float>::quiet_NaN();
-  internal::TemporalPrediction p;
-  p.radius_px = kDescriptorWindowPx;
-  for (const Feature& f : reference_.features) {
-    const Eigen::Vector3d x = curr_from_ref * f.point_in_cam;
-    if (!x.allFinite() || !(x.z() > kMinFeatureDepthM)) {
-      p.left.emplace_back(kNaN, kNaN);
-      p.right.emplace_back(kNaN, kNaN);
-      continue;
-    }
-    const double u = rig_.fx * x.x() / x.z() + rig_.cx;
-    const double v = rig_.fy * x.y() / x.z() + rig_.cy;
-    p.left.emplace_back(static_cast<float>(u), static_cast<float>(v));
-    p.right.emplace_back(static_cast<float>(u - rig_.fx * rig_.baseline_m / x.z()),
-                         static_cast<float>(v));
+  left->assign(reference_.features.size(), cv::Point2f(kNaN, kNaN));
+  right->assign(reference_.features.size(), cv::Point2f(kNaN, kNaN));
+  for (size_t i = 0; i < reference_.features.size(); ++i) {
+    const Eigen::Vector3d p = curr_from_ref * reference_.features[i].point_in_cam;
+    if (!(p.z() > kMinFeatureDepthM)) continue;
+    const cv::Point2f gl(static_cast<float>(rig_.fx * p.x() / p.z() + rig_.cx),
+                         static_cast<float>(rig_.fy * p.y() / p.z() + rig_.cy));
+    const cv::Point2f gr(static_cast<float>(rig_.fx * (p.x() - rig_.baseline_m) / p.z() + rig_.cx),
+                         gl.y);
+    (*left)[i] = gl;
+    (*right)[i] = gr;
   }
-  return p;
 }
 
 void StereoOdometry::Impl::AssociateDescriptors(const internal::DescriptorFrame& current,
@@ -619,6 +613,28 @@ void StereoOdometry::Impl::AssociateDescriptors(const internal::DescriptorFrame&
   }
   result->num_temporal_matches = static_cast<int>(obs->size());
   result->timings.temporal_ms += MsSince(start);
+}
+
+void StereoOdometry::Impl::RetryDescriptorsAnywhere(const internal::DescriptorFrame& current,
+                                                    const Rigid3d& curr_from_ref_guess,
+                                                    internal::MotionEstimate* motion,
+                                                    std::vector<internal::StereoObservation>* obs,
+                                                    TrackResult* result) const {
+  std::vector<internal::StereoObservation> anywhere;
+  TrackResult retry_result = *result;
+  AssociateDescriptors(current, nullptr, &anywhere, &retry_result);
+  const auto start = std::chrono::steady_clock::now();
+  internal::MotionEstimate retry = EstimateOrExplain(anywhere, curr_from_ref_guess);
+  retry_result.timings.motion_ms += MsSince(start);
+  if (!retry.success ||
+      (motion->success && retry.inlier_indices.size() <= motion->inlier_indices.size())) {
+    result->timings = retry_result.timings;  // the try still cost its time
+    return;
+  }
+  *motion = std::move(retry);
+  *obs = std::move(anywhere);
+  *result = retry_result;
+  result->message = "matched without the constant-velocity window";
 }
 
 bool StereoOdometry::Impl::IsWeak(const internal::MotionEstimate& motion, int num_matches) const {
@@ -759,7 +775,11 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
         current = internal::DetectAndMatchStereo(frame.left, frame.right, options_, &pool_);
         result.timings.detect_ms += MsSince(t0);
         // With a velocity, each point is searched for near where it should be.
-        if (has_velocity_) predicted = PredictReference(curr_from_ref_guess);
+        if (has_velocity_) {
+          predicted.emplace();
+          predicted->radius_px = kDescriptorWindowPx;
+          PredictReference(curr_from_ref_guess, &predicted->left, &predicted->right);
+        }
         AssociateDescriptors(current, predicted ? &*predicted : nullptr, &obs, &result);
       } else {
         AssociateKlt(cur, curr_from_ref_guess, nullptr, &obs, &tracked, &result);
@@ -778,22 +798,7 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
       }
       if (predicted && can_retry &&
           (!motion.success || IsWeak(motion, result.num_temporal_matches))) {
-        // The velocity changed more than the window allows: search anywhere.
-        std::vector<internal::StereoObservation> anywhere;
-        TrackResult retry_result = result;
-        AssociateDescriptors(current, nullptr, &anywhere, &retry_result);
-        const auto start = std::chrono::steady_clock::now();
-        internal::MotionEstimate retry = EstimateOrExplain(anywhere, curr_from_ref_guess);
-        retry_result.timings.motion_ms += MsSince(start);
-        if (retry.success &&
-            (!motion.success || retry.inlier_indices.size() > motion.inlier_indices.size())) {
-          motion = std::move(retry);
-          obs = std::move(anywhere);
-          retry_result.message = "matched without the constant-velocity window";
-          result = retry_result;
-        } else {
-          result.timings = retry_result.timings;
-        }
+        RetryDescriptorsAnywhere(current, curr_from_ref_guess, &motion, &obs, &result);
       }
       if (!UsesDescriptors() && can_retry &&
           (!motion.success || IsWeak(motion, result.num_temporal_matches))) {

@@ -135,9 +135,21 @@ class StereoOdometry::Impl {
   // temporal matches: as likely a wrong KLT convergence (the prediction was
   // off) as the truth.
   bool IsWeak(const internal::MotionEstimate& motion, int num_matches) const;
-  // Where the reference's points fall in the current frame if it is at
-  // curr_from_ref, for the descriptor matcher's search windows.
-  internal::TemporalPrediction PredictReference(const Rigid3d& curr_from_ref) const;
+  // Where each reference point falls in the current images (pixels of the
+  // ideal pinhole, before the radial-distortion estimate) if the camera is at
+  // curr_from_ref: KLT's starting points and the descriptor matcher's
+  // windows. NaN for a point behind the camera or nearer than
+  // kMinFeatureDepthM.
+  void PredictReference(const Rigid3d& curr_from_ref, std::vector<cv::Point2f>* left,
+                        std::vector<cv::Point2f>* right) const;
+  // The windowed descriptor matches gave no motion or a weak one (the
+  // velocity changed more than the windows allow): matches `current`
+  // anywhere, and keeps that if it has more inliers.
+  void RetryDescriptorsAnywhere(const internal::DescriptorFrame& current,
+                                const Rigid3d& curr_from_ref_guess,
+                                internal::MotionEstimate* motion,
+                                std::vector<internal::StereoObservation>* obs,
+                                TrackResult* result) const;
   // Descriptor matches of the reference in `current` (within the
   // prediction's windows, when given) as observations of reference points.
   void AssociateDescriptors(const internal::DescriptorFrame& current,

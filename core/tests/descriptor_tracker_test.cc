@@ -67,7 +67,7 @@ TEST_F(MatchTemporalCircularTest, WithoutAPredictionALookAlikeFailsTheRatioTest)
 
 TEST_F(MatchTemporalCircularTest, APredictionWindowLeavesTheLookAlikeOut) {
   TemporalPrediction p;
-  p.left = {{104, 101}, {kNaN, kNaN}};  // B: no prediction, may match anywhere
+  p.left = {{104, 101}, {kNaN, kNaN}};  // B: no prediction, matches nothing
   p.right = {{83, 101}, {kNaN, kNaN}};
   p.radius_px = 40;
   EXPECT_THAT(MatchTemporalCircular(ref_, cur_, options_, &p), ElementsAre(Pair(0, 0)));

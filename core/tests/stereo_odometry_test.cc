@@ -575,7 +575,7 @@ TEST(StereoOdometry, AlternativeFrontEndsTrackSyntheticDrive) {
     variants.push_back(v);
   }
   {
-    Variant v{"orb descriptors", {}, 0.6};  // measured 0.360 % (2026-12-22)
+    Variant v{"orb descriptors", {}, 0.6};  // measured 0.275 % (2026-12-22)
     v.options.features.detector = DetectorType::kOrb;
     v.options.temporal.matcher = TemporalMatcher::kDescriptor;
     variants.push_back(v);
