@@ -30,6 +30,25 @@ int NormType(const FeatureOptions& o) {
   return o.detector == DetectorType::kSift ? cv::NORM_L2 : cv::NORM_HAMMING;
 }
 
+// The nearest and second-nearest of the candidates offered, for Lowe's
+// ratio test.
+struct BestTwo {
+  double best = std::numeric_limits<double>::infinity();
+  double second = std::numeric_limits<double>::infinity();
+  int arg = -1;
+  void Offer(double d, int index) {
+    if (d < best) {
+      second = best;
+      best = d;
+      arg = index;
+    } else if (d < second) {
+      second = d;
+    }
+  }
+  // A lone candidate passes (its second is infinite).
+  bool Passes(double ratio) const { return arg >= 0 && best < ratio * second; }
+};
+
 }  // namespace
 
 DescriptorFrame DetectAndMatchStereo(const cv::Mat& left, const cv::Mat& right,
@@ -56,27 +75,19 @@ DescriptorFrame DetectAndMatchStereo(const cv::Mat& left, const cv::Mat& right,
   }
   const int norm = NormType(fo);
   const StereoMatchOptions& so = options.stereo;
-  auto best_in_band = [&](const cv::Mat& desc, cv::Point2f p, bool to_right, double* best_d,
-                          double* second_d) {
-    int best = -1;
-    *best_d = *second_d = std::numeric_limits<double>::infinity();
+  // The nearest right keypoints to left descriptor `desc` at `p`, within the
+  // disparity range and +-2 rows.
+  auto best_in_band = [&](const cv::Mat& desc, cv::Point2f p) {
+    BestTwo m;
     const int row = static_cast<int>(std::lround(p.y));
     for (int y = std::max(0, row - 2); y <= std::min(right.rows - 1, row + 2); ++y) {
-      const auto& candidates = to_right ? by_row[y] : std::vector<int>();
-      for (int j : candidates) {
+      for (int j : by_row[y]) {
         const double disparity = p.x - kr[j].pt.x;
         if (disparity < so.min_disparity_px || disparity > so.max_disparity_px) continue;
-        const double d = cv::norm(desc, dr.row(j), norm);
-        if (d < *best_d) {
-          *second_d = *best_d;
-          *best_d = d;
-          best = j;
-        } else if (d < *second_d) {
-          *second_d = d;
-        }
+        m.Offer(cv::norm(desc, dr.row(j), norm), j);
       }
     }
-    return best;
+    return m;
   };
 
   DescriptorFrame out;
@@ -85,9 +96,10 @@ DescriptorFrame DetectAndMatchStereo(const cv::Mat& left, const cv::Mat& right,
   std::vector<int> best_left_of_right(kr.size(), -1);
   std::vector<double> best_left_dist(kr.size(), std::numeric_limits<double>::infinity());
   for (int i : selected) {
-    double b, s;
-    const int j = best_in_band(dl.row(i), kl[i].pt, true, &b, &s);
-    if (j < 0 || b > options.temporal.ratio * s) continue;
+    const BestTwo m = best_in_band(dl.row(i), kl[i].pt);
+    const int j = m.arg;
+    const double b = m.best;
+    if (j < 0 || b > options.temporal.ratio * m.second) continue;
     right_of[i] = j;
     if (b < best_left_dist[j]) {
       best_left_dist[j] = b;
@@ -144,44 +156,23 @@ std::vector<std::pair<int, int>> MatchTemporalCircular(const DescriptorFrame& re
   };
   const std::vector<cv::Point2f>* left_pred = windowed ? &prediction->left : nullptr;
   const std::vector<cv::Point2f>* right_pred = windowed ? &prediction->right : nullptr;
-  auto ratio_ok = [&](float best, float second) {
-    return best < options.temporal.ratio * second;  // true when second is infinite
-  };
-  constexpr float kInf = std::numeric_limits<float>::infinity();
-  // Reference -> current on the left: best and second best per reference point.
+  // Reference -> current on the left: each reference point's best match.
   std::vector<int> cur_of_ref(n_ref, -1);
   for (int i = 0; i < n_ref; ++i) {
-    float best = kInf, second = kInf;
-    int arg = -1;
+    BestTwo m;
     const float* row = left_d.ptr<float>(i);
     for (int j = 0; j < n_cur; ++j) {
-      if (!near(left_pred, i, cur.left_points[j])) continue;
-      if (row[j] < best) {
-        second = best;
-        best = row[j];
-        arg = j;
-      } else if (row[j] < second) {
-        second = row[j];
-      }
+      if (near(left_pred, i, cur.left_points[j])) m.Offer(row[j], j);
     }
-    if (arg >= 0 && ratio_ok(best, second)) cur_of_ref[i] = arg;
+    if (m.Passes(options.temporal.ratio)) cur_of_ref[i] = m.arg;
   }
   // Current -> reference on the right closes the circle.
   for (int j = 0; j < n_cur; ++j) {
-    float best = kInf, second = kInf;
-    int arg = -1;
+    BestTwo m;
     for (int i = 0; i < n_ref; ++i) {
-      if (!near(right_pred, i, cur.right_points[j])) continue;
-      const float d = right_d.at<float>(i, j);
-      if (d < best) {
-        second = best;
-        best = d;
-        arg = i;
-      } else if (d < second) {
-        second = d;
-      }
+      if (near(right_pred, i, cur.right_points[j])) m.Offer(right_d.at<float>(i, j), i);
     }
-    if (arg >= 0 && ratio_ok(best, second) && cur_of_ref[arg] == j) out.emplace_back(arg, j);
+    if (m.Passes(options.temporal.ratio) && cur_of_ref[m.arg] == j) out.emplace_back(m.arg, j);
   }
   std::sort(out.begin(), out.end());
   return out;
