@@ -124,6 +124,14 @@ double MsSince(std::chrono::steady_clock::time_point start) {
 
 // Scales a motion by `s` on the manifold (s = dt_now / dt_then), for the
 // constant-velocity prediction when frames are dropped.
+// Whether a motion estimated again from another association replaces the
+// current one: it must succeed, and beat a current success (a weak one) on
+// inliers.
+bool RetryWins(const internal::MotionEstimate& retry, const internal::MotionEstimate& current) {
+  return retry.success &&
+         (!current.success || retry.inlier_indices.size() > current.inlier_indices.size());
+}
+
 Rigid3d ScaleMotion(const Rigid3d& m, double s) {
   const Eigen::AngleAxisd aa(m.rotation);
   return Rigid3d(Eigen::Quaterniond(Eigen::AngleAxisd(aa.angle() * s, aa.axis())),
@@ -626,8 +634,7 @@ void StereoOdometry::Impl::RetryDescriptorsAnywhere(const internal::DescriptorFr
   const auto start = std::chrono::steady_clock::now();
   internal::MotionEstimate retry = EstimateOrExplain(anywhere, curr_from_ref_guess);
   retry_result.timings.motion_ms += MsSince(start);
-  if (!retry.success ||
-      (motion->success && retry.inlier_indices.size() <= motion->inlier_indices.size())) {
+  if (!RetryWins(retry, *motion)) {
     result->timings = retry_result.timings;  // the try still cost its time
     return;
   }
@@ -658,8 +665,7 @@ void StereoOdometry::Impl::RetryOtherPredictions(
     internal::MotionEstimate retry_motion = EstimateOrExplain(retry_obs, guess);
     retry_result.timings.motion_ms += MsSince(start);
     retry_result.timings.temporal_ms += result->timings.temporal_ms;
-    if (!retry_motion.success ||
-        (motion->success && retry_motion.inlier_indices.size() <= motion->inlier_indices.size())) {
+    if (!RetryWins(retry_motion, *motion)) {
       result->timings = retry_result.timings;  // the try still cost its time
       return false;
     }
