@@ -677,7 +677,14 @@ TEST(StereoOdometry, NonFiniteNegativeOrHugeClientDisparityIsNoDepth) {
 struct ClipRun {
   int lost = 0;
   absl::StatusOr<EvaluationResult> eval = absl::UnknownError("not run");
+  std::vector<Rigid3d> poses, ground_truth;
 };
+
+EvaluationOptions ClipLengths() {
+  EvaluationOptions e;
+  e.segment_lengths_m = {10, 20, 30, 40, 50, 60, 70, 80};
+  return e;
+}
 
 ClipRun RunSharedClip(const std::string& dir, const std::function<void(StereoFrame*)>& edit) {
   ClipRun run;
@@ -687,7 +694,7 @@ ClipRun RunSharedClip(const std::string& dir, const std::function<void(StereoFra
   auto odo = StereoOdometry::Create(seq->rig(), {});
   EXPECT_TRUE(odo.ok()) << odo.status();
   if (!odo.ok()) return run;
-  std::vector<Rigid3d> poses;
+  std::vector<Rigid3d>& poses = run.poses;
   for (int i = 0; i < seq->num_frames(); ++i) {
     auto frame = seq->LoadFrame(i);
     EXPECT_TRUE(frame.ok()) << frame.status();
@@ -702,9 +709,8 @@ ClipRun RunSharedClip(const std::string& dir, const std::function<void(StereoFra
   auto gt = ReadTrajectory(*seq->ground_truth_path());
   EXPECT_TRUE(gt.ok()) << gt.status();
   if (!gt.ok()) return run;
-  EvaluationOptions e;
-  e.segment_lengths_m = {10, 20, 30, 40, 50, 60, 70, 80};
-  run.eval = EvaluateTrajectory(PosesOf(*gt), poses, e);
+  run.ground_truth = PosesOf(*gt);
+  run.eval = EvaluateTrajectory(run.ground_truth, poses, ClipLengths());
   return run;
 }
 
@@ -720,6 +726,35 @@ TEST(StereoOdometry, SharedKittiClipStaysAccurate) {
   EXPECT_LT(*run.eval->r_err_deg_per_m, 0.025);
   std::cerr << "[ measured ] KITTI 00 clip: t_err " << *run.eval->t_err_pct << " %, r_err "
             << *run.eval->r_err_deg_per_m << " deg/m, ATE " << run.eval->ate_rmse_m << " m\n";
+
+  // Frames 1-14 of this ground truth are a constant-velocity fill (0.860 m and
+  // -0.118 deg every step) that the images contradict (docs/BENCHMARKS.md, the
+  // five-point check), and it costs every method about 1.2 % here. From frame
+  // 15 on the bound of 2 % holds. Measured 1.620 %, r_err 0.0072
+  // (2026-12-22; libviso2 1.505 %, 0.0139).
+  ASSERT_EQ(run.poses.size(), 100u);
+  const std::vector<Rigid3d> gt_tail(run.ground_truth.begin() + 15, run.ground_truth.end());
+  const std::vector<Rigid3d> tail(run.poses.begin() + 15, run.poses.end());
+  const auto after_fill = EvaluateTrajectory(gt_tail, tail, ClipLengths());
+  ASSERT_TRUE(after_fill.ok()) << after_fill.status();
+  EXPECT_EQ(after_fill->num_segments, 28);
+  EXPECT_LT(*after_fill->t_err_pct, 2.0);
+  EXPECT_LT(*after_fill->r_err_deg_per_m, 0.012);
+}
+
+// The 90 deg turn at low speed of KITTI 05 (frames 100-159): the issue's
+// target is t_err <= 1.2 %. Measured 0.966 %, r_err 0.0448 (2026-12-22;
+// libviso2 1.61 %).
+TEST(StereoOdometry, SharedKittiTurnClipStaysAccurate) {
+  const auto dir = testing::SharedDataDir("kitti_seq05_0100-0159");
+  if (!dir)
+    GTEST_SKIP() << "../shared/data/kitti_seq05_0100-0159 not found: skipping KITTI accuracy";
+  const ClipRun run = RunSharedClip(*dir, [](StereoFrame*) {});
+  EXPECT_EQ(run.lost, 0);
+  ASSERT_TRUE(run.eval.ok()) << run.eval.status();
+  EXPECT_EQ(run.eval->num_segments, 6);
+  EXPECT_LT(*run.eval->t_err_pct, 1.2);
+  EXPECT_LT(*run.eval->r_err_deg_per_m, 0.06);
 }
 
 // An open road with nothing on the ground to track: the lower half of both
