@@ -694,7 +694,6 @@ ClipRun RunSharedClip(const std::string& dir, const std::function<void(StereoFra
   auto odo = StereoOdometry::Create(seq->rig(), {});
   EXPECT_TRUE(odo.ok()) << odo.status();
   if (!odo.ok()) return run;
-  std::vector<Rigid3d>& poses = run.poses;
   for (int i = 0; i < seq->num_frames(); ++i) {
     auto frame = seq->LoadFrame(i);
     EXPECT_TRUE(frame.ok()) << frame.status();
@@ -704,13 +703,13 @@ ClipRun RunSharedClip(const std::string& dir, const std::function<void(StereoFra
     EXPECT_TRUE(r.ok()) << r.status();
     if (!r.ok()) return run;
     run.lost += r->state == TrackingState::kLost;
-    poses.push_back(r->world_from_cam);
+    run.poses.push_back(r->world_from_cam);
   }
   auto gt = ReadTrajectory(*seq->ground_truth_path());
   EXPECT_TRUE(gt.ok()) << gt.status();
   if (!gt.ok()) return run;
   run.ground_truth = PosesOf(*gt);
-  run.eval = EvaluateTrajectory(run.ground_truth, poses, ClipLengths());
+  run.eval = EvaluateTrajectory(run.ground_truth, run.poses, ClipLengths());
   return run;
 }
 
@@ -729,8 +728,8 @@ TEST(StereoOdometry, SharedKittiClipStaysAccurate) {
 
   // Frames 1-14 of this ground truth are a constant-velocity fill (0.860 m and
   // -0.118 deg every step) that the images contradict (docs/BENCHMARKS.md, the
-  // five-point check), and it costs every method about 1.2 % here. From frame
-  // 15 on the bound of 2 % holds. Measured 1.620 %, r_err 0.0072
+  // five-point check); it costs every method about 1.2 m. From frame 15 on
+  // the bound of 2 % holds. Measured 1.620 %, r_err 0.0072
   // (2026-12-22; libviso2 1.505 %, 0.0139).
   ASSERT_EQ(run.poses.size(), 100u);
   const std::vector<Rigid3d> gt_tail(run.ground_truth.begin() + 15, run.ground_truth.end());
