@@ -46,6 +46,9 @@ ABSL_FLAG(double, max_depth_baselines, -1, "override max_depth_baselines");
 ABSL_FLAG(double, max_acceleration_mps2, -1, "override max_acceleration_mps2 (0: no limit)");
 ABSL_FLAG(double, ratio, -1, "override temporal.ratio (descriptor matching)");
 ABSL_FLAG(double, circular_px, -1, "override temporal.max_circular_error_px");
+ABSL_FLAG(bool, warped_templates, true,
+          "re-track deformed patches from warped templates after KLT's motion "
+          "(temporal.warped_templates)");
 ABSL_FLAG(double, exposure_jitter, 0.0,
           "robustness: scale both images of each frame by a random gain in [1-x, 1+x] "
           "(auto-exposure), fixed seed");
@@ -198,6 +201,7 @@ int main(int argc, char** argv) {
   if (absl::GetFlag(FLAGS_ratio) > 0) options.temporal.ratio = absl::GetFlag(FLAGS_ratio);
   if (absl::GetFlag(FLAGS_circular_px) > 0)
     options.temporal.max_circular_error_px = absl::GetFlag(FLAGS_circular_px);
+  options.temporal.warped_templates = absl::GetFlag(FLAGS_warped_templates);
   if (absl::Status s = options.Validate(); !s.ok()) return Fail(s);
 
   int n = seq->num_frames();

@@ -165,13 +165,14 @@ std::vector<Key> Schema(StereoOdometryOptions* o) {
                                     DoubleKey("max_lr_error_px", &s.max_lr_error_px)}));
   keys.push_back(Section("dense", {IntKey("num_disparities", &d.num_disparities),
                                    IntKey("block_size", &d.block_size)}));
-  keys.push_back(Section("temporal", {EnumKey("matcher", &t.matcher, &ParseTemporalMatcher),
-                                      IntKey("klt_window_px", &t.klt_window_px),
-                                      IntKey("klt_pyramid_levels", &t.klt_pyramid_levels),
-                                      IntKey("klt_max_iterations", &t.klt_max_iterations),
-                                      DoubleKey("max_circular_error_px", &t.max_circular_error_px),
-                                      DoubleKey("max_row_error_px", &t.max_row_error_px),
-                                      DoubleKey("ratio", &t.ratio)}));
+  keys.push_back(Section(
+      "temporal", {EnumKey("matcher", &t.matcher, &ParseTemporalMatcher),
+                   IntKey("klt_window_px", &t.klt_window_px),
+                   IntKey("klt_pyramid_levels", &t.klt_pyramid_levels),
+                   IntKey("klt_max_iterations", &t.klt_max_iterations),
+                   DoubleKey("max_circular_error_px", &t.max_circular_error_px),
+                   DoubleKey("max_row_error_px", &t.max_row_error_px), DoubleKey("ratio", &t.ratio),
+                   BoolKey("warped_templates", &t.warped_templates)}));
   keys.push_back(
       Section("ransac", {IntKey("max_iterations", &r.max_iterations),
                          DoubleKey("inlier_threshold_px", &r.inlier_threshold_px),

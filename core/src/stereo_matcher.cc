@@ -167,18 +167,6 @@ float MatchNearGuess(const cv::Mat& left, const cv::Mat& right, cv::Point2f p, f
   return static_cast<float>(x_lo + best) + ParabolaOffset(costs, best) + (p.x - u);
 }
 
-namespace {
-
-inline float Bilinear(const cv::Mat& img, float x, float y) {
-  const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
-  const float ax = x - x0, ay = y - y0;
-  const uint8_t* r0 = img.ptr<uint8_t>(y0) + x0;
-  const uint8_t* r1 = img.ptr<uint8_t>(y0 + 1) + x0;
-  return (1.f - ay) * ((1.f - ax) * r0[0] + ax * r0[1]) + ay * ((1.f - ax) * r1[0] + ax * r1[1]);
-}
-
-}  // namespace
-
 float RefineAlongRow(const cv::Mat& left, const cv::Mat& right, cv::Point2f p, float right_u_guess,
                      int radius, float max_shift_px) {
   const int side = 2 * radius + 1;
@@ -194,7 +182,7 @@ float RefineAlongRow(const cv::Mat& left, const cv::Mat& right, cv::Point2f p, f
   float mean_l = 0.f;
   for (int dy = -radius, k = 0; dy <= radius; ++dy) {
     for (int dx = -radius; dx <= radius; ++dx, ++k) {
-      lp[k] = Bilinear(left, p.x + dx, p.y + dy);
+      lp[k] = SampleBilinear(left, p.x + dx, p.y + dy);
       mean_l += lp[k];
     }
   }
@@ -209,7 +197,7 @@ float RefineAlongRow(const cv::Mat& left, const cv::Mat& right, cv::Point2f p, f
     float mean_r = 0.f, mean_g = 0.f;
     for (int dy = -radius, k = 0; dy <= radius; ++dy) {
       for (int j = -radius - 1; j <= radius + 1; ++j) {
-        samples[j + radius + 1] = Bilinear(right, u + j, p.y + dy);
+        samples[j + radius + 1] = SampleBilinear(right, u + j, p.y + dy);
       }
       for (int dx = -radius; dx <= radius; ++dx, ++k) {
         rp[k] = samples[dx + radius + 1];

@@ -1,6 +1,7 @@
 #ifndef VO_CORE_SRC_STEREO_MATCHER_H_
 #define VO_CORE_SRC_STEREO_MATCHER_H_
 
+#include <cstdint>
 #include <opencv2/core.hpp>
 #include <vector>
 
@@ -32,6 +33,16 @@ float MatchNearGuess(const cv::Mat& left, const cv::Mat& right, cv::Point2f left
 // right_u_guess; NaN when it does not converge within max_shift_px of it.
 float RefineAlongRow(const cv::Mat& left, const cv::Mat& right, cv::Point2f left_point,
                      float right_u_guess, int radius, float max_shift_px);
+
+// The grey level of a CV_8U image at (x, y) by bilinear interpolation. The
+// caller keeps (x, y) at least one pixel inside the right and bottom borders.
+inline float SampleBilinear(const cv::Mat& image, float x, float y) {
+  const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+  const float ax = x - x0, ay = y - y0;
+  const uint8_t* r0 = image.ptr<uint8_t>(y0) + x0;
+  const uint8_t* r1 = image.ptr<uint8_t>(y0 + 1) + x0;
+  return (1.f - ay) * ((1.f - ax) * r0[0] + ax * r0[1]) + ay * ((1.f - ax) * r1[0] + ax * r1[1]);
+}
 
 // Dense disparity (StereoBM / StereoSGBM) of the left image in pixels, CV_32F,
 // invalid pixels <= 0.

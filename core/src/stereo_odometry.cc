@@ -15,6 +15,7 @@
 #include "image_shift.h"
 #include "stereo_matcher.h"
 #include "stereo_odometry_impl.h"
+#include "warped_tracker.h"
 
 namespace vo {
 namespace {
@@ -56,6 +57,18 @@ constexpr double kMinTurnShiftPx = 12.0;
 // for within this many pixels of where the constant-velocity prediction puts
 // it (both images).
 constexpr float kDescriptorWindowPx = 40.f;
+// Warped re-tracking (temporal.warped_templates) runs when KLT kept fewer
+// than this share of the reference's features: at speed (KITTI at 2-5x keeps
+// 40-65 %), rarely at 10 Hz and city speed (about 75 %), where running it on
+// every frame measured 3 % worse on the perturbed KITTI clips.
+constexpr double kWarpBelowKltShare = 0.7;
+// Then a patch is re-tracked when the motion stretches or shears it by more
+// than this (at 0.9 m per frame: points nearer than about 15 m), or when KLT
+// lost it. Below it KLT's undeformed patch is as good.
+constexpr double kWarpMinDeformation = 0.06;
+// The start is the motion's prediction: a track that moves further from it
+// found something else.
+constexpr float kWarpMaxShiftPx = 6.f;
 // A motion with fewer inliers than this many times min_inliers that also
 // explains less than this share of the temporal matches is weak: the other
 // predictions are tried as well, and the one with the most inliers is kept.
@@ -491,7 +504,8 @@ std::vector<cv::Point2f> StereoOdometry::Impl::RefineStereo(
 void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& curr_from_ref_guess,
                                         const DeepPyramids* deep,
                                         std::vector<internal::StereoObservation>* obs,
-                                        std::vector<Feature>* tracked, TrackResult* result) {
+                                        std::vector<Feature>* tracked, TrackResult* result,
+                                        std::vector<int>* sources) {
   const StereoFrame& frame = *cur.frame;
   const auto& ref = reference_;
   const int n = static_cast<int>(ref.features.size());
@@ -580,12 +594,114 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& 
 
   for (int i = 0; i < n; ++i) {
     if (!ok[i]) continue;
+    if (sources) sources->push_back(i);
     obs->push_back(Observe(ref.features[i].point_in_cam, guess_left[i], guess_right[i]));
     Feature f = ref.features[i];
     f.left = guess_left[i];
     f.right = guess_right[i];
     tracked->push_back(f);
   }
+  result->num_temporal_matches = static_cast<int>(obs->size());
+}
+
+void StereoOdometry::Impl::RetrackWarped(const CurrentFrame& cur,
+                                         const std::vector<int>& klt_sources,
+                                         internal::MotionEstimate* motion,
+                                         std::vector<internal::StereoObservation>* obs,
+                                         std::vector<Feature>* tracked, TrackResult* result) {
+  const auto start = std::chrono::steady_clock::now();
+  const StereoFrame& frame = *cur.frame;
+  const auto& ref = reference_;
+  const int n = static_cast<int>(ref.features.size());
+  const Rigid3d& curr_from_ref = motion->curr_from_ref;
+  std::vector<int> klt_observation(n, -1);
+  for (size_t k = 0; k < klt_sources.size(); ++k) klt_observation[klt_sources[k]] = k;
+
+  const float w = static_cast<float>(rig_.image_size.width);
+  const float h = static_cast<float>(rig_.image_size.height);
+  const float margin = static_cast<float>(options_.stereo.patch_radius_px + 1);
+  auto inside = [&](cv::Point2f p) {
+    return p.x >= margin && p.y >= margin && p.x < w - 1 - margin && p.y < h - 1 - margin;
+  };
+  // Ideal-pinhole pixel of a reference-camera point seen from the current
+  // left (shift 0) or right (shift = baseline) camera.
+  auto project = [&](const Eigen::Vector3d& p_ref, double shift) {
+    const Eigen::Vector3d p = curr_from_ref * p_ref;
+    return Eigen::Vector2d(rig_.fx * (p.x() - shift) / p.z() + rig_.cx,
+                           rig_.fy * p.y() / p.z() + rig_.cy);
+  };
+  const int radius = options_.temporal.klt_window_px / 2;
+  std::vector<uint8_t> ok(n, 0);
+  std::vector<cv::Point2f> left(n), right(n);
+  pool_.ParallelFor(n, [&](int begin, int end) {
+    for (int i = begin; i < end; ++i) {
+      const Feature& f = ref.features[i];
+      const Eigen::Vector3d& p = f.point_in_cam;
+      if (!((curr_from_ref * p).z() > kMinFeatureDepthM)) continue;
+      // How the patch deforms, for a surface facing the camera at the
+      // point's depth: the image motion of one-pixel steps along u and v.
+      const Eigen::Vector2d l0 = project(p, 0.0), r0 = project(p, rig_.baseline_m);
+      const Eigen::Vector3d step_u(p.z() / rig_.fx, 0.0, 0.0), step_v(0.0, p.z() / rig_.fy, 0.0);
+      Eigen::Matrix2d warp_left, warp_right;
+      warp_left << project(p + step_u, 0.0) - l0, project(p + step_v, 0.0) - l0;
+      warp_right << project(p + step_u, rig_.baseline_m) - r0,
+          project(p + step_v, rig_.baseline_m) - r0;
+      const double deformation =
+          std::max((warp_left - Eigen::Matrix2d::Identity()).cwiseAbs().maxCoeff(),
+                   (warp_right - Eigen::Matrix2d::Identity()).cwiseAbs().maxCoeff());
+      if (klt_observation[i] >= 0 && !(deformation > kWarpMinDeformation)) continue;
+      cv::Point2f l = Distort(cv::Point2f(static_cast<float>(l0.x()), static_cast<float>(l0.y())));
+      cv::Point2f r = Distort(cv::Point2f(static_cast<float>(r0.x()), static_cast<float>(r0.y())));
+      if (!inside(l) || !inside(r)) continue;
+      if (!internal::TrackWarpedPatch(ref.left_pyramid[0], cur.left_pyramid[0], f.left, warp_left,
+                                      radius, kWarpMaxShiftPx, &l) ||
+          !internal::TrackWarpedPatch(ref.right_pyramid[0], cur.right_pyramid[0], f.right,
+                                      warp_right, radius, kWarpMaxShiftPx, &r)) {
+        continue;
+      }
+      // The same checks as KLT's tracks: both ends inside, on one row, and
+      // closed by a row search.
+      if (!inside(l) || !inside(r)) continue;
+      if (std::abs(l.y - r.y) > options_.temporal.max_row_error_px) continue;
+      const float closed =
+          internal::MatchNearGuess(frame.left, frame.right, l, r.x, 3, options_.stereo);
+      if (!std::isfinite(closed) ||
+          std::abs(closed - r.x) > options_.temporal.max_circular_error_px) {
+        continue;
+      }
+      if (!(l.x - r.x > 0.f)) continue;
+      left[i] = l;
+      right[i] = r;
+      ok[i] = 1;
+    }
+  });
+
+  // Merged: the warped track where there is one, else KLT's.
+  std::vector<internal::StereoObservation> merged;
+  std::vector<Feature> merged_tracked;
+  for (int i = 0; i < n; ++i) {
+    if (ok[i]) {
+      merged.push_back(Observe(ref.features[i].point_in_cam, left[i], right[i]));
+      Feature f = ref.features[i];
+      f.left = left[i];
+      f.right = right[i];
+      merged_tracked.push_back(f);
+    } else if (klt_observation[i] >= 0) {
+      merged.push_back((*obs)[klt_observation[i]]);
+      merged_tracked.push_back((*tracked)[klt_observation[i]]);
+    }
+  }
+  result->timings.temporal_ms += MsSince(start);
+
+  const auto motion_start = std::chrono::steady_clock::now();
+  internal::MotionEstimate retracked = EstimateOrExplain(merged, curr_from_ref);
+  result->timings.motion_ms += MsSince(motion_start);
+  if (!retracked.success || retracked.inlier_indices.size() <= motion->inlier_indices.size()) {
+    return;
+  }
+  *motion = std::move(retracked);
+  obs->swap(merged);
+  tracked->swap(merged_tracked);
   result->num_temporal_matches = static_cast<int>(obs->size());
 }
 
@@ -774,6 +890,7 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
 
       std::vector<internal::StereoObservation> obs;
       std::vector<Feature> tracked;
+      std::vector<int> klt_sources;  // reference index of each KLT observation
       internal::DescriptorFrame current;
       std::optional<internal::TemporalPrediction> predicted;
       if (UsesDescriptors()) {
@@ -788,12 +905,18 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
         }
         AssociateDescriptors(current, predicted ? &*predicted : nullptr, &obs, &result);
       } else {
-        AssociateKlt(cur, curr_from_ref_guess, nullptr, &obs, &tracked, &result);
+        AssociateKlt(cur, curr_from_ref_guess, nullptr, &obs, &tracked, &result, &klt_sources);
       }
 
       const auto motion_start = std::chrono::steady_clock::now();
       internal::MotionEstimate motion = EstimateOrExplain(obs, curr_from_ref_guess);
       result.timings.motion_ms = MsSince(motion_start);
+      if (!UsesDescriptors() && options_.temporal.warped_templates && cur.disparity.empty() &&
+          motion.success &&
+          static_cast<double>(klt_sources.size()) <
+              kWarpBelowKltShare * static_cast<double>(reference_.features.size())) {
+        RetrackWarped(cur, klt_sources, &motion, &obs, &tracked, &result);
+      }
       // A reference with fewer points than a motion needs (a covered lens, a
       // blank wall) fails from any prediction: retrying would only spend
       // phase correlations and KLT passes (14 ms a frame on flat frames).

@@ -182,10 +182,21 @@ class StereoOdometry::Impl {
     int levels = 0;
   };
   DeepPyramids BuildDeepPyramids(const CurrentFrame& cur, int levels);
-  // `deep`: track on these instead of the frames' own pyramids.
+  // `deep`: track on these instead of the frames' own pyramids. `sources`
+  // (may be null): the reference feature index of each observation.
   void AssociateKlt(const CurrentFrame& cur, const Rigid3d& curr_from_ref_guess,
                     const DeepPyramids* deep, std::vector<internal::StereoObservation>* obs,
-                    std::vector<Feature>* tracked, TrackResult* result);
+                    std::vector<Feature>* tracked, TrackResult* result,
+                    std::vector<int>* sources = nullptr);
+  // options.temporal.warped_templates: re-tracks from warped reference
+  // patches the features whose patches `motion` deforms and those KLT lost
+  // (`klt_sources`: the reference index of each KLT observation), estimates
+  // the motion again from the merged observations, and keeps it when it has
+  // more inliers.
+  void RetrackWarped(const CurrentFrame& cur, const std::vector<int>& klt_sources,
+                     internal::MotionEstimate* motion,
+                     std::vector<internal::StereoObservation>* obs, std::vector<Feature>* tracked,
+                     TrackResult* result);
 
   const StereoRig rig_;
   const StereoOdometryOptions options_;

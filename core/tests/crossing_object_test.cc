@@ -43,7 +43,7 @@ struct Drive {
 };
 
 Drive StartDrive(SyntheticTrajectory trajectory, int num_frames, uint32_t seed,
-                 double max_acceleration_mps2) {
+                 double max_acceleration_mps2, bool warped_templates = true) {
   Drive drive;
   drive.options.num_frames = num_frames;
   drive.options.seed = seed;
@@ -53,6 +53,7 @@ Drive StartDrive(SyntheticTrajectory trajectory, int num_frames, uint32_t seed,
   if (!world.ok()) return drive;
   StereoOdometryOptions options;
   options.max_acceleration_mps2 = max_acceleration_mps2;
+  options.temporal.warped_templates = warped_templates;
   auto odometry = StereoOdometry::Create(world->rig(), options);
   EXPECT_TRUE(odometry.ok()) << odometry.status();
   if (!odometry.ok()) return drive;
@@ -76,9 +77,11 @@ struct CrossingRun {
 // 5 frames past it.
 CrossingRun RunWithCrossingLorry(
     double speed_mps, double depth_m,
-    double max_acceleration_mps2 = StereoOdometryOptions{}.max_acceleration_mps2) {
+    double max_acceleration_mps2 = StereoOdometryOptions{}.max_acceleration_mps2,
+    bool warped_templates = true) {
   CrossingRun run;
-  Drive drive = StartDrive(SyntheticTrajectory::kStop, 110, 3, max_acceleration_mps2);
+  Drive drive =
+      StartDrive(SyntheticTrajectory::kStop, 110, 3, max_acceleration_mps2, warped_templates);
   if (!drive.odometry) return run;
   const SyntheticSequenceOptions& o = drive.options;
   auto& world = drive.world;
@@ -132,13 +135,24 @@ CrossingRun RunWithCrossingLorry(
   return run;
 }
 
-// 4 m/s, 7 m away (41 px per frame). Without the acceleration limit the
-// estimate follows the lorry once its features outnumber the background's.
+// 4 m/s, 7 m away (41 px per frame). Without the acceleration limit and
+// without warped re-tracking the estimate follows the lorry once its features
+// outnumber the background's. Either one alone keeps the car still (measured
+// 0.004 m of drift with warped re-tracking and no limit, 2026-12-22).
 TEST(CrossingObject, StoppedVehicleDoesNotFollowALorryCrossingMostOfTheView) {
-  const CrossingRun unlimited = RunWithCrossingLorry(4.0, 7.0, /*max_acceleration_mps2=*/0.0);
-  EXPECT_GT(unlimited.drift_m, 0.3) << "the scene should fool an engine without the limit";
+  const CrossingRun unguarded = RunWithCrossingLorry(4.0, 7.0, /*max_acceleration_mps2=*/0.0,
+                                                     /*warped_templates=*/false);
+  EXPECT_GT(unguarded.drift_m, 0.3) << "the scene should fool an engine without either guard";
+  const CrossingRun limit_only =
+      RunWithCrossingLorry(4.0, 7.0, StereoOdometryOptions{}.max_acceleration_mps2,
+                           /*warped_templates=*/false);
+  ASSERT_GE(limit_only.covered_frames, 10);
+  EXPECT_LT(limit_only.drift_m, 0.03);
+  EXPECT_EQ(limit_only.lost, 0);
+  const CrossingRun warped_only = RunWithCrossingLorry(4.0, 7.0, /*max_acceleration_mps2=*/0.0);
+  EXPECT_LT(warped_only.drift_m, 0.03);
+  EXPECT_EQ(warped_only.lost, 0);
   const CrossingRun run = RunWithCrossingLorry(4.0, 7.0);
-  ASSERT_GE(run.covered_frames, 10);
   EXPECT_LT(run.drift_m, 0.03);
   EXPECT_EQ(run.lost, 0);
 }

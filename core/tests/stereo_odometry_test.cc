@@ -221,7 +221,7 @@ TEST(StereoOdometry, DimSceneKeepsTracking) {
 // constant-velocity prediction can also lead KLT to a wrong motion that a
 // few matches agree with; such a weak motion now gives way to another
 // prediction's if that one has more inliers: t_err 0.417 % before, 0.317 %
-// with it.
+// with it, 0.127 % with the warped re-tracking of fast frames (2026-12-22).
 TEST(StereoOdometry, SharpTurnsAtFiveTimesTheSpeedAreNotLost) {
   constexpr int kStride = 5, kRendered = 300;
   SyntheticSequenceOptions o = MixedDrive(kRendered);
@@ -257,7 +257,7 @@ TEST(StereoOdometry, SharpTurnsAtFiveTimesTheSpeedAreNotLost) {
   auto eval = EvaluateTrajectory(gt, run.poses, ShortSegments());
   ASSERT_TRUE(eval.ok()) << eval.status();
   ASSERT_GT(eval->num_segments, 0);
-  EXPECT_LT(*eval->t_err_pct, 0.38);
+  EXPECT_LT(*eval->t_err_pct, 0.2);
   EXPECT_GE(weak_retried, 1) << "the drive should contain a weak constant-velocity motion";
   std::cerr << "[ measured ] turns at 5x: " << lost << " lost, t_err " << *eval->t_err_pct
             << " %, r_err " << *eval->r_err_deg_per_m << " deg/m, largest turn " << max_turn_deg
@@ -686,7 +686,8 @@ EvaluationOptions ClipLengths() {
   return e;
 }
 
-ClipRun RunSharedClip(const std::string& dir, const std::function<void(StereoFrame*)>& edit) {
+ClipRun RunSharedClip(const std::string& dir, const std::function<void(StereoFrame*)>& edit,
+                      int stride = 1) {
   ClipRun run;
   auto seq = KittiSequence::Open(dir);
   EXPECT_TRUE(seq.ok()) << seq.status();
@@ -694,7 +695,7 @@ ClipRun RunSharedClip(const std::string& dir, const std::function<void(StereoFra
   auto odo = StereoOdometry::Create(seq->rig(), {});
   EXPECT_TRUE(odo.ok()) << odo.status();
   if (!odo.ok()) return run;
-  for (int i = 0; i < seq->num_frames(); ++i) {
+  for (int i = 0; i < seq->num_frames(); i += stride) {
     auto frame = seq->LoadFrame(i);
     EXPECT_TRUE(frame.ok()) << frame.status();
     if (!frame.ok()) return run;
@@ -708,8 +709,11 @@ ClipRun RunSharedClip(const std::string& dir, const std::function<void(StereoFra
   auto gt = ReadTrajectory(*seq->ground_truth_path());
   EXPECT_TRUE(gt.ok()) << gt.status();
   if (!gt.ok()) return run;
-  run.ground_truth = PosesOf(*gt);
-  run.eval = EvaluateTrajectory(run.ground_truth, run.poses, ClipLengths());
+  for (size_t i = 0; i < gt->size(); i += stride)
+    run.ground_truth.push_back((*gt)[i].world_from_cam);
+  EvaluationOptions lengths = ClipLengths();
+  lengths.step_frames = std::max(1, 10 / stride);  // segments start as often in time
+  run.eval = EvaluateTrajectory(run.ground_truth, run.poses, lengths);
   return run;
 }
 
@@ -754,6 +758,22 @@ TEST(StereoOdometry, SharedKittiTurnClipStaysAccurate) {
   EXPECT_EQ(run.eval->num_segments, 6);
   EXPECT_LT(*run.eval->t_err_pct, 1.2);
   EXPECT_LT(*run.eval->r_err_deg_per_m, 0.06);
+}
+
+// Every third frame: 2.6 m per frame, highway speed at 10 Hz. KLT keeps
+// 40-65 % of the features; the near ones, whose patches grow by 10-50 % per
+// frame, are re-tracked from warped templates. Measured 2.268 %, r_err
+// 0.0163 (2026-12-22; 2.620 % / 0.0167 without warped templates).
+TEST(StereoOdometry, SharedKittiClipAtThreeTimesTheSpeedStaysAccurate) {
+  const auto dir = testing::SharedDataDir("kitti_seq00_0000-0099");
+  if (!dir) GTEST_SKIP() << "../shared/data/kitti_seq00_0000-0099 not found: skipping";
+  const ClipRun run = RunSharedClip(
+      *dir, [](StereoFrame*) {}, /*stride=*/3);
+  EXPECT_EQ(run.lost, 0);
+  ASSERT_TRUE(run.eval.ok()) << run.eval.status();
+  EXPECT_EQ(run.eval->num_segments, 42);
+  EXPECT_LT(*run.eval->t_err_pct, 2.45);
+  EXPECT_LT(*run.eval->r_err_deg_per_m, 0.02);
 }
 
 // An open road with nothing on the ground to track: the lower half of both

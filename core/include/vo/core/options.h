@@ -84,6 +84,13 @@ struct TemporalOptions {
   double max_row_error_px = 1.0;
   // Lowe ratio test for descriptor matching.
   double ratio = 0.8;
+  // KLT (sparse depth) only: when KLT kept fewer than 70 % of the reference's
+  // features (fast motion), re-track from the reference patch warped by KLT's
+  // motion every feature whose patch that motion deforms by more than 6 %
+  // (near surfaces, the road) and every feature KLT lost, then estimate the
+  // motion again. Translational KLT compares such a patch with itself
+  // undeformed: it drifts or fails.
+  bool warped_templates = true;
 
   absl::Status Validate() const;
 };
