@@ -58,8 +58,8 @@ constexpr double kMinTurnShiftPx = 12.0;
 // it (both images).
 constexpr float kDescriptorWindowPx = 40.f;
 // Warped re-tracking (temporal.warped_templates) runs when KLT kept fewer
-// than this share of the reference's features: at speed (KITTI at 2-5x keeps
-// 40-65 %), rarely at 10 Hz and city speed (about 75 %), where running it on
+// than this share of the reference's features: at speed (KITTI at 3x keeps
+// 46-57 %), rarely at 10 Hz and city speed (78-82 %), where running it on
 // every frame measured 3 % worse on the perturbed KITTI clips.
 constexpr double kWarpBelowKltShare = 0.7;
 // Then a patch is re-tracked when the motion stretches or shears it by more
