@@ -578,14 +578,7 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& 
         if (!std::isfinite(d)) continue;
         r = cv::Point2f(l.x - d, l.y);
       } else {
-        if (!inside(r, margin)) continue;
-        if (std::abs(l.y - r.y) > options_.temporal.max_row_error_px) continue;
-        const float closed =
-            internal::MatchNearGuess(frame.left, frame.right, l, r.x, 3, options_.stereo);
-        if (!std::isfinite(closed) ||
-            std::abs(closed - r.x) > options_.temporal.max_circular_error_px) {
-          continue;
-        }
+        if (!inside(r, margin) || !ClosesLoop(frame, l, r)) continue;
       }
       if (!(l.x - r.x > 0.f)) continue;
       ok[i] = 1;
@@ -602,6 +595,15 @@ void StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur, const Rigid3d& 
     tracked->push_back(f);
   }
   result->num_temporal_matches = static_cast<int>(obs->size());
+}
+
+bool StereoOdometry::Impl::ClosesLoop(const StereoFrame& frame, cv::Point2f left,
+                                      cv::Point2f right) const {
+  if (std::abs(left.y - right.y) > options_.temporal.max_row_error_px) return false;
+  const float closed =
+      internal::MatchNearGuess(frame.left, frame.right, left, right.x, 3, options_.stereo);
+  return std::isfinite(closed) &&
+         std::abs(closed - right.x) <= options_.temporal.max_circular_error_px;
 }
 
 void StereoOdometry::Impl::RetrackWarped(const CurrentFrame& cur,
@@ -659,17 +661,8 @@ void StereoOdometry::Impl::RetrackWarped(const CurrentFrame& cur,
                                       warp_right, radius, kWarpMaxShiftPx, &r)) {
         continue;
       }
-      // The same checks as KLT's tracks: both ends inside, on one row, and
-      // closed by a row search.
-      if (!inside(l) || !inside(r)) continue;
-      if (std::abs(l.y - r.y) > options_.temporal.max_row_error_px) continue;
-      const float closed =
-          internal::MatchNearGuess(frame.left, frame.right, l, r.x, 3, options_.stereo);
-      if (!std::isfinite(closed) ||
-          std::abs(closed - r.x) > options_.temporal.max_circular_error_px) {
-        continue;
-      }
-      if (!(l.x - r.x > 0.f)) continue;
+      // The same checks as KLT's tracks.
+      if (!inside(l) || !inside(r) || !ClosesLoop(frame, l, r) || !(l.x - r.x > 0.f)) continue;
       left[i] = l;
       right[i] = r;
       ok[i] = 1;

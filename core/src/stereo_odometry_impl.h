@@ -188,6 +188,10 @@ class StereoOdometry::Impl {
                     const DeepPyramids* deep, std::vector<internal::StereoObservation>* obs,
                     std::vector<Feature>* tracked, TrackResult* result,
                     std::vector<int>* sources = nullptr);
+  // The circular check of a sparse track ending at left/right in `frame`: on
+  // one row, and the row search from the left end lands where the right
+  // track did.
+  bool ClosesLoop(const StereoFrame& frame, cv::Point2f left, cv::Point2f right) const;
   // options.temporal.warped_templates: re-tracks from warped reference
   // patches the features whose patches `motion` deforms and those KLT lost
   // (`klt_sources`: the reference index of each KLT observation), estimates
