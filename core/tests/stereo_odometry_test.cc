@@ -761,7 +761,7 @@ TEST(StereoOdometry, SharedKittiTurnClipStaysAccurate) {
 }
 
 // Every third frame: 2.6 m per frame, highway speed at 10 Hz. KLT keeps
-// 40-65 % of the features; the near ones, whose patches grow by 10-50 % per
+// 46-57 % of the features; the near ones, whose patches grow by 10-50 % per
 // frame, are re-tracked from warped templates. Measured 2.268 %, r_err
 // 0.0163 (2026-12-22; 2.620 % / 0.0167 without warped templates).
 TEST(StereoOdometry, SharedKittiClipAtThreeTimesTheSpeedStaysAccurate) {
