@@ -101,14 +101,17 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
         actions = NextActionsLocked();
       } else {
         ++pins_;  // HandleFrame works without the lock
-        // Taken out under the lock: once read_in_flight_ is false, another
-        // thread (OnFrameDone, OnWriteDone) may StartRead into request_.
+        // No read starts until this frame is handled: frames are submitted in
+        // the order read, and a half-close read meanwhile cannot end the
+        // stream OK before HandleFrame has had its say (a closed session).
+        handling_frame_ = true;
         frame = std::move(request_);
       }
     }
     if (ok) {
       HandleFrame(std::move(frame));
       std::lock_guard<std::mutex> lock(mu_);
+      handling_frame_ = false;
       actions = NextActionsLocked();
       --pins_;
     }
@@ -190,8 +193,8 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
       }
       const size_t in_window =
           static_cast<size_t>(frames_outstanding_) + answers_.size() + (write_in_flight_ ? 1 : 0);
-      if (!read_in_flight_ && !reads_done_ && !final_status_.has_value() && !cancelled_ &&
-          in_window < static_cast<size_t>(window_)) {
+      if (!read_in_flight_ && !handling_frame_ && !reads_done_ && !final_status_.has_value() &&
+          !cancelled_ && in_window < static_cast<size_t>(window_)) {
         read_in_flight_ = true;
         a.read = true;
       }
@@ -275,7 +278,7 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
   }
 
   // Called with a pin held and without the lock; only one runs at a time
-  // (one read in flight), so last_index_ needs no lock.
+  // (no read starts while handling_frame_), so last_index_ needs no lock.
   void HandleFrame(v1::Frame frame) {
     std::shared_ptr<Session> session;
     {
@@ -364,6 +367,7 @@ class TrackReactor final : public grpc::ServerBidiReactor<v1::Frame, v1::PoseUpd
   int64_t answers_written_ = 0;
   int pins_ = 0;
   bool read_in_flight_ = false;
+  bool handling_frame_ = false;  // between OnReadDone(true) and HandleFrame's return
   bool write_in_flight_ = false;
   bool reads_done_ = false;
   bool cancelled_ = false;
