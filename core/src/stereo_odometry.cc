@@ -608,6 +608,7 @@ bool StereoOdometry::Impl::ClosesLoop(const StereoFrame& frame, cv::Point2f left
 
 void StereoOdometry::Impl::RetrackWarped(const CurrentFrame& cur,
                                          const std::vector<int>& klt_sources,
+                                         const Rigid3d& curr_from_ref,
                                          internal::MotionEstimate* motion,
                                          std::vector<internal::StereoObservation>* obs,
                                          std::vector<Feature>* tracked, TrackResult* result) {
@@ -615,7 +616,6 @@ void StereoOdometry::Impl::RetrackWarped(const CurrentFrame& cur,
   const StereoFrame& frame = *cur.frame;
   const auto& ref = reference_;
   const int n = static_cast<int>(ref.features.size());
-  const Rigid3d& curr_from_ref = motion->curr_from_ref;
   std::vector<int> klt_observation(n, -1);
   for (size_t k = 0; k < klt_sources.size(); ++k) klt_observation[klt_sources[k]] = k;
 
@@ -689,7 +689,8 @@ void StereoOdometry::Impl::RetrackWarped(const CurrentFrame& cur,
   const auto motion_start = std::chrono::steady_clock::now();
   internal::MotionEstimate retracked = EstimateOrExplain(merged, curr_from_ref);
   result->timings.motion_ms += MsSince(motion_start);
-  if (!retracked.success || retracked.inlier_indices.size() <= motion->inlier_indices.size()) {
+  if (!retracked.success ||
+      (motion->success && retracked.inlier_indices.size() <= motion->inlier_indices.size())) {
     return;
   }
   *motion = std::move(retracked);
@@ -908,7 +909,7 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
           motion.success &&
           static_cast<double>(klt_sources.size()) <
               kWarpBelowKltShare * static_cast<double>(reference_.features.size())) {
-        RetrackWarped(cur, klt_sources, &motion, &obs, &tracked, &result);
+        RetrackWarped(cur, klt_sources, motion.curr_from_ref, &motion, &obs, &tracked, &result);
       }
       // A reference with fewer points than a motion needs (a covered lens, a
       // blank wall) fails from any prediction: retrying would only spend
@@ -927,6 +928,13 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
         const Rigid3d still_guess = world_from_prev.Inverse() * reference_.world_from_cam;
         RetryOtherPredictions(cur, still_guess, curr_from_ref_guess, &motion, &obs, &tracked,
                               &result);
+      }
+      // Last resort: every reference patch warped by the constant-velocity
+      // prediction. At speed near patches grow faster than KLT follows.
+      if (!UsesDescriptors() && options_.temporal.warped_templates && cur.disparity.empty() &&
+          can_retry && has_velocity_ &&
+          (!motion.success || IsWeak(motion, result.num_temporal_matches))) {
+        RetrackWarped(cur, {}, curr_from_ref_guess, &motion, &obs, &tracked, &result);
       }
 
       const double ref_dt_s = SecondsBetween(reference_.timestamp_ns, frame.timestamp_ns);

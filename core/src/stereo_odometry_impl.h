@@ -198,7 +198,7 @@ class StereoOdometry::Impl {
   // the motion again from the merged observations, and keeps it when it has
   // more inliers.
   void RetrackWarped(const CurrentFrame& cur, const std::vector<int>& klt_sources,
-                     internal::MotionEstimate* motion,
+                     const Rigid3d& curr_from_ref, internal::MotionEstimate* motion,
                      std::vector<internal::StereoObservation>* obs, std::vector<Feature>* tracked,
                      TrackResult* result);
 

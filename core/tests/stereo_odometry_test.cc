@@ -810,5 +810,30 @@ TEST(StereoOdometry, SharedKittiClipWithHalfTheViewHiddenKeepsTracking) {
   EXPECT_LT(*run.eval->r_err_deg_per_m, 0.05);
 }
 
+// The left 60 % hidden at twice the speed (1.7 m per frame): what is left is
+// mostly the near right side, whose patches grow faster than KLT follows, so
+// on five frames it kept under 12 inliers even after the other predictions.
+// Re-tracking every patch warped by the constant-velocity motion keeps them:
+// measured 2.512 %, r_err 0.0708, 0 lost (2026-12-22; without it 5 lost,
+// 2.533 %, 0.0714: with one side hidden the yaw is pinned less well).
+TEST(StereoOdometry, SharedKittiClipWithMostOfTheViewHiddenAtTwiceTheSpeedKeepsTracking) {
+  const auto dir = testing::SharedDataDir("kitti_seq00_0000-0099");
+  if (!dir) GTEST_SKIP() << "../shared/data/kitti_seq00_0000-0099 not found: skipping";
+  const ClipRun run = RunSharedClip(
+      *dir,
+      [](StereoFrame* f) {
+        for (cv::Mat* image : {&f->left, &f->right}) {
+          image->colRange(0, static_cast<int>(0.6 * image->cols)).setTo(128);
+        }
+      },
+      /*stride=*/2);
+  EXPECT_EQ(run.lost, 0);
+  ASSERT_TRUE(run.eval.ok()) << run.eval.status();
+  EXPECT_LT(*run.eval->t_err_pct, 3.0);
+  EXPECT_LT(*run.eval->r_err_deg_per_m, 0.085);
+  std::cerr << "[ measured ] KITTI 00 clip, left 60 % hidden, 2x: t_err " << *run.eval->t_err_pct
+            << " %, r_err " << *run.eval->r_err_deg_per_m << " deg/m, lost " << run.lost << "\n";
+}
+
 }  // namespace
 }  // namespace vo
