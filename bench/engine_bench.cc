@@ -49,6 +49,8 @@ ABSL_FLAG(double, circular_px, -1, "override temporal.max_circular_error_px");
 ABSL_FLAG(bool, warped_templates, true,
           "re-track deformed patches from warped templates after KLT's motion "
           "(temporal.warped_templates)");
+ABSL_FLAG(double, road_below_camera_m, -1,
+          "override temporal.road_below_camera_m (0: no road model in warped re-tracking)");
 ABSL_FLAG(double, exposure_jitter, 0.0,
           "robustness: scale both images of each frame by a random gain in [1-x, 1+x] "
           "(auto-exposure), fixed seed");
@@ -202,6 +204,8 @@ int main(int argc, char** argv) {
   if (absl::GetFlag(FLAGS_circular_px) > 0)
     options.temporal.max_circular_error_px = absl::GetFlag(FLAGS_circular_px);
   options.temporal.warped_templates = absl::GetFlag(FLAGS_warped_templates);
+  if (absl::GetFlag(FLAGS_road_below_camera_m) >= 0)
+    options.temporal.road_below_camera_m = absl::GetFlag(FLAGS_road_below_camera_m);
   if (absl::Status s = options.Validate(); !s.ok()) return Fail(s);
 
   int n = seq->num_frames();

@@ -172,7 +172,8 @@ std::vector<Key> Schema(StereoOdometryOptions* o) {
                    IntKey("klt_max_iterations", &t.klt_max_iterations),
                    DoubleKey("max_circular_error_px", &t.max_circular_error_px),
                    DoubleKey("max_row_error_px", &t.max_row_error_px), DoubleKey("ratio", &t.ratio),
-                   BoolKey("warped_templates", &t.warped_templates)}));
+                   BoolKey("warped_templates", &t.warped_templates),
+                   DoubleKey("road_below_camera_m", &t.road_below_camera_m)}));
   keys.push_back(
       Section("ransac", {IntKey("max_iterations", &r.max_iterations),
                          DoubleKey("inlier_threshold_px", &r.inlier_threshold_px),

@@ -43,6 +43,7 @@ temporal:
   max_row_error_px: 1.5
   ratio: 0.7
   warped_templates: false
+  road_below_camera_m: 1.1
 ransac: {max_iterations: 300, inlier_threshold_px: 2, confidence: 0.99, seed: 7}
 refinement: {max_iterations: 10, huber_px: 1.5, final_inlier_threshold_px: 2.5}
 keyframe: {min_translation_m: 0.05, min_rotation_deg: 0.2}
@@ -86,6 +87,7 @@ TEST(ParseEngineOptionsYaml, ReadsEveryField) {
   EXPECT_EQ(o.temporal.max_row_error_px, 1.5);
   EXPECT_EQ(o.temporal.ratio, 0.7);
   EXPECT_FALSE(o.temporal.warped_templates);
+  EXPECT_EQ(o.temporal.road_below_camera_m, 1.1);
   EXPECT_EQ(o.ransac.max_iterations, 300);
   EXPECT_EQ(o.ransac.inlier_threshold_px,
             2.0);  // an integer is accepted for a real.

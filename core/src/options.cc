@@ -125,6 +125,7 @@ absl::Status TemporalOptions::Validate() const {
   VO_RETURN_IF_ERROR(CheckRange("temporal.max_circular_error_px", max_circular_error_px, 0.05, 16));
   VO_RETURN_IF_ERROR(CheckRange("temporal.max_row_error_px", max_row_error_px, 0.05, 16));
   VO_RETURN_IF_ERROR(CheckRange("temporal.ratio", ratio, 0.1, 1.0));
+  VO_RETURN_IF_ERROR(CheckRange("temporal.road_below_camera_m", road_below_camera_m, 0.0, 100.0));
   return absl::OkStatus();
 }
 

@@ -66,6 +66,12 @@ constexpr double kWarpBelowKltShare = 0.7;
 // than this (at 0.9 m per frame: points nearer than about 15 m), or when KLT
 // lost it. Below it KLT's undeformed patch is as good.
 constexpr double kWarpMinDeformation = 0.06;
+// A point low enough to be on the road (temporal.road_below_camera_m) is
+// warped as the road only when its patch deforms by more than this as a wall
+// would: at 1x speed the two models differ little, and the road model is wrong
+// for the foot of a wall or a wheel. 0.15 is 1-2x speed on KITTI for the
+// nearest road; at 0 the synthetic drives at 1-2x scored 25 % worse.
+constexpr double kRoadMinDeformation = 0.15;
 // The start is the motion's prediction: a track that moves further from it
 // found something else.
 constexpr float kWarpMaxShiftPx = 6.f;
@@ -640,21 +646,34 @@ void StereoOdometry::Impl::RetrackWarped(const CurrentFrame& cur,
       const Feature& f = ref.features[i];
       const Eigen::Vector3d& p = f.point_in_cam;
       if (!((curr_from_ref * p).z() > kMinFeatureDepthM)) continue;
-      // How the patch deforms, for a surface facing the camera at the
-      // point's depth: the image motion of one-pixel steps along u and v.
       const Eigen::Vector2d l0 = project(p, 0.0), r0 = project(p, rig_.baseline_m);
-      const Eigen::Vector3d step_u(p.z() / rig_.fx, 0.0, 0.0), step_v(0.0, p.z() / rig_.fy, 0.0);
+      const cv::Point2f l_start =
+          Distort(cv::Point2f(static_cast<float>(l0.x()), static_cast<float>(l0.y())));
+      const cv::Point2f r_start =
+          Distort(cv::Point2f(static_cast<float>(r0.x()), static_cast<float>(r0.y())));
+      if (!inside(l_start) || !inside(r_start)) continue;
+      // How the patch deforms, as the image motion of the 3D steps that one
+      // pixel along u and v make on the surface through p; returns the
+      // largest stretch or shear of the two images.
+      const Eigen::Vector3d step_u(p.z() / rig_.fx, 0.0, 0.0);
       Eigen::Matrix2d warp_left, warp_right;
-      warp_left << project(p + step_u, 0.0) - l0, project(p + step_v, 0.0) - l0;
-      warp_right << project(p + step_u, rig_.baseline_m) - r0,
-          project(p + step_v, rig_.baseline_m) - r0;
-      const double deformation =
-          std::max((warp_left - Eigen::Matrix2d::Identity()).cwiseAbs().maxCoeff(),
-                   (warp_right - Eigen::Matrix2d::Identity()).cwiseAbs().maxCoeff());
+      auto deform = [&](const Eigen::Vector3d& step_v) {
+        warp_left << project(p + step_u, 0.0) - l0, project(p + step_v, 0.0) - l0;
+        warp_right << project(p + step_u, rig_.baseline_m) - r0,
+            project(p + step_v, rig_.baseline_m) - r0;
+        return std::max((warp_left - Eigen::Matrix2d::Identity()).cwiseAbs().maxCoeff(),
+                        (warp_right - Eigen::Matrix2d::Identity()).cwiseAbs().maxCoeff());
+      };
+      // A surface facing the camera at the point's depth.
+      double deformation = deform(Eigen::Vector3d(0.0, p.z() / rig_.fy, 0.0));
+      const double road = options_.temporal.road_below_camera_m;
+      if (road > 0.0 && p.y() >= road && deformation > kRoadMinDeformation) {
+        // A level road through p: one pixel down is nearer along the ray.
+        const double dz = -p.z() * p.z() / (rig_.fy * p.y());
+        deformation = deform(Eigen::Vector3d(p.x() * dz / p.z(), 0.0, dz));
+      }
       if (klt_observation[i] >= 0 && !(deformation > kWarpMinDeformation)) continue;
-      cv::Point2f l = Distort(cv::Point2f(static_cast<float>(l0.x()), static_cast<float>(l0.y())));
-      cv::Point2f r = Distort(cv::Point2f(static_cast<float>(r0.x()), static_cast<float>(r0.y())));
-      if (!inside(l) || !inside(r)) continue;
+      cv::Point2f l = l_start, r = r_start;
       if (!internal::TrackWarpedPatch(ref.left_pyramid[0], cur.left_pyramid[0], f.left, warp_left,
                                       radius, kWarpMaxShiftPx, &l) ||
           !internal::TrackWarpedPatch(ref.right_pyramid[0], cur.right_pyramid[0], f.right,

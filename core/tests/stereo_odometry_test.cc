@@ -221,7 +221,8 @@ TEST(StereoOdometry, DimSceneKeepsTracking) {
 // constant-velocity prediction can also lead KLT to a wrong motion that a
 // few matches agree with; such a weak motion now gives way to another
 // prediction's if that one has more inliers: t_err 0.417 % before, 0.317 %
-// with it, 0.127 % with the warped re-tracking of fast frames (2026-12-22).
+// with it, 0.127 % with the warped re-tracking of fast frames, 0.124 % with
+// its road model (2026-12-22).
 TEST(StereoOdometry, SharpTurnsAtFiveTimesTheSpeedAreNotLost) {
   constexpr int kStride = 5, kRendered = 300;
   SyntheticSequenceOptions o = MixedDrive(kRendered);
@@ -733,7 +734,7 @@ TEST(StereoOdometry, SharedKittiClipStaysAccurate) {
   // Frames 1-14 of this ground truth are a constant-velocity fill (0.860 m and
   // -0.118 deg every step) that the images contradict (docs/BENCHMARKS.md, the
   // five-point check); it costs every method about 1.2 m. From frame 15 on
-  // the bound of 2 % holds. Measured 1.620 %, r_err 0.0072
+  // the bound of 2 % holds. Measured 1.602 %, r_err 0.0075
   // (2026-12-22; libviso2 1.505 %, 0.0139).
   ASSERT_EQ(run.poses.size(), 100u);
   const std::vector<Rigid3d> gt_tail(run.ground_truth.begin() + 15, run.ground_truth.end());
@@ -746,7 +747,7 @@ TEST(StereoOdometry, SharedKittiClipStaysAccurate) {
 }
 
 // The 90 deg turn at low speed of KITTI 05 (frames 100-159): the issue's
-// target is t_err <= 1.2 %. Measured 0.966 %, r_err 0.0448 (2026-12-22;
+// target is t_err <= 1.2 %. Measured 0.971 %, r_err 0.0447 (2026-12-22;
 // libviso2 1.61 %).
 TEST(StereoOdometry, SharedKittiTurnClipStaysAccurate) {
   const auto dir = testing::SharedDataDir("kitti_seq05_0100-0159");
@@ -760,10 +761,29 @@ TEST(StereoOdometry, SharedKittiTurnClipStaysAccurate) {
   EXPECT_LT(*run.eval->r_err_deg_per_m, 0.06);
 }
 
+// The turn of KITTI 05 at four times the speed (1.9 m and up to 8 deg per
+// frame). The road near the car stretches down the image as it approaches;
+// warping those patches as a level road, not as a wall facing the camera,
+// took this from 1.157 % to 0.963 % (2026-12-22; r_err 0.0406).
+TEST(StereoOdometry, SharedKittiTurnClipAtFourTimesTheSpeedStaysAccurate) {
+  const auto dir = testing::SharedDataDir("kitti_seq05_0100-0159");
+  if (!dir) GTEST_SKIP() << "../shared/data/kitti_seq05_0100-0159 not found: skipping";
+  const ClipRun run = RunSharedClip(
+      *dir, [](StereoFrame*) {}, /*stride=*/4);
+  EXPECT_EQ(run.lost, 0);
+  ASSERT_TRUE(run.eval.ok()) << run.eval.status();
+  EXPECT_EQ(run.eval->num_segments, 7);
+  EXPECT_LT(*run.eval->t_err_pct, 1.05);
+  EXPECT_LT(*run.eval->r_err_deg_per_m, 0.05);
+  std::cerr << "[ measured ] KITTI 05 clip at 4x: t_err " << *run.eval->t_err_pct << " %, r_err "
+            << *run.eval->r_err_deg_per_m << " deg/m\n";
+}
+
 // Every third frame: 2.6 m per frame, highway speed at 10 Hz. KLT keeps
 // 46-57 % of the features; the near ones, whose patches grow by 10-50 % per
-// frame, are re-tracked from warped templates. Measured 2.268 %, r_err
-// 0.0163 (2026-12-22; 2.620 % / 0.0167 without warped templates).
+// frame, are re-tracked from warped templates, the road's as a level plane.
+// Measured 2.246 %, r_err 0.0163 (2026-12-22; 2.268 % without the road
+// model, 2.620 % / 0.0167 without warped templates).
 TEST(StereoOdometry, SharedKittiClipAtThreeTimesTheSpeedStaysAccurate) {
   const auto dir = testing::SharedDataDir("kitti_seq00_0000-0099");
   if (!dir) GTEST_SKIP() << "../shared/data/kitti_seq00_0000-0099 not found: skipping";
@@ -772,7 +792,7 @@ TEST(StereoOdometry, SharedKittiClipAtThreeTimesTheSpeedStaysAccurate) {
   EXPECT_EQ(run.lost, 0);
   ASSERT_TRUE(run.eval.ok()) << run.eval.status();
   EXPECT_EQ(run.eval->num_segments, 42);
-  EXPECT_LT(*run.eval->t_err_pct, 2.45);
+  EXPECT_LT(*run.eval->t_err_pct, 2.4);
   EXPECT_LT(*run.eval->r_err_deg_per_m, 0.02);
 }
 
@@ -814,7 +834,7 @@ TEST(StereoOdometry, SharedKittiClipWithHalfTheViewHiddenKeepsTracking) {
 // mostly the near right side, whose patches grow faster than KLT follows, so
 // on five frames it kept under 12 inliers even after the other predictions.
 // Re-tracking every patch warped by the constant-velocity motion keeps them:
-// measured 2.512 %, r_err 0.0708, 0 lost (2026-12-22; without it 5 lost,
+// measured 2.505 %, r_err 0.0661, 0 lost (2026-12-22; without it 5 lost,
 // 2.533 %, 0.0714: with one side hidden the yaw is pinned less well).
 TEST(StereoOdometry, SharedKittiClipWithMostOfTheViewHiddenAtTwiceTheSpeedKeepsTracking) {
   const auto dir = testing::SharedDataDir("kitti_seq00_0000-0099");

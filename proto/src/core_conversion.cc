@@ -289,6 +289,7 @@ absl::Status ApplyOptionsProto(const v1::OdometryOptions& proto, StereoOdometryO
   VO_APPLY(t, max_row_error_px, options->temporal);
   VO_APPLY(t, ratio, options->temporal);
   VO_APPLY(t, warped_templates, options->temporal);
+  VO_APPLY(t, road_below_camera_m, options->temporal);
 
   const v1::RansacOptions& r = proto.ransac();
   VO_APPLY(r, max_iterations, options->ransac);
@@ -353,6 +354,7 @@ void OptionsToProto(const StereoOdometryOptions& o, v1::OdometryOptions* proto) 
   t->set_max_row_error_px(o.temporal.max_row_error_px);
   t->set_ratio(o.temporal.ratio);
   t->set_warped_templates(o.temporal.warped_templates);
+  t->set_road_below_camera_m(o.temporal.road_below_camera_m);
 
   v1::RansacOptions* r = proto->mutable_ransac();
   r->set_max_iterations(o.ransac.max_iterations);

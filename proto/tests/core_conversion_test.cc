@@ -29,6 +29,7 @@ TEST(OptionsProto, ResolvedOptionsReadBackToTheSameOptions) {
   options.self_calibration.estimate_radial_distortion = false;
   options.max_acceleration_mps2 = 0.0;  // off: a value that differs from the default
   options.temporal.warped_templates = false;
+  options.temporal.road_below_camera_m = 0.0;  // off
   v1::OdometryOptions proto;
   OptionsToProto(options, &proto);
 
@@ -40,6 +41,7 @@ TEST(OptionsProto, ResolvedOptionsReadBackToTheSameOptions) {
   EXPECT_EQ(back.features.detector, DetectorType::kOrb);
   EXPECT_EQ(back.ransac.seed, 12345678901ull);
   EXPECT_FALSE(back.temporal.warped_templates);
+  EXPECT_EQ(back.temporal.road_below_camera_m, 0.0);
   EXPECT_EQ(back.depth, DepthSource::kStereoBm);
   EXPECT_FALSE(back.self_calibration.estimate_disparity_offset);
   EXPECT_EQ(back.self_calibration.initial_disparity_offset_px, 0.4);

@@ -91,6 +91,12 @@ struct TemporalOptions {
   // motion again. Translational KLT compares such a patch with itself
   // undeformed: it drifts or fails.
   bool warped_templates = true;
+  // Warped re-tracking: a point at least this far below the camera (metres,
+  // camera frame) is taken to lie on a level road, whose patches stretch
+  // vertically as the car approaches, not evenly as a wall does. KITTI's
+  // camera is 1.65 m above the road; 0 turns the road model off. Assumes a
+  // camera looking level (its y axis down the road's normal).
+  double road_below_camera_m = 1.3;
 
   absl::Status Validate() const;
 };
