@@ -70,7 +70,7 @@ constexpr double kWarpMinDeformation = 0.06;
 // warped as the road only when its patch deforms by more than this as a wall
 // would: at 1x speed the two models differ little, and the road model is wrong
 // for the foot of a wall or a wheel. 0.15 is 1-2x speed on KITTI for the
-// nearest road; at 0 the synthetic drives at 1-2x scored 25 % worse.
+// nearest road; at 0 the synthetic drives at 1-2x scored 25-45 % worse.
 constexpr double kRoadMinDeformation = 0.15;
 // The start is the motion's prediction: a track that moves further from it
 // found something else.

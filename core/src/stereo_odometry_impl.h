@@ -192,11 +192,12 @@ class StereoOdometry::Impl {
   // one row, and the row search from the left end lands where the right
   // track did.
   bool ClosesLoop(const StereoFrame& frame, cv::Point2f left, cv::Point2f right) const;
-  // options.temporal.warped_templates: re-tracks from warped reference
-  // patches the features whose patches `motion` deforms and those KLT lost
-  // (`klt_sources`: the reference index of each KLT observation), estimates
-  // the motion again from the merged observations, and keeps it when it has
-  // more inliers.
+  // options.temporal.warped_templates: re-tracks from reference patches
+  // warped by the predicted `curr_from_ref` the features whose patches it
+  // deforms and those KLT lost (`klt_sources`: the reference index of each
+  // KLT observation; empty re-tracks every feature), estimates the motion
+  // again from the merged observations, and replaces `motion` when it failed
+  // or when the new one has more inliers.
   void RetrackWarped(const CurrentFrame& cur, const std::vector<int>& klt_sources,
                      const Rigid3d& curr_from_ref, internal::MotionEstimate* motion,
                      std::vector<internal::StereoObservation>* obs, std::vector<Feature>* tracked,
