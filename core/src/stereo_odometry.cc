@@ -924,8 +924,10 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
       const auto motion_start = std::chrono::steady_clock::now();
       internal::MotionEstimate motion = EstimateOrExplain(obs, curr_from_ref_guess);
       result.timings.motion_ms = MsSince(motion_start);
-      if (!UsesDescriptors() && options_.temporal.warped_templates && cur.disparity.empty() &&
-          motion.success &&
+      // Warped re-tracking needs KLT's sparse tracks (not dense depth).
+      const bool can_warp =
+          !UsesDescriptors() && options_.temporal.warped_templates && cur.disparity.empty();
+      if (can_warp && motion.success &&
           static_cast<double>(klt_sources.size()) <
               kWarpBelowKltShare * static_cast<double>(reference_.features.size())) {
         RetrackWarped(cur, klt_sources, motion.curr_from_ref, &motion, &obs, &tracked, &result);
@@ -950,8 +952,7 @@ absl::StatusOr<TrackResult> StereoOdometry::Impl::Track(const StereoFrame& frame
       }
       // Last resort: every reference patch warped by the constant-velocity
       // prediction. At speed near patches grow faster than KLT follows.
-      if (!UsesDescriptors() && options_.temporal.warped_templates && cur.disparity.empty() &&
-          can_retry && has_velocity_ &&
+      if (can_warp && can_retry && has_velocity_ &&
           (!motion.success || IsWeak(motion, result.num_temporal_matches))) {
         RetrackWarped(cur, {}, curr_from_ref_guess, &motion, &obs, &tracked, &result);
       }
