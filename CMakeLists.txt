@@ -67,6 +67,9 @@ set(VO_SLOW_TESTS
   # 9 s, 8 s: two synthetic runs each with a lorry pasted into the frames.
   [[^core/crossing_object_test\.CrossingObject\.StoppedVehicleDoesNotFollowALorryCrossingMostOfTheView$]]
   [[^core/crossing_object_test\.CrossingObject\.DrivingBehindALorryAtTheSameSpeedKeepsTheOwnMotion$]]
+  # 25-50 s: the engine on the bundled clip, both shared clips at strides 1-5
+  # and four synthetic drives, against committed digests of every frame.
+  [[^core/pose_digest_test\.]]
   # 5 s: accuracy on 100 real KITTI 00 frames (skipped when ../shared/data lacks them).
   [[^core/stereo_odometry_test\.StereoOdometry\.SharedKittiClipStaysAccurate$]]
   # 35 s: a batch over several servers, one killed mid-run.
