@@ -13,6 +13,7 @@
 // a mismatch on another processor is reported as a skip that says so.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <fstream>
@@ -227,7 +228,7 @@ TEST(PoseDigest, SharedKittiClipsAtStridesOneToFive) {
         {"seq05", "kitti_seq05_0100-0159"}}) {
     const auto dir = testing::SharedDataDir(name);
     if (!dir) GTEST_SKIP() << "needs ../shared/data/" << name << " (not on this machine)";
-    for (const DigestRun& run : KittiRuns(tag, *dir, {1, 2, 3, 4, 5})) runs.push_back(run);
+    for (const DigestRun& run : KittiRuns(tag, *dir, {1, 2, 3, 4, 5, 6, 8})) runs.push_back(run);
   }
   // The descriptor front end at speed, where its window and its retries act.
   const auto seq05 = testing::SharedDataDir("kitti_seq05_0100-0159");
@@ -266,7 +267,7 @@ TEST(PoseDigest, SyntheticDrives) {
   SyntheticSequenceOptions turns;
   turns.num_frames = 80;
   turns.trajectory = SyntheticTrajectory::kTurns;
-  add_drive("turns", turns, {1, 4});
+  add_drive("turns", turns, {1, 4, 6, 8});
   SyntheticSequenceOptions mixed;
   mixed.num_frames = 60;
   mixed.trajectory = SyntheticTrajectory::kMixed;
@@ -282,6 +283,56 @@ TEST(PoseDigest, SyntheticDrives) {
     }
   });
   CheckRuns(runs);
+}
+
+// A stopped car while a lorry side (a textured plane 7 m away, 4 m/s)
+// crosses most of the view: the acceleration limit keeps the car still.
+// Warped re-tracking off, as it alone would keep the car still too.
+TEST(PoseDigest, StoppedCarWithACrossingLorry) {
+  SyntheticSequenceOptions o;
+  o.num_frames = 110;
+  o.seed = 3;
+  o.trajectory = SyntheticTrajectory::kStop;
+  auto world = SyntheticWorld::Create(o);
+  ASSERT_TRUE(world.ok()) << world.status();
+  const std::vector<Rigid3d>& gt = world->world_from_cam();
+  int stop_begin = 1;
+  while (stop_begin < o.num_frames &&
+         (gt[stop_begin].translation - gt[stop_begin - 1].translation).norm() >= 1e-9) {
+    ++stop_begin;
+  }
+  ASSERT_LT(stop_begin + 30, o.num_frames);
+  const StereoRig& rig = world->rig();
+  const cv::Mat side = testing::NoiseTexture(rig.image_size.width * 7 / 10,
+                                             rig.image_size.height * 3 / 4, 17, {40, 10, 3});
+  const int disparity = static_cast<int>(std::lround(rig.fx * rig.baseline_m / 7.0));
+  const double step_px = 4.0 / o.frame_rate_hz * rig.fx / 7.0;
+  const auto paste = [&](int x, cv::Mat* image) {
+    const cv::Rect target = cv::Rect(x, rig.image_size.height / 8, side.cols, side.rows) &
+                            cv::Rect(0, 0, image->cols, image->rows);
+    if (target.empty()) return;
+    side(cv::Rect(target.x - x, target.y - rig.image_size.height / 8, target.width,
+                  target.height))
+        .copyTo((*image)(target));
+  };
+  auto frames = std::make_shared<std::vector<StereoFrame>>();
+  for (int i = stop_begin - 12; i < stop_begin + 30; ++i) {
+    StereoFrame f = world->RenderFrame(i);
+    const int k = i - (stop_begin + 3);
+    if (k >= 0) {
+      const int x = static_cast<int>(std::lround(-side.cols + k * step_px));
+      paste(x, &f.left);
+      paste(x - disparity, &f.right);
+    }
+    frames->push_back(f);
+  }
+  DigestRun run;
+  run.name = "synthetic_stop_crossing_lorry";
+  run.num_frames = static_cast<int>(frames->size());
+  run.frame_at = [frames](int i) { return (*frames)[i]; };
+  run.rig = rig;
+  run.options.temporal.warped_templates = false;
+  CheckRuns({run});
 }
 
 }  // namespace
