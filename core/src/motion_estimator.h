@@ -69,33 +69,8 @@ MotionEstimate EstimateMotion(const std::vector<StereoObservation>& observations
                               const RefinementOptions& refinement,
                               const Rigid3d& curr_from_ref_prior, int min_inliers);
 
-// What one frame says about a constant offset added to every measured
-// disparity (a small yaw between the rectified cameras: KITTI's factory
-// calibration is off by a few tenths of a pixel, differently for each
-// recording day). The offset scales near and far depths differently, so no
-// single rigid motion fits both once it is wrong; with the pose re-optimised
-// (Schur complement), the frame's Huber cost is, to second order,
-// cost(e) = cost(0) + gradient e + information e^2 / 2 for an extra offset e
-// on top of the one the observations were built with (their point_in_ref
-// triangulated and their right_px shifted with it).
-struct ScalarEvidence {
-  double gradient = 0.0;
-  double information = 0.0;
-};
-ScalarEvidence EstimateDisparityOffsetEvidence(const std::vector<StereoObservation>& observations,
-                                               const std::vector<int>& inliers,
-                                               const StereoRig& rig, const Rigid3d& curr_from_ref,
-                                               double huber_px);
-// The same for a residual radial distortion of both images: every measured
-// pixel (observations and the reference pixels the points were triangulated
-// from, recovered by projection) is corrected as x (1 + k1 |x|^2) in
-// normalised coordinates about the principal point; this is the evidence for
-// an extra k1 on top of the correction already applied. The observations'
-// right u were shifted by -disparity_offset_px after their correction.
-ScalarEvidence EstimateRadialK1Evidence(const std::vector<StereoObservation>& observations,
-                                        const std::vector<int>& inliers, const StereoRig& rig,
-                                        const Rigid3d& curr_from_ref, double huber_px,
-                                        double disparity_offset_px);
+// Whether an observation can be used at all: finite, with a positive weight.
+bool IsValidObservation(const StereoObservation& o);
 
 // Points with a depth at or below this in the current left camera count as
 // behind the camera, metres.

@@ -116,13 +116,13 @@ void StereoOdometry::Impl::SaveState(std::string* out) const {
   w.Put(velocity_dt_s_);
   w.Put(last_timestamp_ns_);
   w.Put(num_frames_);
-  w.Put(disparity_offset_px_);
-  w.Put(offset_information_);
-  w.Put(offset_weighted_sum_);
+  w.Put(calibration_.offset().value);
+  w.Put(calibration_.offset().information);
+  w.Put(calibration_.offset().weighted_sum);
   w.Put(last_tracked_timestamp_ns_);
-  w.Put(radial_k1_);
-  w.Put(k1_information_);
-  w.Put(k1_weighted_sum_);
+  w.Put(calibration_.k1().value);
+  w.Put(calibration_.k1().information);
+  w.Put(calibration_.k1().weighted_sum);
   if (has_reference_) {
     const Reference& ref = reference_;
     w.Put(ref.timestamp_ns);
@@ -276,12 +276,8 @@ absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
   last_timestamp_ns_ = last_timestamp_ns;
   last_tracked_timestamp_ns_ = last_tracked_timestamp_ns;
   num_frames_ = num_frames;
-  disparity_offset_px_ = offset_px;
-  offset_information_ = offset_information;
-  offset_weighted_sum_ = offset_weighted_sum;
-  radial_k1_ = k1;
-  k1_information_ = k1_information;
-  k1_weighted_sum_ = k1_weighted_sum;
+  calibration_.Restore({offset_px, offset_information, offset_weighted_sum},
+                       {k1, k1_information, k1_weighted_sum});
   return absl::OkStatus();
 }
 

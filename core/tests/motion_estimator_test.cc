@@ -426,58 +426,5 @@ TEST(EstimateMotion, IsBitIdenticalOnRepeatedCalls) {
   EXPECT_THAT(c.curr_from_ref, Rigid3dNear(a.curr_from_ref, 1e-3, 1e-4));
 }
 
-// A rig whose measured disparities are all `offset_px` too small (a small yaw
-// between the rectified cameras): every reference point is triangulated too
-// far, every current right pixel sits offset_px to the right. Exact pixels
-// otherwise, so the offset is the only thing wrong.
-Scene MiscalibratedScene(const StereoRig& rig, const Rigid3d& curr_from_ref, double offset_px,
-                         int num_points) {
-  SceneOptions options;
-  options.noise_px = 0.0;
-  options.outlier_fraction = 0.0;
-  options.num_points = num_points;
-  Scene scene = MakeScene(rig, curr_from_ref, options);
-  const double fxb = rig.fx * rig.baseline_m;
-  for (StereoObservation& o : scene.observations) {
-    const double d_ref = fxb / o.point_in_ref.z();
-    o.point_in_ref *= d_ref / (d_ref - offset_px);
-    o.right_px.x() += offset_px;
-  }
-  return scene;
-}
-
-TEST(DisparityOffsetEvidence, MeasuresTheOffsetOfAMiscalibratedRig) {
-  const StereoRig rig = KittiRig();
-  const Rigid3d truth = MotionCurrFromRef(1.0, 1.0, 0.2);
-  for (const double offset : {-0.4, -0.1, 0.0, 0.3}) {
-    const Scene scene = MiscalibratedScene(rig, truth, offset, 500);
-    const MotionEstimate e = EstimateMotion(scene.observations, rig, RansacOptions(),
-                                            RefinementOptions(), Rigid3d(), 12);
-    ASSERT_TRUE(e.success) << e.message;
-    const ScalarEvidence evidence = EstimateDisparityOffsetEvidence(
-        scene.observations, e.inlier_indices, rig, e.curr_from_ref, RefinementOptions().huber_px);
-    ASSERT_GT(evidence.information, 0.0);
-    // One Gauss-Newton step from offset 0: exact up to the second-order terms.
-    const double measured = -evidence.gradient / evidence.information;
-    EXPECT_NEAR(measured, offset, 0.02 + 0.1 * std::abs(offset)) << "true offset " << offset;
-  }
-}
-
-TEST(DisparityOffsetEvidence, HasNoInformationWithoutMotionOrInliers) {
-  const StereoRig rig = KittiRig();
-  // Standing still, the offset scales both frames' points alike and nothing
-  // tells it apart.
-  const Scene still = MiscalibratedScene(rig, Rigid3d(), 0.3, 200);
-  std::vector<int> all(still.observations.size());
-  for (size_t i = 0; i < all.size(); ++i) all[i] = static_cast<int>(i);
-  const ScalarEvidence none = EstimateDisparityOffsetEvidence(
-      still.observations, all, rig, Rigid3d(), RefinementOptions().huber_px);
-  EXPECT_LT(none.information, 1e-6);
-  const ScalarEvidence empty = EstimateDisparityOffsetEvidence(
-      still.observations, {}, rig, Rigid3d(), RefinementOptions().huber_px);
-  EXPECT_EQ(empty.information, 0.0);
-  EXPECT_EQ(empty.gradient, 0.0);
-}
-
 }  // namespace
 }  // namespace vo::internal

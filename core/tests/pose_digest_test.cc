@@ -141,7 +141,7 @@ Outcome Execute(const DigestRun& run) {
 
 // Every `stride`-th frame of a KITTI-layout folder, decoded up front.
 std::vector<DigestRun> KittiRuns(const std::string& tag, const std::string& dir,
-                           std::initializer_list<int> strides) {
+                                 std::initializer_list<int> strides) {
   auto seq = KittiSequence::Open(dir);
   EXPECT_TRUE(seq.ok()) << seq.status();
   if (!seq.ok()) return {};
@@ -311,8 +311,7 @@ TEST(PoseDigest, StoppedCarWithACrossingLorry) {
     const cv::Rect target = cv::Rect(x, rig.image_size.height / 8, side.cols, side.rows) &
                             cv::Rect(0, 0, image->cols, image->rows);
     if (target.empty()) return;
-    side(cv::Rect(target.x - x, target.y - rig.image_size.height / 8, target.width,
-                  target.height))
+    side(cv::Rect(target.x - x, target.y - rig.image_size.height / 8, target.width, target.height))
         .copyTo((*image)(target));
   };
   auto frames = std::make_shared<std::vector<StereoFrame>>();

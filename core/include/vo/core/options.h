@@ -126,8 +126,8 @@ struct KeyframeOptions {
   // from it (or its features run low). Every new reference adds the noise of
   // one frame pair, so a stopped vehicle integrates none, and a slow or
   // high-frame-rate camera integrates it per half metre rather than per frame
-  // (a 30 Hz drive: t_err 0.063 % frame to frame, 0.044 % with these; at 10 Hz
-  // and driving speed nearly every frame is a new reference anyway).
+  // (at 10 Hz and driving speed nearly every frame is a new reference anyway;
+  // docs/BENCHMARKS.md has the 30 Hz figures).
   double min_translation_m = 0.5;
   double min_rotation_deg = 2.0;
 
@@ -160,12 +160,12 @@ struct SelfCalibrationOptions {
 
   // Residual radial distortion of the rectified images: a measured position x
   // (normalised, about the principal point) is taken to be x (1 + k1 |x|^2).
-  // KITTI's sequences 04-10 keep k1 of about -0.01 (0.8 % at the corners):
-  // uncorrected, seq 05 turns 95.1 deg where ground truth turns 94.5, and the
-  // images' own reprojection error is lowest at that k1. It is estimated like
+  // KITTI's sequences 04-10 keep a small negative k1: uncorrected, a long turn
+  // comes out a fraction of a degree too sharp, and the images' own
+  // reprojection error is lowest at that k1 (docs/BENCHMARKS.md). It is estimated like
   // the disparity offset (information-weighted mean of every tracked frame's
   // evidence, from a prior at 0 worth kRadialPriorInformation, clamped to
-  // +-kMaxRadialK1 in core/src/stereo_odometry.cc); off keeps k1 at 0.
+  // +-kMaxRadialK1 in core/src/self_calibration.h); off keeps k1 at 0.
   bool estimate_radial_distortion = true;
 
   absl::Status Validate() const;
@@ -186,10 +186,9 @@ struct StereoOdometryOptions {
   int min_inliers = 12;
   // Only points closer than this many baselines are used (depth noise grows
   // with z^2): 107 m on KITTI. Far points pin down the rotation and, at
-  // highway speed, are much of what is left to track. 120 was better before
-  // the self-calibration, while an uncorrected disparity offset biased far
-  // depths most; with it, 200 wins in 8 of the 10 real clip/speed runs
-  // (docs/BENCHMARKS.md).
+  // highway speed, are much of what is left to track; a lower bound was
+  // better only while an uncorrected disparity offset biased far depths
+  // (docs/EXPERIMENTS.md has the sweep).
   double max_depth_baselines = 200.0;
   // The most the platform can accelerate, m/s^2 (0: no limit). A measured
   // motion further from the constant-velocity prediction than this allows
