@@ -49,13 +49,14 @@ target_link_libraries(vo_proto PUBLIC protobuf::libprotobuf gRPC::grpc++)
 target_compile_options(vo_proto PRIVATE -w)
 set_target_properties(vo_proto PROPERTIES EXPORT_NAME proto VO_PROTO_GEN_DIR ${VO_PROTO_OUT})
 
-add_library(vo_wire src/core_conversion.cc)
+add_library(vo_wire src/core_conversion.cc src/track_result_conversion.cc)
 target_include_directories(vo_wire PUBLIC
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
 target_link_libraries(vo_wire PUBLIC vo_proto vo_core absl::status absl::statusor
   PRIVATE opencv_core absl::strings)
 if(VO_BUILD_TESTS)
-  vo_add_tests(wire vo_wire ${CMAKE_CURRENT_SOURCE_DIR}/tests/core_conversion_test.cc)
+  vo_add_tests(wire vo_wire ${CMAKE_CURRENT_SOURCE_DIR}/tests/core_conversion_test.cc
+    ${CMAKE_CURRENT_SOURCE_DIR}/tests/track_result_conversion_test.cc)
 endif()
 
 # Python stubs for the interop test (tests/interop), generated only when the

@@ -95,7 +95,7 @@ int RunWatchCommand() {
               StampedPose{static_cast<double>(update.timestamp_ns()) * 1e-9, *pose});
         }
         if (stats != nullptr && stats_status.ok()) {
-          if (absl::StatusOr<TrackResult> r = TrackResultFromProto(update); r.ok()) {
+          if (absl::StatusOr<TrackResult> r = wire::TrackResultFromProto(update); r.ok()) {
             stats_status =
                 stats->WriteRow(static_cast<int64_t>(update.frame_index()), *r,
                                 update.server_timings().decode_ms(), r->timings.total_ms);

@@ -20,6 +20,7 @@
 #include "absl/time/clock.h"
 #include "absl/time/time.h"
 #include "vo/core/kitti_sequence.h"
+#include "vo/wire/track_result_conversion.h"
 
 namespace vo::client {
 namespace {
@@ -361,9 +362,9 @@ class TrackCall final : public grpc::ClientBidiReactor<v1::Frame, v1::PoseUpdate
     r.frame_index = response_.frame_index();
     r.latency_ms = MsBetween(out.sent, now);
     r.replayed = response_.replayed();
-    r.error = FrameErrorFromProto(response_);
+    r.error = wire::FrameErrorFromProto(response_);
     if (r.error.ok()) {
-      absl::StatusOr<TrackResult> result = TrackResultFromProto(response_);
+      absl::StatusOr<TrackResult> result = wire::TrackResultFromProto(response_);
       if (result.ok()) {
         r.result = *std::move(result);
       } else {

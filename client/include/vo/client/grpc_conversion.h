@@ -1,9 +1,10 @@
 #ifndef VO_CLIENT_GRPC_CONVERSION_H_
 #define VO_CLIENT_GRPC_CONVERSION_H_
 
-// The client's side of the wire: image encodings, frames, answers, and where
-// a gRPC status becomes an absl::Status. Calibration, options and poses are
-// converted by vo/wire/core_conversion.h, shared with the server.
+// The client's side of the wire: image encodings, and where a gRPC status
+// becomes an absl::Status. Calibration, options, poses and answers are
+// converted by vo/wire/ (core_conversion.h, track_result_conversion.h),
+// shared with the server.
 
 #include <grpcpp/support/status.h>
 
@@ -19,6 +20,7 @@
 #include "vo/core/stereo_rig.h"
 #include "vo/v1/visual_odometry.pb.h"
 #include "vo/wire/core_conversion.h"
+#include "vo/wire/track_result_conversion.h"
 
 namespace vo::client {
 
@@ -41,16 +43,6 @@ absl::StatusOr<vo::v1::Image> EncodeImage(const cv::Mat& gray, FrameEncoding enc
                                           int jpeg_quality);
 // Already encoded PNG/JPEG bytes (e.g. a KITTI file as stored).
 vo::v1::Image EncodedImage(std::string bytes, FrameEncoding encoding);
-
-// A core frame as a wire frame (images encoded, disparity copied); no
-// session id, index 0: the caller sets those.
-absl::StatusOr<vo::v1::Frame> FrameToProto(const StereoFrame& frame, FrameEncoding encoding,
-                                           int jpeg_quality);
-
-// The TrackResult carried by a PoseUpdate without an error.
-absl::StatusOr<TrackResult> TrackResultFromProto(const vo::v1::PoseUpdate& update);
-// The per-frame error of a PoseUpdate (OK when it has none).
-absl::Status FrameErrorFromProto(const vo::v1::PoseUpdate& update);
 
 }  // namespace vo::client
 
