@@ -21,8 +21,10 @@ add_library(vo_server_lib
   src/session_registry.cc
   src/status_conversion.cc
   src/tls.cc
+  src/track_reactor.cc
   src/vo_server.cc
   src/vo_service.cc
+  src/watch_reactor.cc
   src/worker_pool.cc)
 target_include_directories(vo_server_lib
   PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstring>
+#include <memory>
 #include <opencv2/core.hpp>
 #include <string>
 #include <utility>
@@ -205,33 +206,30 @@ absl::StatusOr<StereoFrame> DecodeFrame(const v1::Frame& frame, cv::Size image_s
   return out;
 }
 
+IncomingFrame IncomingFrameFromProto(v1::Frame frame) {
+  IncomingFrame incoming;
+  incoming.index = frame.frame_index();
+  incoming.timestamp_ns = frame.timestamp_ns();
+  // Shared, not copied: std::function needs a copyable target, and a frame
+  // can be megabytes.
+  auto message = std::make_shared<const v1::Frame>(std::move(frame));
+  incoming.decode = [message](cv::Size input_size) { return DecodeFrame(*message, input_size); };
+  return incoming;
+}
+
 // --- Answers ---------------------------------------------------------------
+
+v1::PoseUpdate PoseUpdateFromAnswer(const FrameAnswer& answer) {
+  if (!answer.status.ok()) {
+    return ErrorPoseUpdate(answer.frame_index, answer.timestamp_ns, answer.status);
+  }
+  return PoseUpdateFromEntry(answer.entry, answer.replayed);
+}
 
 v1::PoseUpdate PoseUpdateFromEntry(const TrajectoryEntry& entry, bool replayed) {
   v1::PoseUpdate update;
-  const TrackResult& r = entry.result;
   update.set_frame_index(entry.frame_index);
-  update.set_timestamp_ns(r.timestamp_ns);
-  update.set_state(wire::TrackingStateToProto(r.state));
-  wire::Rigid3ToProto(r.prev_from_curr, update.mutable_prev_from_curr());
-  wire::Rigid3ToProto(r.world_from_cam, update.mutable_world_from_cam());
-  v1::TrackStats* stats = update.mutable_stats();
-  stats->set_num_features(r.num_features);
-  stats->set_num_stereo_matches(r.num_stereo_matches);
-  stats->set_num_temporal_matches(r.num_temporal_matches);
-  stats->set_num_inliers(r.num_inliers);
-  stats->set_reprojection_rmse_px(r.reprojection_rmse_px);
-  stats->set_is_keyframe(r.is_keyframe);
-  stats->set_message(r.message);
-  stats->set_disparity_offset_px(r.disparity_offset_px);
-  stats->set_radial_k1(r.radial_k1);
-  v1::StageTimings* t = update.mutable_timings();
-  t->set_pyramid_ms(r.timings.pyramid_ms);
-  t->set_detect_ms(r.timings.detect_ms);
-  t->set_stereo_ms(r.timings.stereo_ms);
-  t->set_temporal_ms(r.timings.temporal_ms);
-  t->set_motion_ms(r.timings.motion_ms);
-  t->set_total_ms(r.timings.total_ms);
+  wire::TrackResultToProto(entry.result, &update);
   v1::ServerTimings* s = update.mutable_server_timings();
   s->set_queue_ms(entry.timings.queue_ms);
   s->set_decode_ms(entry.timings.decode_ms);

@@ -2,10 +2,11 @@
 #define VO_SERVER_SRC_PROTO_CONVERSION_H_
 
 // The server's side of the wire: frames (checked before and while decoding),
-// answers and session listings. Everything arriving from the wire is
+// answers and session listings. The reactors convert here, at the edge;
+// sessions work in core types. Everything arriving from the wire is
 // validated here: a bad value is InvalidArgument naming the field, never a
-// CHECK. Calibration, options and poses are converted by
-// vo/wire/core_conversion.h, shared with the client.
+// CHECK. Calibration, options, poses and the TrackResult inside an answer
+// are converted by vo/wire/, shared with the client.
 
 #include <cstdint>
 #include <opencv2/core.hpp>
@@ -21,6 +22,7 @@
 #include "vo/core/stereo_rig.h"
 #include "vo/v1/visual_odometry.pb.h"
 #include "vo/wire/core_conversion.h"
+#include "vo/wire/track_result_conversion.h"
 
 namespace vo::server {
 
@@ -40,7 +42,13 @@ absl::Status PrecheckFrame(const vo::v1::Frame& frame, cv::Size image_size);
 // `image_size`. Runs the checks of PrecheckFrame again, then decodes.
 absl::StatusOr<StereoFrame> DecodeFrame(const vo::v1::Frame& frame, cv::Size image_size);
 
+// The frame as a session takes it: index, time, and DecodeFrame of the
+// message, which the returned frame owns.
+IncomingFrame IncomingFrameFromProto(vo::v1::Frame frame);
+
 // --- Answers ---------------------------------------------------------------
+// A session's answer as sent: the pose, or the frame's error.
+vo::v1::PoseUpdate PoseUpdateFromAnswer(const FrameAnswer& answer);
 vo::v1::PoseUpdate PoseUpdateFromEntry(const TrajectoryEntry& entry, bool replayed);
 vo::v1::PoseUpdate ErrorPoseUpdate(uint64_t frame_index, int64_t timestamp_ns,
                                    const absl::Status& error);

@@ -9,7 +9,7 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
-#include "proto_conversion.h"
+#include "checkpoint_store.h"
 
 namespace vo::server {
 namespace {
@@ -67,9 +67,10 @@ struct Session::PendingFrame {
   FrameDone done;
   // Written before `ready` is set (under mu_), read after it is seen.
   bool ready = false;
-  absl::Status status;  // precheck or decode error
-  vo::v1::Frame proto;  // the encoded frame, until decoded
-  StereoFrame frame;    // decoded and rectified
+  absl::Status rejection;  // from the stream: the answer, replay or not
+  absl::Status decode_status;
+  IncomingFrame incoming;  // the encoded frame, until decoded
+  StereoFrame frame;       // decoded and rectified
   double decode_ms = 0.0;
 };
 
@@ -95,10 +96,10 @@ Session::~Session() {
 
 uint64_t Session::num_destroyed() { return g_sessions_destroyed.load(std::memory_order_relaxed); }
 
-void Session::Submit(vo::v1::Frame frame, absl::Status precheck, FrameDone done) {
+void Session::Submit(IncomingFrame frame, absl::Status rejection, FrameDone done) {
   auto pending = std::make_shared<PendingFrame>();
-  pending->index = frame.frame_index();
-  pending->timestamp_ns = frame.timestamp_ns();
+  pending->index = frame.index;
+  pending->timestamp_ns = frame.timestamp_ns;
   pending->received = SteadyClock::now();
   pending->done = std::move(done);
   bool decode = false;
@@ -106,13 +107,13 @@ void Session::Submit(vo::v1::Frame frame, absl::Status precheck, FrameDone done)
   {
     std::lock_guard<std::mutex> lock(mu_);
     last_activity_ = clock_();
-    if (!precheck.ok()) {
-      pending->status = std::move(precheck);
+    if (!rejection.ok()) {
+      pending->rejection = std::move(rejection);
       pending->ready = true;
-    } else if (last_processed_.has_value() && pending->index <= *last_processed_) {
-      pending->ready = true;  // a replay: nothing to decode
+    } else if (IsReplayLocked(pending->index)) {
+      pending->ready = true;  // nothing to decode
     } else {
-      pending->proto = std::move(frame);
+      pending->incoming = std::move(frame);
       decode = true;
     }
     queue_.push_back(pending);
@@ -127,7 +128,7 @@ void Session::Decode(const std::shared_ptr<PendingFrame>& pending) {
   const SteadyClock::time_point start = SteadyClock::now();
   absl::StatusOr<StereoFrame> decoded = absl::InternalError("not decoded");
   try {
-    decoded = DecodeFrame(pending->proto, config_.input_size);
+    decoded = pending->incoming.decode(config_.input_size);
     if (decoded.ok() && config_.rectifier.has_value()) {
       cv::Mat left, right;
       absl::Status s = config_.rectifier->Rectify(decoded->left, decoded->right, &left, &right);
@@ -142,11 +143,11 @@ void Session::Decode(const std::shared_ptr<PendingFrame>& pending) {
     // Decoding is wire data: never let it take the server down.
     decoded = absl::InvalidArgumentError(absl::StrCat("frame could not be decoded: ", e.what()));
   }
-  pending->proto = vo::v1::Frame();  // free the encoded bytes now
+  pending->incoming = IncomingFrame();  // free the encoded bytes now
   if (decoded.ok()) {
     pending->frame = *std::move(decoded);
   } else {
-    pending->status = decoded.status();
+    pending->decode_status = decoded.status();
   }
   pending->decode_ms = MsBetween(start, SteadyClock::now());
   bool drain = false;
@@ -175,12 +176,12 @@ void Session::DrainOne() {
     pending = std::move(queue_.front());
     queue_.pop_front();
   }
-  vo::v1::PoseUpdate update = Process(*pending);
+  FrameAnswer answer = Process(*pending);
   FrameDone done = std::move(pending->done);
   pending.reset();
   // The next frame is not started before this answer is handed over, so
   // answers leave in submission order.
-  done(std::move(update));
+  done(std::move(answer));
   bool more = false;
   {
     std::lock_guard<std::mutex> lock(mu_);
@@ -191,46 +192,61 @@ void Session::DrainOne() {
   if (more) pool_->Post([self = shared_from_this()] { self->DrainOne(); });
 }
 
-vo::v1::PoseUpdate Session::Process(PendingFrame& pending) {
+bool Session::IsReplayLocked(uint64_t index) const {
+  return last_processed_.has_value() && index <= *last_processed_;
+}
+
+FrameAnswer Session::Reject(const PendingFrame& pending, const absl::Status& status) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    ++frames_rejected_;
+  }
+  metrics_->FrameRejected(status.code());
+  VLOG(1) << "session " << ShortSessionId(id_) << " frame " << pending.index
+          << " rejected: " << status;
+  FrameAnswer answer;
+  answer.frame_index = pending.index;
+  answer.timestamp_ns = pending.timestamp_ns;
+  answer.status = status;
+  return answer;
+}
+
+FrameAnswer Session::Replay(const PendingFrame& pending, uint64_t last) {
+  std::optional<TrajectoryEntry> entry = trajectory_.Find(pending.index);
+  if (!entry.has_value()) {
+    return Reject(pending, absl::FailedPreconditionError(absl::StrCat(
+                               "frame ", pending.index,
+                               " was not processed by this session (it was skipped or "
+                               "rejected) and cannot be replayed; new frames need an index above ",
+                               last)));
+  }
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    ++frames_replayed_;
+  }
+  metrics_->FrameReplayed();
+  FrameAnswer answer;
+  answer.frame_index = pending.index;
+  answer.timestamp_ns = pending.timestamp_ns;
+  answer.entry = *std::move(entry);
+  answer.replayed = true;
+  return answer;
+}
+
+FrameAnswer Session::Process(PendingFrame& pending) {
   const SteadyClock::time_point start = SteadyClock::now();
   const double queue_ms = std::max(0.0, MsBetween(pending.received, start) - pending.decode_ms);
   metrics_->ObserveStageMs(Stage::kQueue, queue_ms);
+  if (!pending.rejection.ok()) return Reject(pending, pending.rejection);
 
-  auto reject = [&](const absl::Status& status) {
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      ++frames_rejected_;
-    }
-    metrics_->FrameRejected(status.code());
-    VLOG(1) << "session " << ShortSessionId(id_) << " frame " << pending.index
-            << " rejected: " << status;
-    return ErrorPoseUpdate(pending.index, pending.timestamp_ns, status);
-  };
-
-  if (!pending.status.ok()) return reject(pending.status);
-  metrics_->ObserveStageMs(Stage::kDecode, pending.decode_ms);
-
-  std::optional<uint64_t> last;
+  std::optional<uint64_t> replay_below;
   {
     std::lock_guard<std::mutex> lock(mu_);
-    last = last_processed_;
+    if (IsReplayLocked(pending.index)) replay_below = last_processed_;
   }
-  if (last.has_value() && pending.index <= *last) {
-    std::optional<TrajectoryEntry> entry = trajectory_.Find(pending.index);
-    if (!entry.has_value()) {
-      return reject(absl::FailedPreconditionError(
-          absl::StrCat("frame ", pending.index,
-                       " was not processed by this session (it was skipped or "
-                       "rejected) and cannot be replayed; new frames need an index above ",
-                       *last)));
-    }
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      ++frames_replayed_;
-    }
-    metrics_->FrameReplayed();
-    return PoseUpdateFromEntry(*entry, /*replayed=*/true);
-  }
+  if (replay_below.has_value()) return Replay(pending, *replay_below);
+  if (!pending.decode_status.ok()) return Reject(pending, pending.decode_status);
+  metrics_->ObserveStageMs(Stage::kDecode, pending.decode_ms);
 
   absl::StatusOr<TrackResult> result = absl::InternalError("not tracked");
   try {
@@ -242,7 +258,7 @@ vo::v1::PoseUpdate Session::Process(PendingFrame& pending) {
     result = absl::InternalError(absl::StrCat("engine failed on this frame: ", e.what()));
   }
   pending.frame = StereoFrame();  // free the images
-  if (!result.ok()) return reject(result.status());
+  if (!result.ok()) return Reject(pending, result.status());
 
   TrajectoryEntry entry;
   entry.frame_index = pending.index;
@@ -270,7 +286,10 @@ vo::v1::PoseUpdate Session::Process(PendingFrame& pending) {
                                 << ": checkpoint not written: " << s;
     }
   }
-  vo::v1::PoseUpdate update = PoseUpdateFromEntry(entry, /*replayed=*/false);
+  FrameAnswer answer;
+  answer.frame_index = pending.index;
+  answer.timestamp_ns = pending.timestamp_ns;
+  answer.entry = entry;
   trajectory_.Append(std::move(entry));
   {
     std::lock_guard<std::mutex> lock(mu_);
@@ -279,7 +298,7 @@ vo::v1::PoseUpdate Session::Process(PendingFrame& pending) {
     ++frames_processed_;
   }
   NotifyWatchers();
-  return update;
+  return answer;
 }
 
 void Session::AttachStream() {

@@ -13,16 +13,16 @@
 
 #include "absl/status/status.h"
 #include "absl/time/time.h"
-#include "checkpoint_store.h"
 #include "metrics.h"
 #include "types.h"
 #include "vo/core/options.h"
 #include "vo/core/stereo_odometry.h"
 #include "vo/core/stereo_rig.h"
-#include "vo/v1/visual_odometry.pb.h"
 #include "worker_pool.h"
 
 namespace vo::server {
+
+class CheckpointStore;
 
 // The processed frames of a session, in frame-index order. Append-only and
 // thread-safe; its lock is a leaf (nothing is called while it is held), so
@@ -81,10 +81,12 @@ struct SessionConfig {
 // engine is only ever called from one thread at a time.
 //
 // A frame whose index is at or below the last processed frame is a replay:
-// it is answered from the trajectory and never reaches the engine again. The
-// check is made when the frame reaches the head of the queue, so a resend
-// that overtakes the original (still queued from a broken stream) is also
-// answered as a replay.
+// it is answered from the trajectory and never reaches the engine again, and
+// its images are not looked at. The session alone decides this (callers
+// submit every frame): a frame already known to be a replay is not decoded,
+// and the decision is made again when the frame reaches the head of the
+// queue, so a resend that overtakes the original (still queued from a
+// broken stream) is also answered as a replay.
 //
 // Thread-safe. Owned by shared_ptr: the registry, open streams and queued
 // work each hold a reference, so a closed or evicted session lives until its
@@ -93,7 +95,7 @@ class Session : public std::enable_shared_from_this<Session> {
  public:
   // Called exactly once per submitted frame, on a worker thread, in
   // submission order, with no session lock held.
-  using FrameDone = std::function<void(vo::v1::PoseUpdate)>;
+  using FrameDone = std::function<void(FrameAnswer)>;
 
   // `pool` and `metrics` must outlive the session's queued work.
   Session(std::string id, SessionConfig config, std::unique_ptr<StereoOdometry> engine,
@@ -115,9 +117,10 @@ class Session : public std::enable_shared_from_this<Session> {
   absl::Status RestoreCheckpoint(const std::vector<TrajectoryEntry>& trajectory,
                                  const std::string& engine_state);
 
-  // Queues a frame. A non-OK `precheck` (found when the frame arrived) is
-  // the frame's answer; it is still answered in order.
-  void Submit(vo::v1::Frame frame, absl::Status precheck, FrameDone done);
+  // Queues a frame. A non-OK `rejection` (the stream found the frame out of
+  // order) is the frame's answer, replay or not; it is still answered in
+  // order.
+  void Submit(IncomingFrame frame, absl::Status rejection, FrameDone done);
 
   // Open Track streams; a session with one is never idle.
   void AttachStream();
@@ -152,7 +155,12 @@ class Session : public std::enable_shared_from_this<Session> {
   // Answers the head of the queue (one frame, for fairness between sessions
   // sharing the pool) and re-posts itself while more frames are ready.
   void DrainOne();
-  vo::v1::PoseUpdate Process(PendingFrame& frame);
+  FrameAnswer Process(PendingFrame& frame);
+  // The answer from the trajectory for a frame at or below `last`.
+  FrameAnswer Replay(const PendingFrame& frame, uint64_t last);
+  FrameAnswer Reject(const PendingFrame& frame, const absl::Status& status);
+  // The one replay rule: at or below the last processed frame.
+  bool IsReplayLocked(uint64_t index) const;
   void NotifyWatchers();
 
   const std::string id_;

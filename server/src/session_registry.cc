@@ -39,8 +39,6 @@ bool FillFromUrandom(unsigned char* buf, size_t n) {
   return got == n;
 }
 
-std::string ShortId(absl::string_view id) { return ShortSessionId(id); }
-
 bool IsLowerHex(absl::string_view s) {
   for (char c : s) {
     if (!absl::ascii_isxdigit(c) || absl::ascii_isupper(c)) return false;
@@ -217,7 +215,7 @@ absl::StatusOr<std::shared_ptr<Session>> SessionRegistry::Remove(absl::string_vi
   }
   session->Close();
   metrics_->SessionEnded(SessionEndReason::kClosed);
-  LOG(INFO) << "session " << ShortId(id) << " closed";
+  LOG(INFO) << "session " << ShortSessionId(id) << " closed";
   return session;
 }
 
@@ -260,7 +258,7 @@ int SessionRegistry::EvictIdle(absl::Time now) {
   for (const std::shared_ptr<Session>& s : evicted) {
     s->Close();
     metrics_->SessionEnded(SessionEndReason::kEvicted);
-    LOG(INFO) << "session " << ShortId(s->id()) << " evicted after "
+    LOG(INFO) << "session " << ShortSessionId(s->id()) << " evicted after "
               << absl::FormatDuration(options_.idle_timeout) << " idle";
   }
   return static_cast<int>(evicted.size());

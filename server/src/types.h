@@ -3,9 +3,12 @@
 
 #include <cstdint>
 #include <functional>
+#include <opencv2/core.hpp>
 #include <optional>
 #include <string>
 
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "absl/time/time.h"
 #include "vo/core/stereo_odometry.h"
@@ -46,6 +49,28 @@ struct TrajectoryEntry {
   uint64_t frame_index = 0;
   TrackResult result;
   ServerFrameTimings timings;
+};
+
+// A frame as a session takes it: the reactor that read it keeps the wire
+// encoding behind `decode`, so the session never sees a message.
+struct IncomingFrame {
+  uint64_t index = 0;
+  int64_t timestamp_ns = 0;
+  // Checks and decodes both images (and a disparity map) at `input_size`,
+  // the size of the images as sent. Runs on the worker pool, and only for a
+  // frame that is not already known to be a replay.
+  std::function<absl::StatusOr<StereoFrame>(cv::Size input_size)> decode;
+};
+
+// A session's answer to one frame.
+struct FrameAnswer {
+  uint64_t frame_index = 0;
+  int64_t timestamp_ns = 0;  // as submitted, for an answer without an entry
+  // OK: `entry` holds the pose (tracked now, or the stored one for a
+  // replay). Otherwise the frame's own error; the stream goes on.
+  absl::Status status;
+  TrajectoryEntry entry;
+  bool replayed = false;
 };
 
 // A point-in-time copy of a session's counters (ListSessions, CloseSession).

@@ -70,7 +70,7 @@ class DrainableStream {
 // Threading: reactions run on gRPC's callback threads and only do quick work
 // (lookups, cheap validation, bookkeeping). Building an engine, decoding and
 // tracking run on `pool`. Track is one TrackReactor per stream, WatchSession
-// one WatchReactor per stream (see vo_service.cc).
+// one WatchReactor per stream (track_reactor.h, watch_reactor.h).
 //
 // Does not own its collaborators; they must outlive the gRPC server that
 // serves this service.
@@ -126,8 +126,13 @@ class VoService final : public vo::v1::VisualOdometry::CallbackService {
   // that says so. Call before Finish, from the call's own reaction.
   absl::Status AnswerForMissingSession(absl::string_view id, const absl::Status& not_found,
                                        grpc::CallbackServerContext* context) const;
-  // PERMISSION_DENIED unless `principal` owns `session`.
-  static absl::Status CheckOwner(const Session& session, absl::string_view principal);
+  // The session `session_id` names, for the caller of `context`: every RPC
+  // that names a session starts here. UNAUTHENTICATED (Authenticate), the
+  // answer for a session this replica lacks (AnswerForMissingSession), or
+  // PERMISSION_DENIED for another principal's session. Call from the call's
+  // own reaction, before Finish.
+  absl::StatusOr<std::shared_ptr<Session>> FindAuthorized(grpc::CallbackServerContext* context,
+                                                          absl::string_view session_id) const;
   // False when draining (the stream must finish with UNAVAILABLE).
   bool RegisterStream(DrainableStream* stream);
   // Idempotent. After it returns the service no longer pins `stream`.

@@ -16,6 +16,7 @@
 #include <vector>
 
 #include "metrics.h"
+#include "proto_conversion.h"
 #include "service_harness.h"
 #include "worker_pool.h"
 
@@ -76,9 +77,10 @@ TEST(Session, AnswersEveryFrameOnceInOrderWhileOthersRead) {
   std::mutex mu;
   std::condition_variable cv;
   std::vector<v1::PoseUpdate> answers;
-  auto done = [&](v1::PoseUpdate update) {
+  // Converted as the reactors do, at the edge.
+  auto done = [&](FrameAnswer answer) {
     std::lock_guard<std::mutex> lock(mu);
-    answers.push_back(std::move(update));
+    answers.push_back(PoseUpdateFromAnswer(answer));
     cv.notify_all();
   };
 
@@ -97,11 +99,11 @@ TEST(Session, AnswersEveryFrameOnceInOrderWhileOthersRead) {
   });
 
   for (int i = 0; i < kFrames; ++i)
-    session->Submit(SampleFrame(session->id(), i), absl::OkStatus(), done);
+    session->Submit(IncomingFrameFromProto(SampleFrame(session->id(), i)), absl::OkStatus(), done);
   // A frame refused on arrival, then a resend of frame 5 (a replay).
-  session->Submit(SampleFrame(session->id(), kFrames), absl::InvalidArgumentError("bad frame"),
-                  done);
-  session->Submit(SampleFrame(session->id(), 5), absl::OkStatus(), done);
+  session->Submit(IncomingFrameFromProto(SampleFrame(session->id(), kFrames)),
+                  absl::InvalidArgumentError("bad frame"), done);
+  session->Submit(IncomingFrameFromProto(SampleFrame(session->id(), 5)), absl::OkStatus(), done);
 
   {
     std::unique_lock<std::mutex> lock(mu);
