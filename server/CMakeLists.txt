@@ -15,6 +15,7 @@ find_package(OpenSSL REQUIRED)  # libcrypto: token digests, TLS file checks (gRP
 add_library(vo_server_lib
   src/auth.cc
   src/checkpoint_store.cc
+  src/legacy_checkpoint_format.cc
   src/metrics.cc
   src/proto_conversion.cc
   src/session.cc
@@ -29,6 +30,22 @@ add_library(vo_server_lib
 target_include_directories(vo_server_lib
   PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>
   PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/src)
+
+# The checkpoint records (proto/checkpoint.proto): the server's own file
+# format, compiled into the library and never installed with vo.v1.
+set(VO_CHECKPOINT_PROTO ${CMAKE_CURRENT_SOURCE_DIR}/proto/checkpoint.proto)
+set(VO_SERVER_PROTO_OUT ${CMAKE_CURRENT_BINARY_DIR}/gen)
+file(MAKE_DIRECTORY ${VO_SERVER_PROTO_OUT})
+add_custom_command(
+  OUTPUT ${VO_SERVER_PROTO_OUT}/checkpoint.pb.h ${VO_SERVER_PROTO_OUT}/checkpoint.pb.cc
+  COMMAND protobuf::protoc -I${CMAKE_CURRENT_SOURCE_DIR}/proto -I${PROJECT_SOURCE_DIR}/proto
+    --cpp_out=${VO_SERVER_PROTO_OUT} ${VO_CHECKPOINT_PROTO}
+  DEPENDS ${VO_CHECKPOINT_PROTO} protobuf::protoc
+  COMMENT "Generating the checkpoint records")
+target_sources(vo_server_lib PRIVATE ${VO_SERVER_PROTO_OUT}/checkpoint.pb.cc)
+# Generated code is not ours to warn about.
+set_source_files_properties(${VO_SERVER_PROTO_OUT}/checkpoint.pb.cc PROPERTIES COMPILE_OPTIONS -w)
+target_include_directories(vo_server_lib SYSTEM PRIVATE ${VO_SERVER_PROTO_OUT})
 target_link_libraries(vo_server_lib
   PUBLIC vo_core vo_proto vo_wire gRPC::grpc++ absl::status absl::statusor absl::time
   PRIVATE gRPC::grpc++_reflection protobuf::libprotobuf glog::glog PkgConfig::VO_HTTPLIB

@@ -2,74 +2,40 @@
 
 #include <dirent.h>
 #include <fcntl.h>
+#include <glog/logging.h>
+#include <google/protobuf/io/coded_stream.h>
+#include <google/protobuf/io/zero_copy_stream_impl_lite.h>
+#include <google/protobuf/util/delimited_message_util.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cerrno>
-#include <cmath>
 #include <cstring>
 #include <optional>
-#include <type_traits>
+#include <utility>
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/str_cat.h"
+#include "checkpoint.pb.h"
+#include "legacy_checkpoint_format.h"
+#include "vo/wire/track_result_conversion.h"
 
 namespace vo::server {
 namespace {
 
-constexpr uint32_t kRecordMagic = 0x52544f56;   // "VOTR"
-constexpr uint32_t kSessionMagic = 0x53534f56;  // "VOSS"
-constexpr uint32_t kStateMagic = 0x54534f56;    // "VOST" + index, then the engine's bytes
+namespace v1 = ::vo::v1;
+namespace pb = ::vo::server::checkpoint;
+
+constexpr char kSessionFile[] = "session.pb";
+constexpr char kTrajectoryFile[] = "trajectory.pb";
+constexpr char kStateFile[] = "state.pb";
 // A record far beyond any real one (the message is the only variable part)
 // means a corrupt length, not a big frame.
-constexpr uint32_t kMaxRecordBytes = 1 << 20;
+constexpr int kMaxRecordBytes = 1 << 20;
 
 absl::Status ErrnoError(absl::string_view what, const std::string& path) {
   return absl::InternalError(absl::StrCat(what, " ", path, ": ", std::strerror(errno)));
-}
-
-// FNV-1a: enough to tell a torn or flipped record from a good one.
-uint64_t Checksum(absl::string_view data) {
-  uint64_t h = 1469598103934665603ull;
-  for (unsigned char c : data) {
-    h ^= c;
-    h *= 1099511628211ull;
-  }
-  return h;
-}
-
-template <typename T>
-void Put(std::string* out, const T& v) {
-  static_assert(std::is_trivially_copyable_v<T>);
-  out->append(reinterpret_cast<const char*>(&v), sizeof(T));
-}
-
-template <typename T>
-bool Get(absl::string_view* in, T* v) {
-  if (in->size() < sizeof(T)) return false;
-  std::memcpy(v, in->data(), sizeof(T));
-  in->remove_prefix(sizeof(T));
-  return true;
-}
-
-void PutRigid(std::string* out, const Rigid3d& r) {
-  for (double v : {r.rotation.w(), r.rotation.x(), r.rotation.y(), r.rotation.z(),
-                   r.translation.x(), r.translation.y(), r.translation.z()}) {
-    Put(out, v);
-  }
-}
-
-bool GetRigid(absl::string_view* in, Rigid3d* r) {
-  double v[7];
-  for (double& x : v) {
-    if (!Get(in, &x)) return false;
-  }
-  // Members set directly: the constructor's normalisation would change the
-  // last bits and a replayed pose would differ from the original answer.
-  r->rotation = Eigen::Quaterniond(v[0], v[1], v[2], v[3]);
-  r->translation = Eigen::Vector3d(v[4], v[5], v[6]);
-  return r->IsFinite();
 }
 
 absl::Status WriteAll(int fd, absl::string_view data, const std::string& path) {
@@ -106,15 +72,13 @@ absl::StatusOr<std::string> ReadFile(const std::string& path) {
   return out;
 }
 
-// Writes `head` then `data` to `path` through a temporary file and a
-// rename, so a reader sees the old or the new file, never half of one.
-absl::Status ReplaceFile(const std::string& path, absl::string_view data, bool sync,
-                         absl::string_view head = {}) {
+// Writes `data` to `path` through a temporary file and a rename, so a
+// reader sees the old or the new file, never half of one.
+absl::Status ReplaceFile(const std::string& path, absl::string_view data, bool sync) {
   const std::string tmp = path + ".tmp";
   const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0600);
   if (fd < 0) return ErrnoError("cannot create", tmp);
-  absl::Status s = WriteAll(fd, head, tmp);
-  if (s.ok()) s = WriteAll(fd, data, tmp);
+  absl::Status s = WriteAll(fd, data, tmp);
   if (s.ok() && sync && ::fdatasync(fd) != 0) s = ErrnoError("cannot sync", tmp);
   ::close(fd);
   if (s.ok() && ::rename(tmp.c_str(), path.c_str()) != 0) s = ErrnoError("cannot rename", tmp);
@@ -141,98 +105,180 @@ bool IsSessionId(absl::string_view name) {
 }
 
 void RemoveTree(const std::string& dir) {
-  for (const char* name : {"session.bin", "trajectory.bin", "state.bin", "state.bin.tmp"}) {
+  for (const char* name :
+       {kSessionFile, kTrajectoryFile, kStateFile, legacy_checkpoint::kSessionFile,
+        legacy_checkpoint::kTrajectoryFile, legacy_checkpoint::kStateFile}) {
     ::unlink(absl::StrCat(dir, "/", name).c_str());
+    ::unlink(absl::StrCat(dir, "/", name, ".tmp").c_str());
   }
   ::rmdir(dir.c_str());
 }
 
-}  // namespace
-
-std::string EncodeTrajectoryEntry(const TrajectoryEntry& e) {
-  std::string payload;
-  const TrackResult& r = e.result;
-  Put(&payload, e.frame_index);
-  Put(&payload, r.timestamp_ns);
-  Put(&payload, static_cast<int32_t>(r.state));
-  PutRigid(&payload, r.prev_from_curr);
-  PutRigid(&payload, r.world_from_cam);
-  for (int32_t v : {r.num_features, r.num_stereo_matches, r.num_temporal_matches, r.num_inliers}) {
-    Put(&payload, v);
+void RemoveLegacyFiles(const std::string& dir) {
+  for (const char* name : {legacy_checkpoint::kSessionFile, legacy_checkpoint::kTrajectoryFile,
+                           legacy_checkpoint::kStateFile}) {
+    ::unlink(absl::StrCat(dir, "/", name).c_str());
   }
-  Put(&payload, r.reprojection_rmse_px);
-  Put(&payload, static_cast<uint8_t>(r.is_keyframe));
-  Put(&payload, static_cast<uint32_t>(r.message.size()));
-  payload.append(r.message);
-  const StageTimings& t = r.timings;
-  for (double v : {t.pyramid_ms, t.detect_ms, t.stereo_ms, t.temporal_ms, t.motion_ms, t.total_ms,
-                   e.timings.queue_ms, e.timings.decode_ms, e.timings.total_ms}) {
-    Put(&payload, v);
-  }
-  Put(&payload, r.disparity_offset_px);
-  Put(&payload, r.radial_k1);
-  std::string record;
-  Put(&record, kRecordMagic);
-  Put(&record, static_cast<uint32_t>(payload.size()));
-  record.append(payload);
-  Put(&record, Checksum(payload));
-  return record;
 }
 
-bool DecodeTrajectoryEntry(absl::string_view* data, TrajectoryEntry* e) {
-  absl::string_view in = *data;
-  uint32_t magic = 0, size = 0;
-  if (!Get(&in, &magic) || magic != kRecordMagic || !Get(&in, &size) || size > kMaxRecordBytes ||
-      in.size() < size + sizeof(uint64_t)) {
-    return false;
-  }
-  absl::string_view payload = in.substr(0, size);
-  in.remove_prefix(size);
-  uint64_t checksum = 0;
-  Get(&in, &checksum);
-  if (checksum != Checksum(payload)) return false;
+bool FileExists(const std::string& path) {
+  struct stat st;
+  return ::stat(path.c_str(), &st) == 0;
+}
 
-  TrackResult& r = e->result;
-  int32_t state = 0;
-  int32_t counts[4];
-  uint8_t keyframe = 0;
-  uint32_t message_size = 0;
-  if (!Get(&payload, &e->frame_index) || !Get(&payload, &r.timestamp_ns) ||
-      !Get(&payload, &state) || state < 0 || state > 2 || !GetRigid(&payload, &r.prev_from_curr) ||
-      !GetRigid(&payload, &r.world_from_cam)) {
+// A file that may be missing: nullopt then, an error for anything else.
+absl::StatusOr<std::optional<std::string>> ReadOptionalFile(const std::string& path) {
+  absl::StatusOr<std::string> bytes = ReadFile(path);
+  if (bytes.ok()) return std::optional<std::string>(*std::move(bytes));
+  if (absl::IsNotFound(bytes.status())) return std::optional<std::string>();
+  return bytes.status();
+}
+
+absl::Status WriteSessionRecord(const std::string& dir, const std::string& principal,
+                                const v1::CreateSessionRequest& request) {
+  pb::SessionRecord record;
+  record.set_principal(principal);
+  *record.mutable_request() = request;
+  return ReplaceFile(absl::StrCat(dir, "/", kSessionFile), record.SerializeAsString(),
+                     /*sync=*/true);
+}
+
+absl::Status WriteStateRecord(const std::string& dir, uint64_t frame_index,
+                              const std::string& engine_state, bool sync) {
+  pb::EngineStateRecord record;
+  record.set_frame_index(frame_index);
+  record.set_engine_state(engine_state);
+  return ReplaceFile(absl::StrCat(dir, "/", kStateFile), record.SerializeAsString(), sync);
+}
+
+// What one session folder holds, in either format.
+using Contents = legacy_checkpoint::Contents;
+
+absl::StatusOr<Contents> ReadCurrentFormat(const std::string& dir) {
+  absl::StatusOr<std::string> session = ReadFile(absl::StrCat(dir, "/", kSessionFile));
+  if (!session.ok()) return session.status();
+  pb::SessionRecord session_record;
+  if (!session_record.ParseFromString(*session)) {
+    return absl::DataLossError("session.pb is corrupt");
+  }
+  Contents out;
+  out.principal = session_record.principal();
+  out.request = std::move(*session_record.mutable_request());
+
+  absl::StatusOr<std::optional<std::string>> state =
+      ReadOptionalFile(absl::StrCat(dir, "/", kStateFile));
+  if (!state.ok()) return state.status();
+  if (state->has_value()) {
+    pb::EngineStateRecord state_record;
+    if (!state_record.ParseFromString(**state)) return absl::DataLossError("state.pb is corrupt");
+    out.state_frame_index = state_record.frame_index();
+    out.engine_state = std::move(*state_record.mutable_engine_state());
+  }
+  absl::StatusOr<std::optional<std::string>> trajectory =
+      ReadOptionalFile(absl::StrCat(dir, "/", kTrajectoryFile));
+  if (!trajectory.ok()) return trajectory.status();
+  if (trajectory->has_value() && out.state_frame_index.has_value()) {
+    absl::string_view t = **trajectory;
+    TrajectoryEntry entry;
+    // Records past the state (or cut short) are dropped: see the header.
+    while (DecodeTrajectoryEntry(&t, &entry) && entry.frame_index <= *out.state_frame_index) {
+      out.trajectory.push_back(entry);
+    }
+  }
+  return out;
+}
+
+absl::StatusOr<Contents> ReadLegacyFormat(const std::string& dir) {
+  absl::StatusOr<std::string> session =
+      ReadFile(absl::StrCat(dir, "/", legacy_checkpoint::kSessionFile));
+  if (!session.ok()) return session.status();
+  absl::StatusOr<std::optional<std::string>> state =
+      ReadOptionalFile(absl::StrCat(dir, "/", legacy_checkpoint::kStateFile));
+  if (!state.ok()) return state.status();
+  absl::StatusOr<std::optional<std::string>> trajectory =
+      ReadOptionalFile(absl::StrCat(dir, "/", legacy_checkpoint::kTrajectoryFile));
+  if (!trajectory.ok()) return trajectory.status();
+  return legacy_checkpoint::Parse(*session, state->has_value() ? &**state : nullptr,
+                                  trajectory->has_value() ? &**trajectory : nullptr);
+}
+
+// Writes `contents` as the current format: the trajectory without a torn
+// tail (appending continues there), then the state, then session.pb last,
+// whose presence says the folder is complete in this format. Only then are
+// the files of an older format removed.
+absl::Status WriteCurrentFormat(const std::string& dir, const Contents& contents) {
+  std::string trajectory;
+  for (const TrajectoryEntry& e : contents.trajectory) trajectory += EncodeTrajectoryEntry(e);
+  if (absl::Status s =
+          ReplaceFile(absl::StrCat(dir, "/", kTrajectoryFile), trajectory, /*sync=*/true);
+      !s.ok()) {
+    return s;
+  }
+  if (contents.state_frame_index.has_value()) {
+    if (absl::Status s = WriteStateRecord(dir, *contents.state_frame_index, contents.engine_state,
+                                          /*sync=*/true);
+        !s.ok()) {
+      return s;
+    }
+  }
+  if (absl::Status s = WriteSessionRecord(dir, contents.principal, contents.request); !s.ok()) {
+    return s;
+  }
+  RemoveLegacyFiles(dir);
+  SyncDir(dir);
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+uint64_t RecordChecksum(absl::string_view data) {
+  uint64_t h = 1469598103934665603ull;
+  for (unsigned char c : data) {
+    h ^= c;
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+
+std::string EncodeTrajectoryEntry(const TrajectoryEntry& entry) {
+  v1::PoseUpdate update;
+  update.set_frame_index(entry.frame_index);
+  wire::TrackResultToProto(entry.result, &update);
+  v1::ServerTimings* timings = update.mutable_server_timings();
+  timings->set_queue_ms(entry.timings.queue_ms);
+  timings->set_decode_ms(entry.timings.decode_ms);
+  timings->set_total_ms(entry.timings.total_ms);
+  pb::FrameRecord record;
+  record.set_pose_update(update.SerializeAsString());
+  record.set_checksum(RecordChecksum(record.pose_update()));
+  std::string out;
+  google::protobuf::io::StringOutputStream stream(&out);
+  google::protobuf::util::SerializeDelimitedToZeroCopyStream(record, &stream);
+  return out;
+}
+
+bool DecodeTrajectoryEntry(absl::string_view* data, TrajectoryEntry* entry) {
+  google::protobuf::io::CodedInputStream in(reinterpret_cast<const uint8_t*>(data->data()),
+                                            static_cast<int>(data->size()));
+  uint32_t size = 0;
+  if (!in.ReadVarint32(&size) || size > kMaxRecordBytes) return false;
+  const size_t header = static_cast<size_t>(in.CurrentPosition());
+  if (data->size() - header < size) return false;  // cut short
+  pb::FrameRecord record;
+  if (!record.ParseFromArray(data->data() + header, static_cast<int>(size))) return false;
+  v1::PoseUpdate update;
+  if (record.checksum() != RecordChecksum(record.pose_update()) ||
+      !update.ParseFromString(record.pose_update()) || update.has_error()) {
     return false;
   }
-  for (int32_t& c : counts) {
-    if (!Get(&payload, &c)) return false;
-  }
-  if (!Get(&payload, &r.reprojection_rmse_px) || !Get(&payload, &keyframe) ||
-      !Get(&payload, &message_size) || payload.size() < message_size) {
-    return false;
-  }
-  r.state = static_cast<TrackingState>(state);
-  r.num_features = counts[0];
-  r.num_stereo_matches = counts[1];
-  r.num_temporal_matches = counts[2];
-  r.num_inliers = counts[3];
-  r.is_keyframe = keyframe != 0;
-  r.message = std::string(payload.substr(0, message_size));
-  payload.remove_prefix(message_size);
-  StageTimings& t = r.timings;
-  for (double* v :
-       {&t.pyramid_ms, &t.detect_ms, &t.stereo_ms, &t.temporal_ms, &t.motion_ms, &t.total_ms,
-        &e->timings.queue_ms, &e->timings.decode_ms, &e->timings.total_ms}) {
-    if (!Get(&payload, v)) return false;
-  }
-  // Records written before the self-calibration end here (offset 0), and
-  // those written before the radial estimate after the offset (k1 0).
-  r.disparity_offset_px = 0.0;
-  r.radial_k1 = 0.0;
-  if (!payload.empty() && !Get(&payload, &r.disparity_offset_px)) return false;
-  if (!payload.empty() && !Get(&payload, &r.radial_k1)) return false;
-  if (!payload.empty() || !std::isfinite(r.disparity_offset_px) || !std::isfinite(r.radial_k1)) {
-    return false;
-  }
-  *data = in;
+  absl::StatusOr<TrackResult> result = wire::TrackResultFromProto(update);
+  if (!result.ok()) return false;
+  entry->frame_index = update.frame_index();
+  entry->result = *std::move(result);
+  entry->timings.queue_ms = update.server_timings().queue_ms();
+  entry->timings.decode_ms = update.server_timings().decode_ms();
+  entry->timings.total_ms = update.server_timings().total_ms();
+  data->remove_prefix(header + size);
   return true;
 }
 
@@ -280,15 +326,10 @@ absl::Status CheckpointStore::AddSession(const std::string& id, const std::strin
   if (!IsSessionId(id)) return absl::InvalidArgumentError("bad session id for a checkpoint");
   const std::string dir = SessionDir(id);
   if (::mkdir(dir.c_str(), 0700) != 0 && errno != EEXIST) return ErrnoError("cannot create", dir);
-  std::string data;
-  Put(&data, kSessionMagic);
-  Put(&data, static_cast<uint32_t>(principal.size()));
-  data.append(principal);
-  data.append(request.SerializeAsString());
-  if (absl::Status s = ReplaceFile(dir + "/session.bin", data, /*sync=*/true); !s.ok()) return s;
+  if (absl::Status s = WriteSessionRecord(dir, principal, request); !s.ok()) return s;
 
   auto files = std::make_shared<OpenFiles>();
-  const std::string path = dir + "/trajectory.bin";
+  const std::string path = absl::StrCat(dir, "/", kTrajectoryFile);
   files->trajectory_fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0600);
   if (files->trajectory_fd < 0) return ErrnoError("cannot open", path);
   SyncDir(dir);
@@ -312,16 +353,13 @@ absl::Status CheckpointStore::SaveFrame(const std::string& id, const TrajectoryE
   const std::string dir = SessionDir(id);
   const absl::Time now = absl::Now();
   const bool sync = now - files->last_sync >= fsync_interval_;
-  if (absl::Status s =
-          WriteAll(files->trajectory_fd, EncodeTrajectoryEntry(entry), dir + "/trajectory.bin");
+  if (absl::Status s = WriteAll(files->trajectory_fd, EncodeTrajectoryEntry(entry),
+                                absl::StrCat(dir, "/", kTrajectoryFile));
       !s.ok()) {
     return s;
   }
   if (sync) ::fdatasync(files->trajectory_fd);
-  std::string head;
-  Put(&head, kStateMagic);
-  Put(&head, entry.frame_index);
-  if (absl::Status s = ReplaceFile(dir + "/state.bin", engine_state, sync, head); !s.ok()) {
+  if (absl::Status s = WriteStateRecord(dir, entry.frame_index, engine_state, sync); !s.ok()) {
     return s;
   }
   if (sync) {
@@ -359,87 +397,47 @@ std::vector<absl::StatusOr<CheckpointStore::StoredSession>> CheckpointStore::Loa
     ::closedir(d);
   }
   std::sort(ids.begin(), ids.end());
-
   std::vector<absl::StatusOr<StoredSession>> out;
   for (const std::string& id : ids) {
-    const std::string dir = SessionDir(id);
-    auto fail = [&](absl::string_view why) {
-      return absl::DataLossError(absl::StrCat("checkpoint ", dir, ": ", why));
-    };
-    absl::StatusOr<std::string> session_file = ReadFile(dir + "/session.bin");
-    if (!session_file.ok()) {
-      out.push_back(fail(session_file.status().message()));
-      continue;
-    }
-    StoredSession stored;
-    stored.id = id;
-    absl::string_view in = *session_file;
-    uint32_t magic = 0, principal_size = 0;
-    if (!Get(&in, &magic) || magic != kSessionMagic || !Get(&in, &principal_size) ||
-        in.size() < principal_size) {
-      out.push_back(fail("session.bin is corrupt"));
-      continue;
-    }
-    stored.principal = std::string(in.substr(0, principal_size));
-    in.remove_prefix(principal_size);
-    if (!stored.request.ParseFromArray(in.data(), static_cast<int>(in.size()))) {
-      out.push_back(fail("session.bin holds no CreateSessionRequest"));
-      continue;
-    }
-
-    std::optional<uint64_t> last_index;
-    absl::StatusOr<std::string> state_file = ReadFile(dir + "/state.bin");
-    if (state_file.ok()) {
-      absl::string_view s = *state_file;
-      uint64_t index = 0;
-      if (!Get(&s, &magic) || magic != kStateMagic || !Get(&s, &index)) {
-        out.push_back(fail("state.bin is corrupt"));
-        continue;
-      }
-      last_index = index;
-      stored.engine_state = std::string(s);
-    } else if (!absl::IsNotFound(state_file.status())) {
-      out.push_back(fail(state_file.status().message()));
-      continue;
-    }
-
-    absl::StatusOr<std::string> trajectory_file = ReadFile(dir + "/trajectory.bin");
-    if (trajectory_file.ok()) {
-      absl::string_view t = *trajectory_file;
-      TrajectoryEntry entry;
-      // Records past the state (or cut short) are dropped: see the header.
-      while (last_index.has_value() && DecodeTrajectoryEntry(&t, &entry) &&
-             entry.frame_index <= *last_index) {
-        stored.trajectory.push_back(entry);
-      }
-    }
-    if (last_index.has_value() &&
-        (stored.trajectory.empty() || stored.trajectory.back().frame_index != *last_index)) {
-      out.push_back(fail("trajectory.bin does not reach the frame of state.bin"));
-      continue;
-    }
-
-    // Continue appending where the file is valid: cut off a torn tail.
-    std::string valid;
-    for (const TrajectoryEntry& e : stored.trajectory) valid += EncodeTrajectoryEntry(e);
-    if (absl::Status s = ReplaceFile(dir + "/trajectory.bin", valid, /*sync=*/true); !s.ok()) {
-      out.push_back(fail(s.message()));
-      continue;
-    }
-    auto files = std::make_shared<OpenFiles>();
-    const std::string path = dir + "/trajectory.bin";
-    files->trajectory_fd = ::open(path.c_str(), O_WRONLY | O_APPEND | O_CLOEXEC);
-    if (files->trajectory_fd < 0) {
-      out.push_back(fail(std::strerror(errno)));
-      continue;
-    }
-    {
-      std::lock_guard<std::mutex> lock(mu_);
-      open_[id] = std::move(files);
+    absl::StatusOr<StoredSession> stored = LoadSession(id);
+    if (!stored.ok()) {
+      stored = absl::DataLossError(
+          absl::StrCat("checkpoint ", SessionDir(id), ": ", stored.status().message()));
     }
     out.push_back(std::move(stored));
   }
   return out;
+}
+
+absl::StatusOr<CheckpointStore::StoredSession> CheckpointStore::LoadSession(const std::string& id) {
+  const std::string dir = SessionDir(id);
+  // session.pb is written last: without it the folder is the older format
+  // (or a migration that did not finish, which starts again from it).
+  const bool current = FileExists(absl::StrCat(dir, "/", kSessionFile));
+  absl::StatusOr<Contents> contents = current ? ReadCurrentFormat(dir) : ReadLegacyFormat(dir);
+  if (!contents.ok()) return contents.status();
+  if (contents->state_frame_index.has_value() &&
+      (contents->trajectory.empty() ||
+       contents->trajectory.back().frame_index != *contents->state_frame_index)) {
+    return absl::DataLossError("the trajectory does not reach the frame of the engine state");
+  }
+  if (absl::Status s = WriteCurrentFormat(dir, *contents); !s.ok()) return s;
+  if (!current) LOG(INFO) << "checkpoint " << dir << " rewritten from the older binary format";
+  auto files = std::make_shared<OpenFiles>();
+  const std::string path = absl::StrCat(dir, "/", kTrajectoryFile);
+  files->trajectory_fd = ::open(path.c_str(), O_WRONLY | O_APPEND | O_CLOEXEC);
+  if (files->trajectory_fd < 0) return ErrnoError("cannot open", path);
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    open_[id] = std::move(files);
+  }
+  StoredSession stored;
+  stored.id = id;
+  stored.principal = std::move(contents->principal);
+  stored.request = std::move(contents->request);
+  stored.trajectory = std::move(contents->trajectory);
+  stored.engine_state = std::move(contents->engine_state);
+  return stored;
 }
 
 }  // namespace vo::server

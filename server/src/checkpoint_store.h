@@ -20,10 +20,14 @@ namespace vo::server {
 // Sessions on disk (vo_server --checkpoint_dir), so that a server that was
 // killed continues every session where it stopped. One folder per session:
 //
-//   session.bin     the principal and the CreateSessionRequest, written once
-//   trajectory.bin  one checksummed record per processed frame, appended
-//   state.bin       the engine state after the last stored frame and its
-//                   index, replaced atomically (write, then rename) per frame
+//   session.pb     the principal and the CreateSessionRequest, written once
+//   trajectory.pb  one checksummed record per processed frame, appended
+//   state.pb       the engine state after the last stored frame and its
+//                  index, replaced atomically (write, then rename) per frame
+//
+// The records are the messages of server/proto/checkpoint.proto. Folders
+// in the binary format of older servers (*.bin, legacy_checkpoint_format.h)
+// load too, and are rewritten in this format when loaded.
 //
 // The trajectory is appended before the state is replaced, so after a crash
 // the trajectory holds every frame of the state and at most one more (dropped
@@ -66,6 +70,9 @@ class CheckpointStore {
  private:
   struct OpenFiles;
   CheckpointStore(std::string dir, absl::Duration fsync_interval);
+  // Reads one folder (either format), leaves it in the current format with
+  // any torn tail cut off, and opens its trajectory for appending.
+  absl::StatusOr<StoredSession> LoadSession(const std::string& id);
   std::string SessionDir(const std::string& id) const;
 
   const std::string dir_;
@@ -76,11 +83,15 @@ class CheckpointStore {
   std::map<std::string, std::shared_ptr<OpenFiles>> open_;
 };
 
-// The record format of trajectory.bin, exposed for tests.
+// One trajectory.pb record (a size-delimited checkpoint.FrameRecord),
+// exposed for tests.
 std::string EncodeTrajectoryEntry(const TrajectoryEntry& entry);
 // Decodes one record from the front of `*data` and removes it from the view;
 // false when the record is incomplete or its checksum fails.
 bool DecodeTrajectoryEntry(absl::string_view* data, TrajectoryEntry* entry);
+
+// FNV-1a 64: enough to tell a torn or flipped record from a good one.
+uint64_t RecordChecksum(absl::string_view data);
 
 }  // namespace vo::server
 

@@ -92,55 +92,6 @@ TEST(TrajectoryRecord, RoundTripsEveryFieldAndRejectsDamage) {
   }
 }
 
-// Rewraps a record's payload cut to `payload_size` bytes as the writer of an
-// older version would have framed it: magic, size, payload, FNV-1a checksum.
-std::string OlderRecord(const std::string& record, size_t payload_size) {
-  const std::string payload = record.substr(8, payload_size);
-  uint64_t checksum = 1469598103934665603ull;
-  for (unsigned char c : payload) {
-    checksum ^= c;
-    checksum *= 1099511628211ull;
-  }
-  const uint32_t size = static_cast<uint32_t>(payload.size());
-  std::string older = record.substr(0, 4);
-  older.append(reinterpret_cast<const char*>(&size), sizeof(size));
-  older.append(payload);
-  older.append(reinterpret_cast<const char*>(&checksum), sizeof(checksum));
-  return older;
-}
-
-TEST(TrajectoryRecord, RecordsOfOlderVersionsLoadWithTheMissingEstimatesAtZero) {
-  const TrajectoryEntry e = MakeEntry(2);
-  const std::string record = EncodeTrajectoryEntry(e);
-  uint32_t payload_size = 0;
-  std::memcpy(&payload_size, record.data() + 4, sizeof(payload_size));
-  ASSERT_EQ(record.size(), 4 + 4 + payload_size + 8u);
-
-  struct Older {
-    size_t cut;  // bytes missing at the end of the payload
-    double offset, k1;
-  };
-  // Before the radial estimate (no k1), and before the self-calibration (no
-  // offset either).
-  for (const Older& older : {Older{8, -0.125, 0.0}, Older{16, 0.0, 0.0}}) {
-    SCOPED_TRACE(older.cut);
-    const std::string bytes = OlderRecord(record, payload_size - older.cut);
-    absl::string_view view = bytes;
-    TrajectoryEntry decoded;
-    ASSERT_TRUE(DecodeTrajectoryEntry(&view, &decoded));
-    EXPECT_TRUE(view.empty());
-    EXPECT_EQ(decoded.result.disparity_offset_px, older.offset);
-    EXPECT_EQ(decoded.result.radial_k1, older.k1);
-    EXPECT_EQ(decoded.result.num_features, e.result.num_features);
-    EXPECT_EQ(decoded.timings.total_ms, e.timings.total_ms);
-  }
-  // A payload cut inside the offset is damage, not an older version.
-  const std::string torn = OlderRecord(record, payload_size - 12);
-  absl::string_view view = torn;
-  TrajectoryEntry decoded;
-  EXPECT_FALSE(DecodeTrajectoryEntry(&view, &decoded));
-}
-
 class CheckpointStoreTest : public ::testing::Test {
  protected:
   void SetUp() override {
@@ -194,7 +145,7 @@ TEST_F(CheckpointStoreTest, ACrashBetweenAppendAndStateOrMidRecordLosesOnlyTheUn
     ASSERT_TRUE(store_->SaveFrame(kId, MakeEntry(i), "s" + std::to_string(i)).ok());
   }
   store_.reset();
-  const std::string trajectory = dir_ + "/" + kId + "/trajectory.bin";
+  const std::string trajectory = dir_ + "/" + kId + "/trajectory.pb";
   // Frame 3 appended but its state never written, then half of frame 4.
   AppendToFile(trajectory, EncodeTrajectoryEntry(MakeEntry(3)));
   const std::string next = EncodeTrajectoryEntry(MakeEntry(4));
@@ -226,7 +177,7 @@ TEST_F(CheckpointStoreTest, RemovedSessionsAreGoneAndForeignOrBrokenFoldersAreRe
   ASSERT_EQ(::mkdir((dir_ + "/lost+found").c_str(), 0700), 0);
   // bob's session file damaged.
   {
-    std::ofstream out(dir_ + "/" + kOtherId + "/session.bin", std::ios::binary | std::ios::trunc);
+    std::ofstream out(dir_ + "/" + kOtherId + "/session.pb", std::ios::binary | std::ios::trunc);
     out << "garbage";
   }
   auto sessions = store_->LoadAll();
