@@ -19,7 +19,7 @@
 #include "absl/strings/str_cat.h"
 #include "checkpoint.pb.h"
 #include "legacy_checkpoint_format.h"
-#include "vo/wire/track_result_conversion.h"
+#include "proto_conversion.h"
 
 namespace vo::server {
 namespace {
@@ -241,15 +241,8 @@ uint64_t RecordChecksum(absl::string_view data) {
 }
 
 std::string EncodeTrajectoryEntry(const TrajectoryEntry& entry) {
-  v1::PoseUpdate update;
-  update.set_frame_index(entry.frame_index);
-  wire::TrackResultToProto(entry.result, &update);
-  v1::ServerTimings* timings = update.mutable_server_timings();
-  timings->set_queue_ms(entry.timings.queue_ms);
-  timings->set_decode_ms(entry.timings.decode_ms);
-  timings->set_total_ms(entry.timings.total_ms);
   pb::FrameRecord record;
-  record.set_pose_update(update.SerializeAsString());
+  record.set_pose_update(PoseUpdateFromEntry(entry, /*replayed=*/false).SerializeAsString());
   record.set_checksum(RecordChecksum(record.pose_update()));
   std::string out;
   google::protobuf::io::StringOutputStream stream(&out);
@@ -268,16 +261,12 @@ bool DecodeTrajectoryEntry(absl::string_view* data, TrajectoryEntry* entry) {
   if (!record.ParseFromArray(data->data() + header, static_cast<int>(size))) return false;
   v1::PoseUpdate update;
   if (record.checksum() != RecordChecksum(record.pose_update()) ||
-      !update.ParseFromString(record.pose_update()) || update.has_error()) {
+      !update.ParseFromString(record.pose_update())) {
     return false;
   }
-  absl::StatusOr<TrackResult> result = wire::TrackResultFromProto(update);
-  if (!result.ok()) return false;
-  entry->frame_index = update.frame_index();
-  entry->result = *std::move(result);
-  entry->timings.queue_ms = update.server_timings().queue_ms();
-  entry->timings.decode_ms = update.server_timings().decode_ms();
-  entry->timings.total_ms = update.server_timings().total_ms();
+  absl::StatusOr<TrajectoryEntry> decoded = EntryFromPoseUpdate(update);
+  if (!decoded.ok()) return false;
+  *entry = *std::move(decoded);
   data->remove_prefix(header + size);
   return true;
 }

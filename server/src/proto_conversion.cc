@@ -238,6 +238,19 @@ v1::PoseUpdate PoseUpdateFromEntry(const TrajectoryEntry& entry, bool replayed) 
   return update;
 }
 
+absl::StatusOr<TrajectoryEntry> EntryFromPoseUpdate(const v1::PoseUpdate& update) {
+  if (update.has_error()) return absl::InvalidArgumentError("an error answer holds no pose");
+  absl::StatusOr<TrackResult> result = wire::TrackResultFromProto(update);
+  if (!result.ok()) return result.status();
+  TrajectoryEntry entry;
+  entry.frame_index = update.frame_index();
+  entry.result = *std::move(result);
+  entry.timings.queue_ms = update.server_timings().queue_ms();
+  entry.timings.decode_ms = update.server_timings().decode_ms();
+  entry.timings.total_ms = update.server_timings().total_ms();
+  return entry;
+}
+
 v1::PoseUpdate ErrorPoseUpdate(uint64_t frame_index, int64_t timestamp_ns,
                                const absl::Status& error) {
   v1::PoseUpdate update;

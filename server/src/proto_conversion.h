@@ -50,6 +50,9 @@ IncomingFrame IncomingFrameFromProto(vo::v1::Frame frame);
 // A session's answer as sent: the pose, or the frame's error.
 vo::v1::PoseUpdate PoseUpdateFromAnswer(const FrameAnswer& answer);
 vo::v1::PoseUpdate PoseUpdateFromEntry(const TrajectoryEntry& entry, bool replayed);
+// The stored frame an answer without an error carries (the checkpoint
+// records keep answers); InvalidArgument for an error or a bad pose.
+absl::StatusOr<TrajectoryEntry> EntryFromPoseUpdate(const vo::v1::PoseUpdate& update);
 vo::v1::PoseUpdate ErrorPoseUpdate(uint64_t frame_index, int64_t timestamp_ns,
                                    const absl::Status& error);
 void SessionInfoToProto(const SessionInfo& info, vo::v1::SessionInfo* proto);

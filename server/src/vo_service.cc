@@ -3,7 +3,6 @@
 #include <glog/logging.h>
 
 #include <algorithm>
-#include <deque>
 #include <iterator>
 #include <memory>
 #include <optional>
@@ -14,6 +13,7 @@
 #include "absl/strings/str_cat.h"
 #include "proto_conversion.h"
 #include "session.h"
+#include "session_builder.h"
 #include "status_conversion.h"
 #include "track_reactor.h"
 #include "vo/core/stereo_odometry.h"
@@ -24,8 +24,6 @@ namespace vo::server {
 namespace {
 
 namespace v1 = ::vo::v1;
-
-constexpr size_t kMaxLabelBytes = 256;
 
 // PERMISSION_DENIED unless `principal` owns `session`.
 absl::Status CheckOwner(const Session& session, absl::string_view principal) {
@@ -157,86 +155,13 @@ grpc::ServerUnaryReactor* VoService::CreateSession(grpc::CallbackServerContext* 
   return reactor;
 }
 
-absl::StatusOr<std::shared_ptr<Session>> VoService::BuildSession(
-    const v1::CreateSessionRequest& request, const std::string& principal, const std::string& id) {
-  SessionConfig config;
-  config.principal = principal;
-  if (request.label().size() > kMaxLabelBytes) {
-    return absl::InvalidArgumentError(absl::StrCat("label has ", request.label().size(),
-                                                   " bytes, at most ", kMaxLabelBytes, " allowed"));
-  }
-  config.label = request.label();
-
-  // Before anything is allocated for the images: a raw calibration's
-  // rectification maps are four float images of this size.
-  const auto check_pixels = [this](cv::Size size) -> absl::Status {
-    const int64_t pixels = static_cast<int64_t>(size.width) * size.height;
-    if (pixels > options_.limits.max_image_pixels) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("images of ", size.width, "x", size.height, " have ", pixels,
-                       " pixels, the server allows at most ", options_.limits.max_image_pixels,
-                       " (--max_image_pixels)"));
-    }
-    return absl::OkStatus();
-  };
-  const v1::Calibration& calibration = request.calibration();
-  switch (calibration.model_case()) {
-    case v1::Calibration::kRectified: {
-      absl::StatusOr<StereoRig> rig = wire::RigFromProto(calibration.rectified());
-      if (!rig.ok()) return rig.status();
-      if (absl::Status s = check_pixels(rig->image_size); !s.ok()) return s;
-      config.rig = *rig;
-      config.input_size = rig->image_size;
-      break;
-    }
-    case v1::Calibration::kRaw: {
-      absl::StatusOr<RawStereoCalibration> raw = wire::RawCalibrationFromProto(calibration.raw());
-      if (!raw.ok()) return raw.status();
-      if (absl::Status s = check_pixels(raw->image_size); !s.ok()) return s;
-      absl::StatusOr<StereoRectifier> rectifier = StereoRectifier::Create(*raw);
-      if (!rectifier.ok()) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("calibration.raw: ", rectifier.status().message()));
-      }
-      config.rig = rectifier->rig();
-      config.input_size = raw->image_size;
-      config.rectifier = *std::move(rectifier);
-      break;
-    }
-    default:
-      return absl::InvalidArgumentError("calibration is not set (rectified or raw)");
-  }
-
-  StereoOdometryOptions engine_options = options_.engine_defaults;
-  if (absl::Status s = wire::ApplyOptionsProto(request.options(), &engine_options); !s.ok())
-    return s;
-  engine_options.num_threads = options_.engine_defaults.num_threads;
-  if (absl::Status s = engine_options.Validate(); !s.ok()) {
-    return absl::InvalidArgumentError(absl::StrCat("options: ", s.message()));
-  }
-  config.options = engine_options;
-
-  Rigid3d world_from_cam0;
-  if (request.has_world_from_cam0()) {
-    absl::StatusOr<Rigid3d> pose =
-        wire::Rigid3FromProto(request.world_from_cam0(), "world_from_cam0");
-    if (!pose.ok()) return pose.status();
-    world_from_cam0 = *pose;
-  }
-
-  absl::StatusOr<std::unique_ptr<StereoOdometry>> engine =
-      StereoOdometry::Create(config.rig, engine_options, world_from_cam0);
-  if (!engine.ok()) return engine.status();
-  return std::make_shared<Session>(id, std::move(config), *std::move(engine), pool_, metrics_,
-                                   options_.clock);
-}
-
 absl::Status VoService::CreateSessionOnWorker(const v1::CreateSessionRequest& request,
                                               const std::string& principal,
                                               v1::CreateSessionResponse* response) {
   absl::StatusOr<std::string> id = registry_->NewSessionId();
   if (!id.ok()) return id.status();
-  absl::StatusOr<std::shared_ptr<Session>> built = BuildSession(request, principal, *id);
+  absl::StatusOr<std::shared_ptr<Session>> built =
+      BuildSession(request, principal, *id, options_, pool_, metrics_);
   if (!built.ok()) return built.status();
   std::shared_ptr<Session> session = *std::move(built);
   const StereoOdometryOptions& engine_options = session->config().options;
@@ -284,7 +209,7 @@ int VoService::RestoreCheckpoints() {
                  << " not continued: " << s;
     };
     absl::StatusOr<std::shared_ptr<Session>> session =
-        BuildSession(stored->request, stored->principal, stored->id);
+        BuildSession(stored->request, stored->principal, stored->id, options_, pool_, metrics_);
     if (!session.ok()) {
       fail(session.status());
       continue;

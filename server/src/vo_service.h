@@ -142,10 +142,6 @@ class VoService final : public vo::v1::VisualOdometry::CallbackService {
   bool WaitForStreamsToEnd(absl::Time deadline);
 
  private:
-  // Validates `request` and builds its (unregistered) session.
-  absl::StatusOr<std::shared_ptr<Session>> BuildSession(const vo::v1::CreateSessionRequest& request,
-                                                        const std::string& principal,
-                                                        const std::string& id);
   // Runs on the pool: everything CreateSession does after the quick checks.
   absl::Status CreateSessionOnWorker(const vo::v1::CreateSessionRequest& request,
                                      const std::string& principal,

@@ -9,10 +9,13 @@
 #include <string>
 
 #include "absl/time/time.h"
+#include "checkpoint_test_support.h"
 #include "test_support.h"
 
 namespace vo::server {
 namespace {
+
+using testing::ExpectSameEntry;
 
 const char kId[] = "0123456789abcdef0123456789abcdef";
 const char kOtherId[] = "fedcba9876543210fedcba9876543210";
@@ -38,24 +41,6 @@ TrajectoryEntry MakeEntry(uint64_t index) {
   e.result.timings.total_ms = 8.5;
   e.timings.decode_ms = 3.25;
   return e;
-}
-
-void ExpectSameEntry(const TrajectoryEntry& a, const TrajectoryEntry& b) {
-  EXPECT_EQ(a.frame_index, b.frame_index);
-  EXPECT_EQ(a.result.timestamp_ns, b.result.timestamp_ns);
-  EXPECT_EQ(a.result.state, b.result.state);
-  EXPECT_EQ(a.result.prev_from_curr.rotation.coeffs(), b.result.prev_from_curr.rotation.coeffs());
-  EXPECT_EQ(a.result.prev_from_curr.translation, b.result.prev_from_curr.translation);
-  EXPECT_EQ(a.result.world_from_cam.translation, b.result.world_from_cam.translation);
-  EXPECT_EQ(a.result.num_features, b.result.num_features);
-  EXPECT_EQ(a.result.num_inliers, b.result.num_inliers);
-  EXPECT_EQ(a.result.reprojection_rmse_px, b.result.reprojection_rmse_px);
-  EXPECT_EQ(a.result.disparity_offset_px, b.result.disparity_offset_px);
-  EXPECT_EQ(a.result.radial_k1, b.result.radial_k1);
-  EXPECT_EQ(a.result.is_keyframe, b.result.is_keyframe);
-  EXPECT_EQ(a.result.message, b.result.message);
-  EXPECT_EQ(a.result.timings.total_ms, b.result.timings.total_ms);
-  EXPECT_EQ(a.timings.decode_ms, b.timings.decode_ms);
 }
 
 v1::CreateSessionRequest MakeRequest() {
