@@ -109,7 +109,6 @@ class VoService final : public vo::v1::VisualOdometry::CallbackService {
 
   // Internal to the reactors.
   const VoServiceOptions& options() const { return options_; }
-  SessionRegistry* registry() const { return registry_; }
   Metrics* metrics() const { return metrics_; }
   // The principal of a call: kAnonymousPrincipal with auth off, else the
   // owner of its bearer token, or UNAUTHENTICATED. Never logs the token.

@@ -143,5 +143,84 @@ TEST(Session, AnswersEveryFrameOnceInOrderWhileOthersRead) {
   EXPECT_GT(reads.load(), 0);
 }
 
+// Collects a session's answers; Wait blocks until `n` have arrived.
+class Answers {
+ public:
+  Session::FrameDone Callback() {
+    return [this](FrameAnswer answer) {
+      std::lock_guard<std::mutex> lock(mu_);
+      answers_.push_back(std::move(answer));
+      cv_.notify_all();
+    };
+  }
+  std::vector<FrameAnswer> Wait(size_t n) {
+    std::unique_lock<std::mutex> lock(mu_);
+    cv_.wait(lock, [&] { return answers_.size() >= n; });
+    return answers_;
+  }
+
+ private:
+  std::mutex mu_;
+  std::condition_variable cv_;
+  std::vector<FrameAnswer> answers_;
+};
+
+// A frame whose images cannot be decoded, counting the attempts.
+IncomingFrame UndecodableFrame(uint64_t index, std::atomic<int>* decodes) {
+  IncomingFrame frame;
+  frame.index = index;
+  frame.timestamp_ns = Sample().timestamps_ns()[index];
+  frame.decode = [decodes](cv::Size) -> absl::StatusOr<StereoFrame> {
+    decodes->fetch_add(1);
+    return absl::InvalidArgumentError("left image is empty");
+  };
+  return frame;
+}
+
+TEST(Session, DecidesReplaysItselfWithoutLookingAtTheImages) {
+  WorkerPool pool(2);
+  Metrics metrics;
+  std::shared_ptr<Session> session = MakeSession(&pool, &metrics);
+  Answers answers;
+  for (int i = 0; i < 2; ++i) {
+    session->Submit(IncomingFrameFromProto(SampleFrame(session->id(), i)), absl::OkStatus(),
+                    answers.Callback());
+  }
+  answers.Wait(2);
+  std::atomic<int> decodes{0};
+  // Known to be a replay when it arrives: answered from the trajectory,
+  // never decoded.
+  session->Submit(UndecodableFrame(1, &decodes), absl::OkStatus(), answers.Callback());
+  // A resend that overtakes its original (queued, not processed yet): the
+  // decision at the head of the queue makes it a replay too.
+  session->Submit(IncomingFrameFromProto(SampleFrame(session->id(), 2)), absl::OkStatus(),
+                  answers.Callback());
+  session->Submit(UndecodableFrame(2, &decodes), absl::OkStatus(), answers.Callback());
+  // A new frame whose images do not decode is that frame's error.
+  session->Submit(UndecodableFrame(3, &decodes), absl::OkStatus(), answers.Callback());
+  const std::vector<FrameAnswer> got = answers.Wait(6);
+  session->Close();
+  pool.Shutdown();
+
+  ASSERT_EQ(got.size(), 6u);
+  EXPECT_TRUE(got[2].status.ok()) << got[2].status;
+  EXPECT_TRUE(got[2].replayed);
+  EXPECT_EQ(got[2].entry.result.world_from_cam.translation,
+            got[1].entry.result.world_from_cam.translation);
+  EXPECT_TRUE(got[3].status.ok()) << got[3].status;
+  EXPECT_FALSE(got[3].replayed);
+  EXPECT_TRUE(got[4].status.ok()) << got[4].status;
+  EXPECT_TRUE(got[4].replayed);
+  EXPECT_EQ(got[4].entry.result.world_from_cam.translation,
+            got[3].entry.result.world_from_cam.translation);
+  EXPECT_EQ(got[5].frame_index, 3u);
+  EXPECT_EQ(got[5].status.code(), absl::StatusCode::kInvalidArgument);
+  // Frame 1's resend is never decoded; frame 3 is (and the overtaking resend
+  // only when it arrives before its original is tracked).
+  EXPECT_GE(decodes.load(), 1);
+  EXPECT_LE(decodes.load(), 2);
+  EXPECT_EQ(session->Info().frames_replayed, 2u);
+}
+
 }  // namespace
 }  // namespace vo::server
