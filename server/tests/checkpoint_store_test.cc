@@ -9,10 +9,13 @@
 #include <string>
 
 #include "absl/time/time.h"
+#include "checkpoint_test_support.h"
 #include "test_support.h"
 
 namespace vo::server {
 namespace {
+
+using testing::ExpectSameEntry;
 
 const char kId[] = "0123456789abcdef0123456789abcdef";
 const char kOtherId[] = "fedcba9876543210fedcba9876543210";
@@ -38,24 +41,6 @@ TrajectoryEntry MakeEntry(uint64_t index) {
   e.result.timings.total_ms = 8.5;
   e.timings.decode_ms = 3.25;
   return e;
-}
-
-void ExpectSameEntry(const TrajectoryEntry& a, const TrajectoryEntry& b) {
-  EXPECT_EQ(a.frame_index, b.frame_index);
-  EXPECT_EQ(a.result.timestamp_ns, b.result.timestamp_ns);
-  EXPECT_EQ(a.result.state, b.result.state);
-  EXPECT_EQ(a.result.prev_from_curr.rotation.coeffs(), b.result.prev_from_curr.rotation.coeffs());
-  EXPECT_EQ(a.result.prev_from_curr.translation, b.result.prev_from_curr.translation);
-  EXPECT_EQ(a.result.world_from_cam.translation, b.result.world_from_cam.translation);
-  EXPECT_EQ(a.result.num_features, b.result.num_features);
-  EXPECT_EQ(a.result.num_inliers, b.result.num_inliers);
-  EXPECT_EQ(a.result.reprojection_rmse_px, b.result.reprojection_rmse_px);
-  EXPECT_EQ(a.result.disparity_offset_px, b.result.disparity_offset_px);
-  EXPECT_EQ(a.result.radial_k1, b.result.radial_k1);
-  EXPECT_EQ(a.result.is_keyframe, b.result.is_keyframe);
-  EXPECT_EQ(a.result.message, b.result.message);
-  EXPECT_EQ(a.result.timings.total_ms, b.result.timings.total_ms);
-  EXPECT_EQ(a.timings.decode_ms, b.timings.decode_ms);
 }
 
 v1::CreateSessionRequest MakeRequest() {
@@ -90,55 +75,6 @@ TEST(TrajectoryRecord, RoundTripsEveryFieldAndRejectsDamage) {
     absl::string_view v = flipped;
     EXPECT_FALSE(DecodeTrajectoryEntry(&v, &decoded)) << "flip at " << at;
   }
-}
-
-// Rewraps a record's payload cut to `payload_size` bytes as the writer of an
-// older version would have framed it: magic, size, payload, FNV-1a checksum.
-std::string OlderRecord(const std::string& record, size_t payload_size) {
-  const std::string payload = record.substr(8, payload_size);
-  uint64_t checksum = 1469598103934665603ull;
-  for (unsigned char c : payload) {
-    checksum ^= c;
-    checksum *= 1099511628211ull;
-  }
-  const uint32_t size = static_cast<uint32_t>(payload.size());
-  std::string older = record.substr(0, 4);
-  older.append(reinterpret_cast<const char*>(&size), sizeof(size));
-  older.append(payload);
-  older.append(reinterpret_cast<const char*>(&checksum), sizeof(checksum));
-  return older;
-}
-
-TEST(TrajectoryRecord, RecordsOfOlderVersionsLoadWithTheMissingEstimatesAtZero) {
-  const TrajectoryEntry e = MakeEntry(2);
-  const std::string record = EncodeTrajectoryEntry(e);
-  uint32_t payload_size = 0;
-  std::memcpy(&payload_size, record.data() + 4, sizeof(payload_size));
-  ASSERT_EQ(record.size(), 4 + 4 + payload_size + 8u);
-
-  struct Older {
-    size_t cut;  // bytes missing at the end of the payload
-    double offset, k1;
-  };
-  // Before the radial estimate (no k1), and before the self-calibration (no
-  // offset either).
-  for (const Older& older : {Older{8, -0.125, 0.0}, Older{16, 0.0, 0.0}}) {
-    SCOPED_TRACE(older.cut);
-    const std::string bytes = OlderRecord(record, payload_size - older.cut);
-    absl::string_view view = bytes;
-    TrajectoryEntry decoded;
-    ASSERT_TRUE(DecodeTrajectoryEntry(&view, &decoded));
-    EXPECT_TRUE(view.empty());
-    EXPECT_EQ(decoded.result.disparity_offset_px, older.offset);
-    EXPECT_EQ(decoded.result.radial_k1, older.k1);
-    EXPECT_EQ(decoded.result.num_features, e.result.num_features);
-    EXPECT_EQ(decoded.timings.total_ms, e.timings.total_ms);
-  }
-  // A payload cut inside the offset is damage, not an older version.
-  const std::string torn = OlderRecord(record, payload_size - 12);
-  absl::string_view view = torn;
-  TrajectoryEntry decoded;
-  EXPECT_FALSE(DecodeTrajectoryEntry(&view, &decoded));
 }
 
 class CheckpointStoreTest : public ::testing::Test {
@@ -194,7 +130,7 @@ TEST_F(CheckpointStoreTest, ACrashBetweenAppendAndStateOrMidRecordLosesOnlyTheUn
     ASSERT_TRUE(store_->SaveFrame(kId, MakeEntry(i), "s" + std::to_string(i)).ok());
   }
   store_.reset();
-  const std::string trajectory = dir_ + "/" + kId + "/trajectory.bin";
+  const std::string trajectory = dir_ + "/" + kId + "/trajectory.pb";
   // Frame 3 appended but its state never written, then half of frame 4.
   AppendToFile(trajectory, EncodeTrajectoryEntry(MakeEntry(3)));
   const std::string next = EncodeTrajectoryEntry(MakeEntry(4));
@@ -226,7 +162,7 @@ TEST_F(CheckpointStoreTest, RemovedSessionsAreGoneAndForeignOrBrokenFoldersAreRe
   ASSERT_EQ(::mkdir((dir_ + "/lost+found").c_str(), 0700), 0);
   // bob's session file damaged.
   {
-    std::ofstream out(dir_ + "/" + kOtherId + "/session.bin", std::ios::binary | std::ios::trunc);
+    std::ofstream out(dir_ + "/" + kOtherId + "/session.pb", std::ios::binary | std::ios::trunc);
     out << "garbage";
   }
   auto sessions = store_->LoadAll();
