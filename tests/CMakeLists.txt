@@ -59,14 +59,23 @@ if(EXISTS ${VO_PYTHON3} AND VO_PROTO_PYTHON_DIR)
   endif()
 endif()
 
+# The stereo_vo Python package (client/python): pip-installed into the build
+# tree, pytest against real servers, and the Python examples of
+# client/examples/. CTest names python/test_<file>, label `python`.
+add_subdirectory(${PROJECT_SOURCE_DIR}/client/python ${CMAKE_BINARY_DIR}/client/python)
+
 include(${PROJECT_SOURCE_DIR}/proto/cmake/VoInstall.cmake)
 
-# The installed package: cmake --install, then a separate project builds
-# against it with find_package(vo_client) and talks to the installed server.
+# The installed package: cmake --install, then separate projects build
+# against it with find_package(vo_client) and talk to the installed server:
+# the consumer, and the copy-paste example client/examples/watch_session,
+# which must follow a streamed session and print its distance.
 add_test(NAME e2e/install_package
   COMMAND ${CMAKE_COMMAND} -DBUILD_DIR=${CMAKE_BINARY_DIR}
     -DWORK_DIR=${CMAKE_BINARY_DIR}/test_tmp/install_package
     -DCONSUMER_SRC=${CMAKE_CURRENT_SOURCE_DIR}/install/consumer
+    -DEXAMPLE_SRC=${PROJECT_SOURCE_DIR}/client/examples/watch_session
+    -DSEQUENCE=${PROJECT_SOURCE_DIR}/tests/data/kitti00_sample
     -P ${CMAKE_CURRENT_SOURCE_DIR}/install/CheckInstall.cmake)
 vo_test_labels(VO_INSTALL_TEST_LABELS e2e/install_package e2e)
 set_tests_properties(e2e/install_package PROPERTIES LABELS "${VO_INSTALL_TEST_LABELS}"

@@ -9,7 +9,10 @@
 #include "vo/client/vo_service_client.h"
 
 int main(int argc, char** argv) {
-  if (argc < 3) return std::cerr << "usage: watch_session HOST:PORT SESSION_ID [MAX]\n", 2;
+  if (argc < 3) {
+    std::cerr << "usage: watch_session HOST:PORT SESSION_ID [MAX_POSES]\n";
+    return 2;
+  }
   vo::client::ChannelOptions options;
   options.target = argv[1];
   if (const char* token = std::getenv("VO_TOKEN")) options.bearer_token = token;
@@ -27,7 +30,10 @@ int main(int argc, char** argv) {
         std::cout << "frame " << pose.frame_index() << ": " << distance_m << " m\n";
         return ++num_poses != max_poses;
       });
-  if (!status.ok()) return std::cerr << status << "\n", 1;  // NOT_FOUND, UNAVAILABLE, ...
+  if (!status.ok()) {
+    std::cerr << status << "\n";  // NOT_FOUND: no such session; UNAVAILABLE: no server
+    return 1;
+  }
   std::cout << "distance_m=" << distance_m << "\n";
   return 0;
 }

@@ -43,18 +43,23 @@ def test_follow_example_prints_the_distance_of_a_live_session(client, sequence):
          session.id], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         # The follower has the stored poses; the rest arrive live.
-        assert follower.stdout.readline().startswith("frame 0: 0.000 m")
+        first = follower.stdout.readline()
+        assert first.startswith("frame 0: 0.000 m"), first
         live = list(client.track(session, sequence.frames(10, 30)))
         assert [p.frame_index for p in live] == list(range(10, 30))
         expected = stereo_vo.path_length_m(client.trajectory(session))
         client.close_session(session)  # the follower's watch ends
-        out, err = follower.communicate(timeout=60)
+        # Through the same buffered pipe as the first line (communicate()
+        # would skip what readline() has buffered).
+        out = follower.stdout.read()
+        follower.wait(60)
+        err = follower.stderr.read()
     finally:
         if follower.poll() is None:
             follower.kill()
     assert follower.returncode == 0, err
-    lines = out.splitlines()
-    assert [int(re.match(r"frame (\d+): ", l).group(1)) for l in lines[:-1]] == list(range(1, 30))
+    lines = (first + out).splitlines()
+    assert [int(re.match(r"frame (\d+): ", l).group(1)) for l in lines[:-1]] == list(range(30))
     m = re.fullmatch(r"distance_m=([0-9.]+)", lines[-1])
     assert m, out
     assert 20.0 < expected < 30.0
