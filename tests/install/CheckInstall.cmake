@@ -55,11 +55,12 @@ set(consumer_err "${err}")
 if(EXAMPLE_SRC)
   # A session to follow: the installed vo_client streams the sample and
   # keeps the session; the example watches it from frame 0.
-  set(CLIENT ${PREFIX}/bin/vo_client --server=127.0.0.1:${PORT})
-  execute_process(COMMAND ${CLIENT} stream --sequence=${SEQUENCE} --keep_session
+  set(CLIENT ${PREFIX}/bin/vo_client)
+  execute_process(COMMAND ${CLIENT} stream --server=127.0.0.1:${PORT} --sequence=${SEQUENCE}
+      --keep_session
       --output=${WORK_DIR}/stream.txt
     RESULT_VARIABLE stream_rc OUTPUT_QUIET ERROR_VARIABLE stream_err)
-  execute_process(COMMAND ${CLIENT} sessions --json
+  execute_process(COMMAND ${CLIENT} sessions --server=127.0.0.1:${PORT} --json
     RESULT_VARIABLE sessions_rc OUTPUT_VARIABLE sessions_out ERROR_VARIABLE sessions_err)
   string(REGEX MATCH "\"session_id\": *\"([0-9a-f-]+)\"" id_match "${sessions_out}")
   set(SESSION_ID "${CMAKE_MATCH_1}")
