@@ -267,7 +267,9 @@ class Pose:
 
     def kitti_line(self) -> str:
         """12 numbers, row-major [R | t] of world_from_cam, as vo_client writes them."""
-        return " ".join("%.9e" % v for v in self.position_matrix()[:3, :].ravel())
+        if self.world_from_cam is None:
+            raise ValueError(f"frame {self.frame_index} has no pose: {self.error}")
+        return " ".join("%.9e" % v for v in self.world_from_cam[:3, :].ravel())
 
     def tum_line(self) -> str:
         """"t tx ty tz qx qy qz qw" (t in seconds), as the server writes TUM."""
@@ -275,11 +277,6 @@ class Pose:
         t = self.message.world_from_cam.translation
         return "%.9f %.9e %.9e %.9e %.9e %.9e %.9e %.9e" % (
             self.timestamp_ns * 1e-9, t.x, t.y, t.z, r.x, r.y, r.z, r.w)
-
-    def position_matrix(self) -> np.ndarray:
-        if self.world_from_cam is None:
-            raise ValueError(f"frame {self.frame_index} has no pose: {self.error}")
-        return self.world_from_cam
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """A link cut by a proxy mid-stream: track() reconnects and resends, the
 server replays what it had, and no frame is processed twice."""
 
+import threading
 import time
 
 import stereo_vo
@@ -48,5 +49,35 @@ def test_a_cut_link_resumes_and_nothing_is_processed_twice(server, client, seque
             assert info.frames_replayed == len(replayed)
             assert info.frames_rejected == 0
             client.close_session(session)
+    finally:
+        proxy.close()
+
+
+def wait_until(condition, what, timeout_s=30):
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, what
+        time.sleep(0.02)
+
+
+def test_a_watcher_whose_link_is_cut_resumes_without_gaps(server, client, sequence):
+    proxy = CuttingProxy(server.port)
+    try:
+        session = client.create_session(sequence.calibration, label="pytest watch resume")
+        list(client.track(session, sequence.frames(0, 12)))
+        with stereo_vo.Client(proxy.address) as through_proxy:
+            watch = through_proxy.watch(session, from_frame=0)
+            got = [next(watch) for _ in range(6)]
+            follower = threading.Thread(target=lambda: got.extend(watch))
+            follower.start()
+            wait_until(lambda: len(got) == 12, "the watcher did not get the stored poses")
+            assert proxy.cut() >= 1
+            wait_until(lambda: watch.num_reconnects >= 1, "the watcher did not reconnect")
+            list(client.track(session, sequence.frames(12, 20)))
+            wait_until(lambda: len(got) == 20, "the watcher did not get the live poses")
+            client.close_session(session)  # the watch ends
+            follower.join(30)
+        assert [p.frame_index for p in got] == list(range(20))
+        assert proxy.accepted >= 2
     finally:
         proxy.close()

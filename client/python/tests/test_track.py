@@ -88,3 +88,25 @@ def test_calibration_from_kitti(sequence):
     assert c.fx == 718.856 and c.cx == 607.1928 and c.cy == 185.2157
     assert abs(c.baseline_m - 386.1448 / 718.856) < 1e-15
     assert len(sequence) == 30
+
+
+def test_a_frame_source_that_fails_ends_the_stream_after_the_frames_before_it(client, sequence):
+    session = client.create_session(sequence.calibration)
+
+    def frames():
+        yield from sequence.frames(0, 3)
+        raise OSError("camera unplugged")
+
+    stream = client.track(session, frames())
+    got = []
+    try:
+        for pose in stream:
+            got.append(pose.frame_index)
+        raise AssertionError("no error")
+    except OSError as e:
+        assert str(e) == "camera unplugged"
+    assert got == [0, 1, 2]
+    # The session is still there; a new stream goes on from frame 3.
+    more = list(client.track(session, sequence.frames(3, 5)))
+    assert [p.frame_index for p in more] == [3, 4] and all(p.ok for p in more)
+    assert client.close_session(session).frames_processed == 5
