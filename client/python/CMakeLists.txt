@@ -9,7 +9,8 @@
 #
 # Tests: one CTest per tests/test_*.py (python/test_<name>), pytest against
 # real vo_server processes on 127.0.0.1 with ephemeral ports. Labelled
-# `python`; RUN_SERIAL like the other end-to-end tests. Without
+# `python` and `e2e` (they start servers: the image build's `ctest -LE e2e`
+# leaves them to CI on the host); RUN_SERIAL like the other e2e tests. Without
 # python3-grpcio (and protobuf, numpy, pytest, pip) they are skipped with a
 # message, except under CI (environment variable CI set at configure time),
 # where that is a configure error.
@@ -47,7 +48,7 @@ if(VO_PYTHON_MISSING)
     get_filename_component(name ${test_file} NAME_WE)
     add_test(NAME python/${name} COMMAND sh -c
       "echo 'SKIPPED: ${VO_PYTHON_MISSING} (${hint})'; exit 77")
-    set_tests_properties(python/${name} PROPERTIES LABELS python SKIP_RETURN_CODE 77)
+    set_tests_properties(python/${name} PROPERTIES LABELS "python;e2e" SKIP_RETURN_CODE 77)
   endforeach()
   return()
 endif()
@@ -83,5 +84,5 @@ foreach(test_file IN LISTS VO_PYTHON_TESTS)
     WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
   set_tests_properties(python/${name} PROPERTIES
     ENVIRONMENT "PYTHONPATH=${VO_PYTHON_SITE};PYTHONDONTWRITEBYTECODE=1;VO_SERVER_BINARY=$<TARGET_FILE:vo_server>;VO_CLIENT_BINARY=$<TARGET_FILE:vo_client>"
-    LABELS python RUN_SERIAL TRUE TIMEOUT 300)
+    LABELS "python;e2e" RUN_SERIAL TRUE TIMEOUT 300)
 endforeach()
