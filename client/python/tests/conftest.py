@@ -13,7 +13,6 @@ import shutil
 import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 
@@ -246,8 +245,3 @@ def make_pki(folder):
     return {name: os.path.join(folder, name + ".pem") for name in ("ca", "other_ca", "server")} | {
         "server_key": os.path.join(folder, "server.key")}
 
-
-def run_example(name, *args, timeout=120, **kwargs):
-    """Runs client/examples/<name> with this interpreter and PYTHONPATH."""
-    return subprocess.run([sys.executable, os.path.join(REPO, "client", "examples", name), *args],
-                          capture_output=True, text=True, timeout=timeout, **kwargs)

@@ -8,7 +8,7 @@ import subprocess
 import sys
 
 import stereo_vo
-from conftest import REPO, SEQUENCE, binary, read_kitti
+from conftest import REPO, SEQUENCE, binary
 
 
 def kitti_path_length(rows):
