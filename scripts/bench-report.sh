@@ -85,7 +85,10 @@ after() { grep -o "$2 [-0-9.e+]*" "$1" | sed -n 1p | awk '{print $2}'; }
 json_field() { tail -n 1 "$1" | grep -o "\"$2\": *[-0-9.e+]*" | sed -n 1p | sed 's/.*: *//'; }
 
 COMMIT="$(git -C "${ROOT}" rev-parse --short HEAD 2>/dev/null || echo unknown)"
-if ! git -C "${ROOT}" diff --quiet HEAD -- 2>/dev/null; then COMMIT="${COMMIT} (with local changes)"; fi
+# Only code counts as a local change (this script edits docs/ as it runs).
+if ! git -C "${ROOT}" diff --quiet HEAD -- . ':(exclude)docs' ':(exclude)*.md' 2>/dev/null; then
+  COMMIT="${COMMIT} (with local changes)"
+fi
 CPU="$(grep -m1 'model name' /proc/cpuinfo | sed 's/.*: //')"
 OS="$(sed -n 's/^PRETTY_NAME="\(.*\)"$/\1/p' /etc/os-release)"
 MACHINE="$(nproc) cores (${CPU}), $(awk '/MemTotal/ {printf "%.0f GB", $2 / 1048576}' /proc/meminfo), ${OS}"
@@ -212,7 +215,7 @@ rss_mb="$(awk -F: '/Maximum resident set size/ {printf "%.1f", $2 / 1024}' "${TM
   echo
   echo "| clip | frames | median \`Track()\` ms | median decode ms | fps | peak RSS MB |"
   echo "|---|---|---|---|---|---|"
-  printf '| %s | %s | %s | %s | %s | %s |\n' "${fname}" "$(json_field "${TMP}/run.json" frames)" \
+  printf '| %s | %s | %.2f | %.2f | %.1f | %s |\n' "${fname}" "$(json_field "${TMP}/run.json" frames)" \
     "$(json_field "${TMP}/run.json" median_ms_per_frame)" "$(json_field "${TMP}/run.json" median_decode_ms)" \
     "$(json_field "${TMP}/run.json" fps)" "${rss_mb}"
 } >>"${SECTION}"
