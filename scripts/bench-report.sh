@@ -90,17 +90,20 @@ after() { grep -o "$2 [-0-9.e+]*" "$1" | sed -n 1p | awk '{print $2}'; }
 # A number field of vo_client's last JSON line.
 json_field() { tail -n 1 "$1" | grep -o "\"$2\": *[-0-9.e+]*" | sed -n 1p | sed 's/.*: *//'; }
 
-COMMIT="$(git -C "${ROOT}" rev-parse --short HEAD 2>/dev/null || echo unknown)"
-# Only code counts as a local change (this script edits docs/ as it runs).
-if ! git -C "${ROOT}" diff --quiet HEAD -- . ':(exclude)docs' ':(exclude)*.md' 2>/dev/null; then
+# The commit the binaries were built from: that of the checkout holding --bin
+# (build/bin of this checkout by default). Only code counts as a local change.
+SRC="$(git -C "${BIN}" rev-parse --show-toplevel 2>/dev/null || echo "${ROOT}")"
+COMMIT="$(git -C "${SRC}" rev-parse --short HEAD 2>/dev/null || echo unknown)"
+if ! git -C "${SRC}" diff --quiet HEAD -- . ':(exclude)docs' ':(exclude)*.md' 2>/dev/null; then
   COMMIT="${COMMIT} (with local changes)"
 fi
+BIN_SHOWN="${BIN#"${SRC}/"}"
 CPU="$(grep -m1 'model name' /proc/cpuinfo | sed 's/.*: //')"
 OS="$(sed -n 's/^PRETTY_NAME="\(.*\)"$/\1/p' /etc/os-release)"
 MACHINE="$(nproc) cores (${CPU}), $(awk '/MemTotal/ {printf "%.0f GB", $2 / 1048576}' /proc/meminfo), ${OS}"
 stamp() {
   echo "Date $(date -u '+%Y-%m-%d %H:%M UTC'), commit ${COMMIT}, load $(cut -d' ' -f1-3 /proc/loadavg),"
-  echo "${MACHINE}, binaries in \`${BIN#"${ROOT}/"}\`$( [[ ${QUICK} -eq 1 ]] && echo ' (--quick: not comparable)')."
+  echo "${MACHINE}, binaries \`${BIN_SHOWN}\`$( [[ ${QUICK} -eq 1 ]] && echo ' (--quick: not comparable)')."
 }
 
 IFS=',' read -r -a STRIDE_LIST <<<"${STRIDES}"
