@@ -117,18 +117,18 @@ std::string FormatRunReport(const RunReport& report) {
 std::string StatsCsvHeader() {
   return "frame,timestamp_ns,state,num_features,num_stereo_matches,num_temporal_matches,"
          "num_inliers,reprojection_rmse_px,keyframe,decode_ms,track_ms,pyramid_ms,detect_ms,"
-         "stereo_ms,temporal_ms,motion_ms,total_ms,disparity_offset_px,radial_k1\n";
+         "stereo_ms,temporal_ms,motion_ms,total_ms,disparity_offset_px,radial_k1,dense_ms\n";
 }
 
 std::string StatsCsvRow(int64_t frame_index, const TrackResult& r, double decode_ms,
                         double track_ms) {
   const StageTimings& t = r.timings;
   return absl::StrFormat(
-      "%d,%d,%s,%d,%d,%d,%d,%.4f,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.4f,%.6f\n",
+      "%d,%d,%s,%d,%d,%d,%d,%.4f,%d,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.3f,%.4f,%.6f,%.3f\n",
       frame_index, r.timestamp_ns, ToString(r.state), r.num_features, r.num_stereo_matches,
       r.num_temporal_matches, r.num_inliers, r.reprojection_rmse_px, r.is_keyframe ? 1 : 0,
       decode_ms, track_ms, t.pyramid_ms, t.detect_ms, t.stereo_ms, t.temporal_ms, t.motion_ms,
-      t.total_ms, r.disparity_offset_px, r.radial_k1);
+      t.total_ms, r.disparity_offset_px, r.radial_k1, t.dense_ms);
 }
 
 absl::StatusOr<std::unique_ptr<StatsCsvFile>> StatsCsvFile::Open(const std::string& path) {

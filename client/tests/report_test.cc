@@ -133,17 +133,23 @@ TEST(StatsCsv, HeaderAndRowHaveTheSameColumns) {
   r.num_inliers = 280;
   r.reprojection_rmse_px = 0.41234;
   r.is_keyframe = true;
-  r.timings = {0.5, 1.0, 2.0, 3.0, 1.5, 8.25};
+  r.timings.pyramid_ms = 0.5;
+  r.timings.detect_ms = 1.0;
+  r.timings.stereo_ms = 2.0;
+  r.timings.temporal_ms = 3.0;
+  r.timings.motion_ms = 1.5;
+  r.timings.total_ms = 8.25;
+  r.timings.dense_ms = 4.125;
   r.disparity_offset_px = -0.23456;
   r.radial_k1 = -0.00612345;
   const std::string row = StatsCsvRow(1, r, 7.3, 8.5);
   EXPECT_EQ(row,
             "1,103735900,tracking,400,350,300,280,0.4123,1,7.300,8.500,0.500,1.000,"
-            "2.000,3.000,1.500,8.250,-0.2346,-0.006123\n");
+            "2.000,3.000,1.500,8.250,-0.2346,-0.006123,4.125\n");
   const std::string header = StatsCsvHeader();
   EXPECT_EQ(std::count(header.begin(), header.end(), ','), std::count(row.begin(), row.end(), ','));
   EXPECT_EQ(header.substr(0, 22), "frame,timestamp_ns,sta");
-  EXPECT_EQ(header.substr(header.size() - 30), "disparity_offset_px,radial_k1\n");
+  EXPECT_EQ(header.substr(header.size() - 39), "disparity_offset_px,radial_k1,dense_ms\n");
 }
 
 TEST(FormatLengths, ShortestText) {

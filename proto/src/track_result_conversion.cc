@@ -40,6 +40,7 @@ void TimingsToProto(const StageTimings& t, v1::StageTimings* proto) {
   proto->set_temporal_ms(t.temporal_ms);
   proto->set_motion_ms(t.motion_ms);
   proto->set_total_ms(t.total_ms);
+  proto->set_dense_ms(t.dense_ms);
 }
 
 StageTimings TimingsFromProto(const v1::StageTimings& proto) {
@@ -50,6 +51,7 @@ StageTimings TimingsFromProto(const v1::StageTimings& proto) {
   t.temporal_ms = proto.temporal_ms();
   t.motion_ms = proto.motion_ms();
   t.total_ms = proto.total_ms();
+  t.dense_ms = proto.dense_ms();
   return t;
 }
 

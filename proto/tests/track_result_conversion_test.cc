@@ -42,6 +42,7 @@ TrackResult FullySetResult() {
   r.timings.temporal_ms = 4.0625;
   r.timings.motion_ms = 5.5;
   r.timings.total_ms = 17.75;
+  r.timings.dense_ms = 6.375;
   return r;
 }
 
@@ -96,6 +97,7 @@ TEST(TrackResultProto, FullySetResultRoundTripsBitForBit) {
   EXPECT_EQ(out->timings.temporal_ms, in.timings.temporal_ms);
   EXPECT_EQ(out->timings.motion_ms, in.timings.motion_ms);
   EXPECT_EQ(out->timings.total_ms, in.timings.total_ms);
+  EXPECT_EQ(out->timings.dense_ms, in.timings.dense_ms);
 
   // And back again: nothing is lost on the second trip either.
   v1::PoseUpdate again;

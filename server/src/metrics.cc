@@ -14,9 +14,9 @@
 namespace vo::server {
 namespace {
 
-constexpr const char* kStageNames[kNumStages] = {"queue",  "decode", "pyramid",
-                                                 "detect", "stereo", "temporal",
-                                                 "motion", "track",  "server_total"};
+constexpr const char* kStageNames[kNumStages] = {"queue",  "decode",      "pyramid", "detect",
+                                                 "stereo", "temporal",    "motion",  "dense",
+                                                 "track",  "server_total"};
 constexpr const char* kStateNames[3] = {"initializing", "tracking", "lost"};
 
 int StateIndex(TrackingState state) {

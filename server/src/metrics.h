@@ -24,10 +24,11 @@ enum class Stage {
   kStereo,
   kTemporal,
   kMotion,
+  kDense,        // dense stereo (depth bm / sgbm)
   kTrack,        // engine total
   kServerTotal,  // frame received -> answer ready
 };
-inline constexpr int kNumStages = 9;
+inline constexpr int kNumStages = 10;
 
 enum class SessionEndReason { kClosed, kEvicted };
 enum class StreamKind { kTrack, kWatch };

@@ -272,6 +272,7 @@ FrameAnswer Session::Process(PendingFrame& pending) {
   metrics_->ObserveStageMs(Stage::kStereo, t.stereo_ms);
   metrics_->ObserveStageMs(Stage::kTemporal, t.temporal_ms);
   metrics_->ObserveStageMs(Stage::kMotion, t.motion_ms);
+  if (t.dense_ms > 0.0) metrics_->ObserveStageMs(Stage::kDense, t.dense_ms);
   metrics_->ObserveStageMs(Stage::kTrack, t.total_ms);
   metrics_->ObserveStageMs(Stage::kServerTotal, entry.timings.total_ms);
   metrics_->FrameProcessed(entry.result.state);

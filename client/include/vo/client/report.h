@@ -83,7 +83,8 @@ std::string FormatLengths(const std::vector<double>& lengths_m);
 // decode_ms, track_ms, then the engine's stage timings pyramid_ms, detect_ms,
 // stereo_ms, temporal_ms, motion_ms, total_ms, and the self-calibration the
 // frame was measured with (SelfCalibrationOptions): disparity_offset_px and
-// radial_k1.
+// radial_k1; last dense_ms (dense stereo, appended so the columns before it
+// keep their places).
 std::string StatsCsvHeader();  // with '\n'
 std::string StatsCsvRow(int64_t frame_index, const TrackResult& result, double decode_ms,
                         double track_ms);  // with '\n'
