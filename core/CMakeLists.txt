@@ -19,5 +19,12 @@ if(VO_BUILD_TESTS)
   target_include_directories(vo_core_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/tests ${CMAKE_CURRENT_SOURCE_DIR}/src)
   target_compile_definitions(vo_core_test_support PRIVATE VO_SOURCE_DIR="${PROJECT_SOURCE_DIR}" VO_BINARY_DIR="${CMAKE_BINARY_DIR}")
   target_link_libraries(vo_core_test_support PUBLIC vo_core opencv_imgcodecs opencv_calib3d GTest::gtest GTest::gmock)
-  vo_add_tests(core vo_core_test_support ${VO_CORE_TESTS})
+  # Engine tests drive the engine through synthetic scenes.
+  add_library(vo_core_test_deps INTERFACE)
+  target_link_libraries(vo_core_test_deps INTERFACE vo_core_test_support vo_sim)
+  vo_add_tests(core vo_core_test_deps ${VO_CORE_TESTS})
 endif()
+
+# Built on vo_core, never linked into it (see their CMakeLists.txt).
+add_subdirectory(sim)
+add_subdirectory(plot)

@@ -5,7 +5,7 @@
 
 #include "absl/flags/flag.h"
 #include "absl/strings/str_cat.h"
-#include "vo/core/synthetic_sequence.h"
+#include "vo/sim/synthetic_sequence.h"
 
 ABSL_FLAG(std::string, sequence, "",
           "sequence folder in KITTI odometry layout (image_0/, image_1/, times.txt, "

@@ -25,7 +25,7 @@
 #include "absl/strings/str_split.h"
 #include "commands.h"
 #include "flags.h"
-#include "vo/core/synthetic_sequence.h"
+#include "vo/sim/synthetic_sequence.h"
 
 #ifndef VO_VERSION
 #define VO_VERSION "unknown"

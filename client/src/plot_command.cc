@@ -9,7 +9,7 @@
 #include "flags.h"
 #include "vo/client/report.h"
 #include "vo/core/trajectory_io.h"
-#include "vo/core/trajectory_plot.h"
+#include "vo/plot/trajectory_plot.h"
 
 namespace vo::client {
 

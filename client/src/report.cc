@@ -7,7 +7,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "vo/core/trajectory_plot.h"
+#include "vo/plot/trajectory_plot.h"
 
 namespace vo::client {
 

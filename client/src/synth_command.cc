@@ -9,7 +9,7 @@
 #include "absl/strings/str_cat.h"
 #include "commands.h"
 #include "flags.h"
-#include "vo/core/synthetic_sequence.h"
+#include "vo/sim/synthetic_sequence.h"
 
 namespace vo::client {
 

@@ -21,7 +21,7 @@
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "test_support.h"
-#include "vo/core/synthetic_sequence.h"
+#include "vo/sim/synthetic_sequence.h"
 
 extern char** environ;
 

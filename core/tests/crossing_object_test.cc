@@ -15,7 +15,7 @@
 #include "test_support.h"
 #include "vo/core/evaluation.h"
 #include "vo/core/stereo_odometry.h"
-#include "vo/core/synthetic_sequence.h"
+#include "vo/sim/synthetic_sequence.h"
 
 namespace vo {
 namespace {

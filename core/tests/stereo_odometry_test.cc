@@ -19,8 +19,8 @@
 #include "test_support.h"
 #include "vo/core/evaluation.h"
 #include "vo/core/kitti_sequence.h"
-#include "vo/core/synthetic_sequence.h"
 #include "vo/core/trajectory_io.h"
+#include "vo/sim/synthetic_sequence.h"
 
 namespace vo {
 namespace {

@@ -1,5 +1,5 @@
-#ifndef VO_CORE_SYNTHETIC_SEQUENCE_H_
-#define VO_CORE_SYNTHETIC_SEQUENCE_H_
+#ifndef VO_SIM_SYNTHETIC_SEQUENCE_H_
+#define VO_SIM_SYNTHETIC_SEQUENCE_H_
 
 #include <cstdint>
 #include <memory>
@@ -99,4 +99,4 @@ absl::Status WriteSyntheticSequence(const std::string& dir,
 
 }  // namespace vo
 
-#endif  // VO_CORE_SYNTHETIC_SEQUENCE_H_
+#endif  // VO_SIM_SYNTHETIC_SEQUENCE_H_

@@ -1,5 +1,5 @@
-#ifndef VO_CORE_TRAJECTORY_PLOT_H_
-#define VO_CORE_TRAJECTORY_PLOT_H_
+#ifndef VO_PLOT_TRAJECTORY_PLOT_H_
+#define VO_PLOT_TRAJECTORY_PLOT_H_
 
 #include <opencv2/core.hpp>
 #include <string>
@@ -35,4 +35,4 @@ absl::Status WriteTrajectoryPlot(const std::string& png_path, const std::vector<
 
 }  // namespace vo
 
-#endif  // VO_CORE_TRAJECTORY_PLOT_H_
+#endif  // VO_PLOT_TRAJECTORY_PLOT_H_

@@ -1,5 +1,5 @@
-#ifndef VO_CORE_SRC_SYNTHETIC_SCENE_IMPL_H_
-#define VO_CORE_SRC_SYNTHETIC_SCENE_IMPL_H_
+#ifndef VO_SIM_SRC_SYNTHETIC_SCENE_IMPL_H_
+#define VO_SIM_SRC_SYNTHETIC_SCENE_IMPL_H_
 
 // The static world's data (boxes in road segments) shared by its layout
 // (synthetic_layout.cc), its renderer (synthetic_renderer.cc) and the sensor
@@ -111,4 +111,4 @@ void SensorEffectsInto(const cv::Mat& radiance, double blur_sigma, double noise_
 
 }  // namespace vo::synthetic_internal
 
-#endif  // VO_CORE_SRC_SYNTHETIC_SCENE_IMPL_H_
+#endif  // VO_SIM_SRC_SYNTHETIC_SCENE_IMPL_H_

@@ -1,5 +1,5 @@
-#ifndef VO_CORE_SRC_SYNTHETIC_SCENE_INTERNAL_H_
-#define VO_CORE_SRC_SYNTHETIC_SCENE_INTERNAL_H_
+#ifndef VO_SIM_SRC_SYNTHETIC_SCENE_INTERNAL_H_
+#define VO_SIM_SRC_SYNTHETIC_SCENE_INTERNAL_H_
 
 // Private pieces of the synthetic sequence renderer, exposed for its tests:
 // the trajectory generator, the scene (with a brute-force ray caster that is
@@ -14,7 +14,7 @@
 
 #include "vo/core/rigid3.h"
 #include "vo/core/stereo_rig.h"
-#include "vo/core/synthetic_sequence.h"
+#include "vo/sim/synthetic_sequence.h"
 
 namespace vo::synthetic_internal {
 
@@ -144,4 +144,4 @@ cv::Mat ApplySensorEffects(const cv::Mat& radiance, double blur_sigma, double no
 
 }  // namespace vo::synthetic_internal
 
-#endif  // VO_CORE_SRC_SYNTHETIC_SCENE_INTERNAL_H_
+#endif  // VO_SIM_SRC_SYNTHETIC_SCENE_INTERNAL_H_

@@ -1,5 +1,5 @@
-#ifndef VO_CORE_SRC_SYNTHETIC_MATH_H_
-#define VO_CORE_SRC_SYNTHETIC_MATH_H_
+#ifndef VO_SIM_SRC_SYNTHETIC_MATH_H_
+#define VO_SIM_SRC_SYNTHETIC_MATH_H_
 
 // Hashing, random streams, four-lane float vectors and small float helpers
 // shared by the synthetic world's path, texture, layout, renderer and sensor
@@ -83,4 +83,4 @@ inline float FastLog2(float x) {
 
 }  // namespace vo::synthetic_internal
 
-#endif  // VO_CORE_SRC_SYNTHETIC_MATH_H_
+#endif  // VO_SIM_SRC_SYNTHETIC_MATH_H_

@@ -1,5 +1,5 @@
-#ifndef VO_CORE_SRC_SYNTHETIC_TEXTURE_H_
-#define VO_CORE_SRC_SYNTHETIC_TEXTURE_H_
+#ifndef VO_SIM_SRC_SYNTHETIC_TEXTURE_H_
+#define VO_SIM_SRC_SYNTHETIC_TEXTURE_H_
 
 #include <algorithm>
 #include <array>
@@ -203,4 +203,4 @@ const TextureBank& Textures();
 
 }  // namespace vo::synthetic_internal
 
-#endif  // VO_CORE_SRC_SYNTHETIC_TEXTURE_H_
+#endif  // VO_SIM_SRC_SYNTHETIC_TEXTURE_H_

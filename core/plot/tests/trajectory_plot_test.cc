@@ -1,4 +1,4 @@
-#include "vo/core/trajectory_plot.h"
+#include "vo/plot/trajectory_plot.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>

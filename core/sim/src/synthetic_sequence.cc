@@ -1,4 +1,4 @@
-#include "vo/core/synthetic_sequence.h"
+#include "vo/sim/synthetic_sequence.h"
 
 #include <array>
 #include <cmath>

@@ -1,4 +1,4 @@
-#include "vo/core/synthetic_sequence.h"
+#include "vo/sim/synthetic_sequence.h"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
