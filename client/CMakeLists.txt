@@ -24,10 +24,10 @@ endif()
 # Not part of the installed libraries, so a program that links vo::client gets
 # neither vo_client's flags nor the synthetic world.
 set(VO_CLIENT_CLI_SOURCES
-  src/flags.cc src/run_command.cc src/eval_command.cc src/plot_command.cc
+  src/cli.cc src/flags.cc src/run_command.cc src/eval_command.cc src/plot_command.cc
   src/synth_command.cc)
 set(VO_CLIENT_CLI_GRPC_SOURCES
-  src/grpc_flags.cc src/stream_command.cc src/grpc_batch.cc src/grpc_commands.cc)
+  src/grpc_flags.cc src/stream_command.cc src/batch_command.cc src/grpc_commands.cc)
 list(TRANSFORM VO_CLIENT_CLI_SOURCES PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 list(TRANSFORM VO_CLIENT_CLI_GRPC_SOURCES PREPEND ${CMAKE_CURRENT_SOURCE_DIR}/)
 
@@ -79,11 +79,11 @@ target_include_directories(vo_client_cli PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_compile_definitions(vo_client_cli PRIVATE
   VO_VERSION="${PROJECT_VERSION}" VO_CLIENT_HAS_GRPC=${VO_CLIENT_HAS_GRPC})
 target_link_libraries(vo_client_cli PUBLIC vo_client_lib vo_sim vo_plot opencv_core
-  absl::flags absl::flags_reflection absl::status absl::statusor absl::strings
+  absl::flags absl::flags_parse absl::flags_reflection absl::status absl::statusor absl::strings
   absl::str_format absl::time glog::glog)
 
 add_executable(vo_client src/main.cc)
-target_link_libraries(vo_client PRIVATE vo_client_cli absl::flags_parse glog::glog)
+target_link_libraries(vo_client PRIVATE vo_client_cli opencv_core absl::flags glog::glog)
 
 if(VO_BUILD_TESTS)
   file(GLOB VO_CLIENT_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/*_test.cc)

@@ -12,38 +12,40 @@
 
 namespace vo::client {
 
-int RunEvalCommand() {
-  constexpr absl::string_view kCommand = "eval";
-  const std::string gt_path = absl::GetFlag(FLAGS_gt);
-  const std::string estimate_path = absl::GetFlag(FLAGS_estimate);
-  if (absl::Status s = RequireFlag("gt", gt_path); !s.ok()) {
-    return UsageError(kCommand, s.message());
-  }
-  if (absl::Status s = RequireFlag("estimate", estimate_path); !s.ok()) {
-    return UsageError(kCommand, s.message());
-  }
-  absl::StatusOr<EvaluationOptions> options = EvaluationFromFlags();
-  if (!options.ok()) return UsageError(kCommand, options.status().message());
+absl::StatusOr<EvalCommandOptions> EvalCommandOptionsFromFlags() {
+  EvalCommandOptions options;
+  options.gt_path = absl::GetFlag(FLAGS_gt);
+  options.estimate_path = absl::GetFlag(FLAGS_estimate);
+  if (absl::Status s = RequireFlag("gt", options.gt_path); !s.ok()) return s;
+  if (absl::Status s = RequireFlag("estimate", options.estimate_path); !s.ok()) return s;
+  absl::StatusOr<EvaluationOptions> evaluation = EvaluationFromFlags();
+  if (!evaluation.ok()) return evaluation.status();
+  options.evaluation = *std::move(evaluation);
+  options.json = absl::GetFlag(FLAGS_json);
+  return options;
+}
 
-  absl::StatusOr<Trajectory> gt = ReadTrajectory(gt_path);
-  if (!gt.ok()) return Failure(kCommand, gt.status());
-  absl::StatusOr<Trajectory> estimate = ReadTrajectory(estimate_path);
-  if (!estimate.ok()) return Failure(kCommand, estimate.status());
+absl::Status CliEval() { return ParseThenRun(EvalCommandOptionsFromFlags, RunEvalCommand); }
+
+absl::Status RunEvalCommand(const EvalCommandOptions& options) {
+  absl::StatusOr<Trajectory> gt = ReadTrajectory(options.gt_path);
+  if (!gt.ok()) return gt.status();
+  absl::StatusOr<Trajectory> estimate = ReadTrajectory(options.estimate_path);
+  if (!estimate.ok()) return estimate.status();
   absl::StatusOr<EvaluationResult> result =
-      EvaluateTrajectory(PosesOf(*gt), PosesOf(*estimate), *options);
-  if (!result.ok()) return Failure(kCommand, result.status());
+      EvaluateTrajectory(PosesOf(*gt), PosesOf(*estimate), options.evaluation);
+  if (!result.ok()) return result.status();
 
-  const bool json = absl::GetFlag(FLAGS_json);
-  std::ostream& summary = json ? std::cerr : std::cout;
-  summary << FormatEvaluation(*result, options->segment_lengths_m);
+  std::ostream& summary = options.json ? std::cerr : std::cout;
+  summary << FormatEvaluation(*result, options.evaluation.segment_lengths_m);
   summary.flush();
-  if (json) {
+  if (options.json) {
     JsonObject object;
     object.AddInt("frames", result->num_frames);
     AddEvaluationJson(*result, &object);
     PrintJsonLine(object);
   }
-  return kExitOk;
+  return absl::OkStatus();
 }
 
 }  // namespace vo::client

@@ -4,6 +4,7 @@
 #include <iostream>
 
 #include "absl/flags/flag.h"
+#include "absl/strings/cord.h"
 #include "absl/strings/str_cat.h"
 #include "vo/sim/synthetic_sequence.h"
 
@@ -72,13 +73,39 @@ ABSL_FLAG(int32_t, vehicles, vo::SyntheticSequenceOptions().num_vehicles,
 
 namespace vo::client {
 
-int UsageError(absl::string_view command, absl::string_view message) {
-  std::cerr << "vo_client " << command << ": " << message << "\n"
-            << "Run 'vo_client " << command << " --help' for its flags.\n";
-  return kExitUsage;
+namespace {
+
+// The payload that marks a usage error. Its value is unused; a type URL of
+// our own keeps it apart from anything a library attaches.
+constexpr absl::string_view kUsagePayload = "type.stereo-vo/vo.client.UsageError";
+constexpr absl::string_view kReportedPayload = "type.stereo-vo/vo.client.ReportedFailure";
+
+}  // namespace
+
+absl::Status UsageError(absl::string_view message) {
+  absl::Status status = absl::InvalidArgumentError(message);
+  status.SetPayload(kUsagePayload, absl::Cord());
+  return status;
 }
 
-int Failure(absl::string_view command, const absl::Status& status) {
+bool IsUsageError(const absl::Status& status) {
+  return status.GetPayload(kUsagePayload).has_value();
+}
+
+absl::Status ReportedFailure() {
+  absl::Status status = absl::UnknownError("reported");
+  status.SetPayload(kReportedPayload, absl::Cord());
+  return status;
+}
+
+int ExitCode(absl::string_view command, const absl::Status& status) {
+  if (status.ok()) return kExitOk;
+  if (status.GetPayload(kReportedPayload).has_value()) return kExitFailure;
+  if (IsUsageError(status)) {
+    std::cerr << "vo_client " << command << ": " << status.message() << "\n"
+              << "Run 'vo_client " << command << " --help' for its flags.\n";
+    return kExitUsage;
+  }
   // The code name first ("UNAUTHENTICATED: ..."): for an RPC it is what
   // tells a missing token from a dead server.
   std::cerr << "vo_client " << command << ": error: "
@@ -91,13 +118,13 @@ int Failure(absl::string_view command, const absl::Status& status) {
 
 absl::Status RequireFlag(absl::string_view name, const std::string& value) {
   if (!value.empty()) return absl::OkStatus();
-  return absl::InvalidArgumentError(absl::StrCat("--", name, " is required"));
+  return UsageError(absl::StrCat("--", name, " is required"));
 }
 
 namespace {
 
 absl::Status FlagError(absl::string_view name, const absl::Status& status) {
-  return absl::InvalidArgumentError(absl::StrCat("--", name, ": ", status.message()));
+  return UsageError(absl::StrCat("--", name, ": ", status.message()));
 }
 
 }  // namespace
@@ -106,7 +133,7 @@ absl::StatusOr<CameraPair> CameraFromFlags() {
   const std::string camera = absl::GetFlag(FLAGS_camera);
   if (camera == "gray" || camera == "grey") return CameraPair::kGray;
   if (camera == "color" || camera == "colour") return CameraPair::kColor;
-  return absl::InvalidArgumentError(
+  return UsageError(
       absl::StrCat("--camera: unknown camera pair '", camera, "' (choose gray or color)"));
 }
 
@@ -123,7 +150,7 @@ absl::StatusOr<EvaluationOptions> EvaluationFromFlags() {
   absl::StatusOr<std::vector<double>> parsed = ParseSegmentLengths(lengths);
   if (!parsed.ok()) return FlagError("lengths", parsed.status());
   if (parsed->empty()) {
-    return absl::InvalidArgumentError("--lengths: give at least one length");
+    return UsageError("--lengths: give at least one length");
   }
   options.segment_lengths_m = *std::move(parsed);
   return options;
@@ -157,11 +184,11 @@ absl::StatusOr<EngineOptionOverrides> EngineOverridesFromFlags() {
     overrides.temporal = *matcher;
   }
   if (const int32_t v = absl::GetFlag(FLAGS_num_threads); v != 0) {
-    if (v < 0) return absl::InvalidArgumentError("--num_threads must be >= 1");
+    if (v < 0) return UsageError("--num_threads must be >= 1");
     overrides.num_threads = v;
   }
   if (const int32_t v = absl::GetFlag(FLAGS_max_features_per_bucket); v != 0) {
-    if (v < 0) return absl::InvalidArgumentError("--max_features_per_bucket must be >= 1");
+    if (v < 0) return UsageError("--max_features_per_bucket must be >= 1");
     overrides.max_features_per_bucket = v;
   }
   return overrides;

@@ -60,16 +60,26 @@ inline constexpr int kExitOk = 0;
 inline constexpr int kExitFailure = 1;
 inline constexpr int kExitUsage = 2;
 
-// "vo_client <command>: <message>" and a pointer to --help on stderr; returns
-// kExitUsage.
-int UsageError(absl::string_view command, absl::string_view message);
-// "vo_client <command>: error: <message>" on stderr; returns kExitFailure.
-int Failure(absl::string_view command, const absl::Status& status);
+// How a command ends, as main maps it to the exit code: OK is kExitOk; a
+// usage error (built by UsageError) is kExitUsage; anything else is
+// kExitFailure. A usage error is an InvalidArgument marked as the command
+// line's fault, so that it is told apart from an input file with an invalid
+// value, which is a failure like any other bad input.
+absl::Status UsageError(absl::string_view message);
+bool IsUsageError(const absl::Status& status);
+// A failure the command has already told the user about (health prints
+// NOT_SERVING): exit 1 without a message.
+absl::Status ReportedFailure();
 
-// InvalidArgument "--<name> is required" when `value` is empty.
+// Prints what `status` means for the user on stderr and returns the exit
+// code: for a usage error "vo_client <command>: <message>" and a pointer to
+// --help; for a failure "vo_client <command>: error: <CODE>: <message>".
+int ExitCode(absl::string_view command, const absl::Status& status);
+
+// A usage error "--<name> is required" when `value` is empty.
 absl::Status RequireFlag(absl::string_view name, const std::string& value);
 
-// Flag values; InvalidArgument naming the flag is a usage error.
+// Flag values; usage errors naming the flag.
 absl::StatusOr<CameraPair> CameraFromFlags();             // --camera
 absl::StatusOr<TrajectoryFormat> FormatFromFlags();       // --format
 absl::StatusOr<EvaluationOptions> EvaluationFromFlags();  // --lengths
@@ -84,8 +94,8 @@ struct SequenceFlags {
 };
 absl::StatusOr<SequenceFlags> SequenceFlagsFromFlags();
 
-// Engine options: defaults, then the --config file (a failure when it is
-// missing or invalid), then the overrides; validated.
+// Engine options: defaults, then the --config file (a failure, not a usage
+// error, when it is missing or invalid), then the overrides; validated.
 absl::StatusOr<StereoOdometryOptions> EngineOptionsFromFlags(
     const EngineOptionOverrides& overrides);
 

@@ -4,23 +4,24 @@
 #include <iostream>
 
 #include "commands.h"
+#include "flags.h"
 
 namespace vo::client {
 namespace {
 
-int Unavailable(const char* command) {
+absl::Status Unavailable(const char* command) {
   std::cerr << "vo_client " << command
             << ": this vo_client was built without the gRPC service "
                "(configure with -DVO_BUILD_SERVICE=ON)\n";
-  return 1;
+  return ReportedFailure();
 }
 
 }  // namespace
 
-int RunStreamCommand() { return Unavailable("stream"); }
-int RunWatchCommand() { return Unavailable("watch"); }
-int RunSessionsCommand() { return Unavailable("sessions"); }
-int RunHealthCommand() { return Unavailable("health"); }
-int RunBatchCommand() { return Unavailable("batch"); }
+absl::Status CliStream() { return Unavailable("stream"); }
+absl::Status CliWatch() { return Unavailable("watch"); }
+absl::Status CliSessions() { return Unavailable("sessions"); }
+absl::Status CliHealth() { return Unavailable("health"); }
+absl::Status CliBatch() { return Unavailable("batch"); }
 
 }  // namespace vo::client

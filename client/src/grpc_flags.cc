@@ -10,6 +10,7 @@
 #include "absl/strings/match.h"
 #include "absl/strings/str_cat.h"
 #include "absl/strings/strip.h"
+#include "flags.h"
 
 ABSL_FLAG(std::string, server, "127.0.0.1:50051", "vo_server address, HOST:PORT");
 ABSL_FLAG(std::string, tls_ca, "",
@@ -59,7 +60,7 @@ namespace {
 absl::StatusOr<std::string> ReadFlagFile(absl::string_view flag, const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) {
-    return absl::InvalidArgumentError(absl::StrCat("--", flag, ": cannot read '", path, "'"));
+    return UsageError(absl::StrCat("--", flag, ": cannot read '", path, "'"));
   }
   std::stringstream text;
   text << in.rdbuf();
@@ -73,8 +74,7 @@ absl::StatusOr<std::string> ReadPemFlag(absl::string_view flag, const std::strin
   absl::StatusOr<std::string> text = ReadFlagFile(flag, path);
   if (!text.ok()) return text;
   if (!absl::StrContains(*text, "-----BEGIN ") || !absl::StrContains(*text, block)) {
-    return absl::InvalidArgumentError(
-        absl::StrCat("--", flag, ": '", path, "' holds no PEM ", block));
+    return UsageError(absl::StrCat("--", flag, ": '", path, "' holds no PEM ", block));
   }
   return text;
 }
@@ -89,11 +89,10 @@ absl::StatusOr<ChannelOptions> ChannelOptionsFromFlags() {
   const std::string cert = absl::GetFlag(FLAGS_tls_cert);
   const std::string key = absl::GetFlag(FLAGS_tls_key);
   if (cert.empty() != key.empty()) {
-    return absl::InvalidArgumentError("--tls_cert and --tls_key go together");
+    return UsageError("--tls_cert and --tls_key go together");
   }
   if (!cert.empty() && ca.empty()) {
-    return absl::InvalidArgumentError(
-        "--tls_cert needs --tls_ca (the roots that sign the server's certificate)");
+    return UsageError("--tls_cert needs --tls_ca (the roots that sign the server's certificate)");
   }
   if (!ca.empty()) {
     grpc::SslCredentialsOptions ssl;
@@ -118,14 +117,12 @@ absl::StatusOr<ChannelOptions> ChannelOptionsFromFlags() {
     // Editors add a final newline; the token itself never has whitespace.
     const absl::string_view trimmed = absl::StripAsciiWhitespace(*token);
     if (trimmed.empty()) {
-      return absl::InvalidArgumentError(
-          absl::StrCat("--auth_token_file: '", token_file, "' is empty"));
+      return UsageError(absl::StrCat("--auth_token_file: '", token_file, "' is empty"));
     }
     for (char c : trimmed) {
       if (c < 0x21 || c > 0x7e) {
-        return absl::InvalidArgumentError(
-            absl::StrCat("--auth_token_file: '", token_file,
-                         "' must hold one token of printable ASCII without spaces"));
+        return UsageError(absl::StrCat("--auth_token_file: '", token_file,
+                                       "' must hold one token of printable ASCII without spaces"));
       }
     }
     options.bearer_token = std::string(trimmed);
@@ -142,22 +139,22 @@ absl::StatusOr<SendFlags> SendFlagsFromFlags() {
   SendFlags out;
   absl::StatusOr<FrameEncoding> encoding = ParseFrameEncoding(absl::GetFlag(FLAGS_encoding));
   if (!encoding.ok()) {
-    return absl::InvalidArgumentError(absl::StrCat("--encoding: ", encoding.status().message()));
+    return UsageError(absl::StrCat("--encoding: ", encoding.status().message()));
   }
   out.encoding = *encoding;
   out.jpeg_quality = absl::GetFlag(FLAGS_jpeg_quality);
   if (out.jpeg_quality < 1 || out.jpeg_quality > 100) {
-    return absl::InvalidArgumentError("--jpeg_quality must be in 1..100");
+    return UsageError("--jpeg_quality must be in 1..100");
   }
   out.stream.rate_hz = absl::GetFlag(FLAGS_rate_hz);
   out.stream.window = absl::GetFlag(FLAGS_window);
   out.stream.max_reconnects = absl::GetFlag(FLAGS_max_reconnects);
-  if (!(out.stream.rate_hz >= 0.0)) return absl::InvalidArgumentError("--rate_hz must be >= 0");
+  if (!(out.stream.rate_hz >= 0.0)) return UsageError("--rate_hz must be >= 0");
   if (out.stream.window < 1 || out.stream.window > 1024) {
-    return absl::InvalidArgumentError("--window must be in 1..1024");
+    return UsageError("--window must be in 1..1024");
   }
   if (out.stream.max_reconnects < 0) {
-    return absl::InvalidArgumentError("--max_reconnects must be >= 0");
+    return UsageError("--max_reconnects must be >= 0");
   }
   return out;
 }

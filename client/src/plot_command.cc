@@ -13,32 +13,33 @@
 
 namespace vo::client {
 
-int RunPlotCommand() {
-  constexpr absl::string_view kCommand = "plot";
-  const std::string estimate_path = absl::GetFlag(FLAGS_estimate);
-  const std::string gt_path = absl::GetFlag(FLAGS_gt);
-  const std::string output = absl::GetFlag(FLAGS_output);
-  if (absl::Status s = RequireFlag("estimate", estimate_path); !s.ok()) {
-    return UsageError(kCommand, s.message());
-  }
-  if (absl::Status s = RequireFlag("output", output); !s.ok()) {
-    return UsageError(kCommand, s.message());
-  }
+absl::StatusOr<PlotCommandOptions> PlotCommandOptionsFromFlags() {
+  PlotCommandOptions options;
+  options.estimate_path = absl::GetFlag(FLAGS_estimate);
+  options.gt_path = absl::GetFlag(FLAGS_gt);
+  options.output_path = absl::GetFlag(FLAGS_output);
+  if (absl::Status s = RequireFlag("estimate", options.estimate_path); !s.ok()) return s;
+  if (absl::Status s = RequireFlag("output", options.output_path); !s.ok()) return s;
+  return options;
+}
 
-  absl::StatusOr<Trajectory> estimate = ReadTrajectory(estimate_path);
-  if (!estimate.ok()) return Failure(kCommand, estimate.status());
+absl::Status CliPlot() { return ParseThenRun(PlotCommandOptionsFromFlags, RunPlotCommand); }
+
+absl::Status RunPlotCommand(const PlotCommandOptions& options) {
+  absl::StatusOr<Trajectory> estimate = ReadTrajectory(options.estimate_path);
+  if (!estimate.ok()) return estimate.status();
   std::vector<Rigid3d> gt;
-  if (!gt_path.empty()) {
-    absl::StatusOr<Trajectory> loaded = ReadTrajectory(gt_path);
-    if (!loaded.ok()) return Failure(kCommand, loaded.status());
+  if (!options.gt_path.empty()) {
+    absl::StatusOr<Trajectory> loaded = ReadTrajectory(options.gt_path);
+    if (!loaded.ok()) return loaded.status();
     gt = PosesOf(*loaded);
   }
-  if (absl::Status s = CreateParentFolder(output); !s.ok()) return Failure(kCommand, s);
-  if (absl::Status s = WriteTrajectoryPlot(output, PosesOf(*estimate), gt); !s.ok()) {
-    return Failure(kCommand, s);
+  if (absl::Status s = CreateParentFolder(options.output_path); !s.ok()) return s;
+  if (absl::Status s = WriteTrajectoryPlot(options.output_path, PosesOf(*estimate), gt); !s.ok()) {
+    return s;
   }
-  std::cout << "wrote " << output << "\n";
-  return kExitOk;
+  std::cout << "wrote " << options.output_path << "\n";
+  return absl::OkStatus();
 }
 
 }  // namespace vo::client

@@ -17,36 +17,42 @@
 
 namespace vo::client {
 
-int RunRunCommand() {
-  constexpr absl::string_view kCommand = "run";
+absl::StatusOr<RunCommandOptions> RunCommandOptionsFromFlags() {
   // Flag values first: every usage error is reported before any work.
   absl::StatusOr<EngineOptionOverrides> overrides = EngineOverridesFromFlags();
-  if (!overrides.ok()) return UsageError(kCommand, overrides.status().message());
-  const bool print_config = absl::GetFlag(FLAGS_print_config);
-  const std::string sequence = absl::GetFlag(FLAGS_sequence);
-  if (!print_config) {
-    if (absl::Status s = RequireFlag("sequence", sequence); !s.ok()) {
-      return UsageError(kCommand, s.message());
+  if (!overrides.ok()) return overrides.status();
+  RunCommandOptions options;
+  options.print_config = absl::GetFlag(FLAGS_print_config);
+  if (!options.print_config) {
+    if (absl::Status s = RequireFlag("sequence", absl::GetFlag(FLAGS_sequence)); !s.ok()) {
+      return s;
     }
   }
   absl::StatusOr<SequenceFlags> common = SequenceFlagsFromFlags();
-  if (!common.ok()) return UsageError(kCommand, common.status().message());
-  const SequenceFlags& sequence_flags = *common;
-
+  if (!common.ok()) return common.status();
   absl::StatusOr<StereoOdometryOptions> engine = EngineOptionsFromFlags(*overrides);
-  if (!engine.ok()) return Failure(kCommand, engine.status());
-  if (print_config) {
-    std::cout << FormatEngineOptionsYaml(*engine);
-    return kExitOk;
+  if (!engine.ok()) return engine.status();
+
+  options.run.input = SequenceInputFromFlags(common->camera);
+  options.run.engine = *engine;
+  options.run.ground_truth_path = absl::GetFlag(FLAGS_gt);
+  options.run.evaluation = common->evaluation;
+  options.run.stats_csv_path = absl::GetFlag(FLAGS_stats);
+  options.output_path = absl::GetFlag(FLAGS_output);
+  options.format = common->format;
+  options.plot_path = absl::GetFlag(FLAGS_plot);
+  options.json = absl::GetFlag(FLAGS_json);
+  return options;
+}
+
+absl::Status CliRun() { return ParseThenRun(RunCommandOptionsFromFlags, RunRunCommand); }
+
+absl::Status RunRunCommand(const RunCommandOptions& command) {
+  if (command.print_config) {
+    std::cout << FormatEngineOptionsYaml(command.run.engine);
+    return absl::OkStatus();
   }
-
-  RunSequenceOptions options;
-  options.input = SequenceInputFromFlags(sequence_flags.camera);
-  options.engine = *engine;
-  options.ground_truth_path = absl::GetFlag(FLAGS_gt);
-  options.evaluation = sequence_flags.evaluation;
-  options.stats_csv_path = absl::GetFlag(FLAGS_stats);
-
+  RunSequenceOptions options = command.run;
   std::optional<ProgressBar> progress;
   options.on_frame = [&progress](const FrameProgress& frame) {
     if (!progress) {
@@ -56,22 +62,21 @@ int RunRunCommand() {
                      absl::StrFormat("%s, %d inliers", ToString(frame.result->state),
                                      frame.result->num_inliers));
   };
-  LOG(INFO) << "run: sequence " << sequence
+  LOG(INFO) << "run: sequence " << options.input.dir
             << (options.input.calib_path.empty()
                     ? ""
                     : " (raw, rectified with " + options.input.calib_path + ")");
   absl::StatusOr<RunReport> report = RunSequence(options);
   if (progress) progress->Finish();
-  if (!report.ok()) return Failure(kCommand, report.status());
+  if (!report.ok()) return report.status();
 
   absl::StatusOr<std::vector<std::string>> written =
-      WriteRunOutputs(report->trajectory, report->ground_truth, absl::GetFlag(FLAGS_output),
-                      sequence_flags.format, absl::GetFlag(FLAGS_plot));
-  if (!written.ok()) return Failure(kCommand, written.status());
+      WriteRunOutputs(report->trajectory, report->ground_truth, command.output_path, command.format,
+                      command.plot_path);
+  if (!written.ok()) return written.status();
 
-  const bool json = absl::GetFlag(FLAGS_json);
   // The human summary is data on stdout, unless stdout carries JSON.
-  std::ostream& summary = json ? std::cerr : std::cout;
+  std::ostream& summary = command.json ? std::cerr : std::cout;
   summary << FormatRunReport(*report);
   if (!options.stats_csv_path.empty()) {
     summary << absl::StrFormat("%-18s %s\n", "wrote stats", options.stats_csv_path);
@@ -80,8 +85,8 @@ int RunRunCommand() {
     summary << absl::StrFormat("%-18s %s\n", "wrote", path);
   }
   summary.flush();
-  if (json) PrintJsonLine(RunReportJson(*report));
-  return kExitOk;
+  if (command.json) PrintJsonLine(RunReportJson(*report));
+  return absl::OkStatus();
 }
 
 }  // namespace vo::client

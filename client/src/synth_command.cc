@@ -13,35 +13,38 @@
 
 namespace vo::client {
 
-int RunSynthCommand() {
-  constexpr absl::string_view kCommand = "synth";
-  const std::string output = absl::GetFlag(FLAGS_output);
-  if (absl::Status s = RequireFlag("output", output); !s.ok()) {
-    return UsageError(kCommand, s.message());
-  }
-  SyntheticSequenceOptions options;
-  options.num_frames = absl::GetFlag(FLAGS_frames);
-  options.seed = absl::GetFlag(FLAGS_seed);
-  options.frame_rate_hz = absl::GetFlag(FLAGS_frame_rate_hz);
-  options.num_vehicles = absl::GetFlag(FLAGS_vehicles);
+absl::StatusOr<SynthCommandOptions> SynthCommandOptionsFromFlags() {
+  SynthCommandOptions options;
+  options.output_dir = absl::GetFlag(FLAGS_output);
+  if (absl::Status s = RequireFlag("output", options.output_dir); !s.ok()) return s;
+  SyntheticSequenceOptions& sequence = options.sequence;
+  sequence.num_frames = absl::GetFlag(FLAGS_frames);
+  sequence.seed = absl::GetFlag(FLAGS_seed);
+  sequence.frame_rate_hz = absl::GetFlag(FLAGS_frame_rate_hz);
+  sequence.num_vehicles = absl::GetFlag(FLAGS_vehicles);
   absl::StatusOr<SyntheticTrajectory> trajectory =
       ParseSyntheticTrajectory(absl::GetFlag(FLAGS_trajectory));
   if (!trajectory.ok()) {
-    return UsageError(kCommand, absl::StrCat("--trajectory: ", trajectory.status().message()));
+    return UsageError(absl::StrCat("--trajectory: ", trajectory.status().message()));
   }
-  options.trajectory = *trajectory;
-  if (absl::Status s = options.Validate(); !s.ok()) return UsageError(kCommand, s.message());
+  sequence.trajectory = *trajectory;
+  if (absl::Status s = sequence.Validate(); !s.ok()) return UsageError(s.message());
+  return options;
+}
 
-  LOG(INFO) << "synth: rendering " << options.num_frames << " frames of '"
-            << ToString(options.trajectory) << "' (seed " << options.seed << ", "
-            << options.frame_rate_hz << " Hz, " << options.num_vehicles << " vehicles) to "
-            << output;
-  if (absl::Status s = WriteSyntheticSequence(output, options); !s.ok()) {
-    return Failure(kCommand, s);
-  }
-  std::cout << "wrote " << output << " (" << options.num_frames << " frames, trajectory "
-            << ToString(options.trajectory) << ", seed " << options.seed << ")\n";
-  return kExitOk;
+absl::Status CliSynth() { return ParseThenRun(SynthCommandOptionsFromFlags, RunSynthCommand); }
+
+absl::Status RunSynthCommand(const SynthCommandOptions& options) {
+  const SyntheticSequenceOptions& sequence = options.sequence;
+  LOG(INFO) << "synth: rendering " << sequence.num_frames << " frames of '"
+            << ToString(sequence.trajectory) << "' (seed " << sequence.seed << ", "
+            << sequence.frame_rate_hz << " Hz, " << sequence.num_vehicles << " vehicles) to "
+            << options.output_dir;
+  if (absl::Status s = WriteSyntheticSequence(options.output_dir, sequence); !s.ok()) return s;
+  std::cout << "wrote " << options.output_dir << " (" << sequence.num_frames
+            << " frames, trajectory " << ToString(sequence.trajectory) << ", seed " << sequence.seed
+            << ")\n";
+  return absl::OkStatus();
 }
 
 }  // namespace vo::client
