@@ -1,7 +1,6 @@
 #include "cli.h"
 
 #include <algorithm>
-#include <iostream>
 #include <opencv2/core.hpp>
 #include <string>
 #include <utility>

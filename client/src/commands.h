@@ -10,6 +10,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "flags.h"
 #include "vo/client/run_sequence.h"
 #include "vo/core/evaluation.h"
 #include "vo/core/trajectory_io.h"
@@ -42,10 +43,7 @@ struct RunCommandOptions {
   RunSequenceOptions run;  // its on_frame is set by the command
   // Print the resolved engine options as YAML instead of running.
   bool print_config = false;
-  std::string output_path;  // trajectory file; empty: none
-  TrajectoryFormat format = TrajectoryFormat::kKitti;
-  std::string plot_path;  // PNG; empty: none
-  bool json = false;
+  RunOutputs outputs;
 };
 absl::StatusOr<RunCommandOptions> RunCommandOptionsFromFlags();
 absl::Status RunRunCommand(const RunCommandOptions& options);

@@ -218,6 +218,15 @@ SequenceInputOptions SequenceInputFromFlags(CameraPair camera) {
   return options;
 }
 
+RunOutputs RunOutputsFromFlags(const SequenceFlags& flags) {
+  RunOutputs outputs;
+  outputs.output_path = absl::GetFlag(FLAGS_output);
+  outputs.format = flags.format;
+  outputs.plot_path = absl::GetFlag(FLAGS_plot);
+  outputs.json = absl::GetFlag(FLAGS_json);
+  return outputs;
+}
+
 void PrintJsonLine(const JsonObject& json) {
   std::fflush(stderr);
   std::cout << json.ToString() << std::endl;

@@ -13,8 +13,10 @@
 
 #include <cstdint>
 #include <string>
+#include <utility>
 
 #include "absl/flags/declare.h"
+#include "absl/flags/flag.h"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
@@ -101,6 +103,28 @@ absl::StatusOr<StereoOdometryOptions> EngineOptionsFromFlags(
 
 // --sequence, --calib and the given camera pair.
 SequenceInputOptions SequenceInputFromFlags(CameraPair camera);
+
+// The trajectory outputs of run and stream: --output (in --format), --plot
+// and --json.
+struct RunOutputs {
+  std::string output_path;  // empty: none
+  TrajectoryFormat format = TrajectoryFormat::kKitti;
+  std::string plot_path;  // empty: none
+  bool json = false;
+};
+RunOutputs RunOutputsFromFlags(const SequenceFlags& flags);
+
+// What RunSequenceOptions and StreamSequenceOptions share: --sequence,
+// --calib, --gt, --stats and the parsed camera and lengths.
+template <typename SequenceOptions>
+void SetSequenceOptionsFromFlags(const SequenceFlags& flags, StereoOdometryOptions engine,
+                                 SequenceOptions* options) {
+  options->input = SequenceInputFromFlags(flags.camera);
+  options->engine = std::move(engine);
+  options->ground_truth_path = absl::GetFlag(FLAGS_gt);
+  options->evaluation = flags.evaluation;
+  options->stats_csv_path = absl::GetFlag(FLAGS_stats);
+}
 
 // Prints `json` as the last line of stdout.
 void PrintJsonLine(const JsonObject& json);

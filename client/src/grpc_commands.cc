@@ -187,13 +187,9 @@ absl::Status RunWatchCommand(const WatchCommandOptions& options) {
 }
 
 absl::StatusOr<SessionsCommandOptions> SessionsCommandOptionsFromFlags() {
-  SessionsCommandOptions options;
-  absl::StatusOr<ChannelOptions> channel = ChannelOptionsFromFlags();
-  if (!channel.ok()) return channel.status();
-  options.channel = *std::move(channel);
-  options.rpc_timeout = RpcTimeoutFromFlags();
-  options.json = absl::GetFlag(FLAGS_json);
-  return options;
+  absl::StatusOr<UnaryCallOptions> call = UnaryCallOptionsFromFlags();
+  if (!call.ok()) return call.status();
+  return SessionsCommandOptions{*std::move(call), absl::GetFlag(FLAGS_json)};
 }
 
 absl::Status CliSessions() {
@@ -201,9 +197,9 @@ absl::Status CliSessions() {
 }
 
 absl::Status RunSessionsCommand(const SessionsCommandOptions& options) {
-  std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(options.channel);
+  std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(options.call.channel);
   absl::StatusOr<std::vector<vo::v1::SessionInfo>> sessions =
-      client->ListSessions(options.rpc_timeout);
+      client->ListSessions(options.call.rpc_timeout);
   if (!sessions.ok()) return sessions.status();
   if (!options.json) {
     std::cout << absl::StrFormat("%-32s  %9s  %8s  %8s  %10s  %-12s  %7s  %8s  %s\n", "session",
@@ -230,16 +226,7 @@ absl::Status RunSessionsCommand(const SessionsCommandOptions& options) {
   return absl::OkStatus();
 }
 
-absl::StatusOr<HealthCommandOptions> HealthCommandOptionsFromFlags() {
-  HealthCommandOptions options;
-  absl::StatusOr<ChannelOptions> channel = ChannelOptionsFromFlags();
-  if (!channel.ok()) return channel.status();
-  options.channel = *std::move(channel);
-  options.rpc_timeout = RpcTimeoutFromFlags();
-  return options;
-}
-
-absl::Status CliHealth() { return ParseThenRun(HealthCommandOptionsFromFlags, RunHealthCommand); }
+absl::Status CliHealth() { return ParseThenRun(UnaryCallOptionsFromFlags, RunHealthCommand); }
 
 absl::Status RunHealthCommand(const HealthCommandOptions& options) {
   std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(options.channel);

@@ -10,6 +10,8 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
+#include "flags.h"
+#include "grpc_flags.h"
 #include "vo/client/stream_batch.h"
 #include "vo/client/stream_sequence.h"
 #include "vo/client/vo_service_client.h"
@@ -20,10 +22,7 @@ namespace vo::client {
 // stream: a sequence through vo_server, with run's outputs.
 struct StreamCommandOptions {
   StreamSequenceOptions stream;  // its on_start and stream.on_pose are set by the command
-  std::string output_path;
-  TrajectoryFormat format = TrajectoryFormat::kKitti;
-  std::string plot_path;
-  bool json = false;
+  RunOutputs outputs;
 };
 absl::StatusOr<StreamCommandOptions> StreamCommandOptionsFromFlags();
 absl::Status RunStreamCommand(const StreamCommandOptions& options);
@@ -45,19 +44,14 @@ absl::Status RunWatchCommand(const WatchCommandOptions& options);
 
 // sessions: lists the server's sessions.
 struct SessionsCommandOptions {
-  ChannelOptions channel;
-  absl::Duration rpc_timeout = absl::Seconds(10);
+  UnaryCallOptions call;
   bool json = false;
 };
 absl::StatusOr<SessionsCommandOptions> SessionsCommandOptionsFromFlags();
 absl::Status RunSessionsCommand(const SessionsCommandOptions& options);
 
 // health: the server's health service; a failure unless SERVING.
-struct HealthCommandOptions {
-  ChannelOptions channel;
-  absl::Duration rpc_timeout = absl::Seconds(10);
-};
-absl::StatusOr<HealthCommandOptions> HealthCommandOptionsFromFlags();
+using HealthCommandOptions = UnaryCallOptions;
 absl::Status RunHealthCommand(const HealthCommandOptions& options);
 
 // batch: many sequences over several servers.

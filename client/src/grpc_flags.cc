@@ -135,6 +135,12 @@ absl::Duration RpcTimeoutFromFlags() {
   return s > 0.0 ? absl::Seconds(s) : absl::Seconds(10);
 }
 
+absl::StatusOr<UnaryCallOptions> UnaryCallOptionsFromFlags() {
+  absl::StatusOr<ChannelOptions> channel = ChannelOptionsFromFlags();
+  if (!channel.ok()) return channel.status();
+  return UnaryCallOptions{*std::move(channel), RpcTimeoutFromFlags()};
+}
+
 absl::StatusOr<SendFlags> SendFlagsFromFlags() {
   SendFlags out;
   absl::StatusOr<FrameEncoding> encoding = ParseFrameEncoding(absl::GetFlag(FLAGS_encoding));

@@ -44,6 +44,14 @@ absl::StatusOr<ChannelOptions> ChannelOptionsFromFlags();
 // --rpc_timeout_s.
 absl::Duration RpcTimeoutFromFlags();
 
+// The server, how to reach it, and the deadline of one unary call: the
+// channel flags and --rpc_timeout_s.
+struct UnaryCallOptions {
+  ChannelOptions channel;
+  absl::Duration rpc_timeout = absl::Seconds(10);
+};
+absl::StatusOr<UnaryCallOptions> UnaryCallOptionsFromFlags();
+
 // How the stream and batch commands send frames: --encoding, --jpeg_quality,
 // and the StreamOptions of --rate_hz, --window and --max_reconnects (no
 // callbacks set). InvalidArgument naming the flag.

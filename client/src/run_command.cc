@@ -33,15 +33,8 @@ absl::StatusOr<RunCommandOptions> RunCommandOptionsFromFlags() {
   absl::StatusOr<StereoOdometryOptions> engine = EngineOptionsFromFlags(*overrides);
   if (!engine.ok()) return engine.status();
 
-  options.run.input = SequenceInputFromFlags(common->camera);
-  options.run.engine = *engine;
-  options.run.ground_truth_path = absl::GetFlag(FLAGS_gt);
-  options.run.evaluation = common->evaluation;
-  options.run.stats_csv_path = absl::GetFlag(FLAGS_stats);
-  options.output_path = absl::GetFlag(FLAGS_output);
-  options.format = common->format;
-  options.plot_path = absl::GetFlag(FLAGS_plot);
-  options.json = absl::GetFlag(FLAGS_json);
+  SetSequenceOptionsFromFlags(*common, *std::move(engine), &options.run);
+  options.outputs = RunOutputsFromFlags(*common);
   return options;
 }
 
@@ -71,12 +64,12 @@ absl::Status RunRunCommand(const RunCommandOptions& command) {
   if (!report.ok()) return report.status();
 
   absl::StatusOr<std::vector<std::string>> written =
-      WriteRunOutputs(report->trajectory, report->ground_truth, command.output_path, command.format,
-                      command.plot_path);
+      WriteRunOutputs(report->trajectory, report->ground_truth, command.outputs.output_path,
+                      command.outputs.format, command.outputs.plot_path);
   if (!written.ok()) return written.status();
 
   // The human summary is data on stdout, unless stdout carries JSON.
-  std::ostream& summary = command.json ? std::cerr : std::cout;
+  std::ostream& summary = command.outputs.json ? std::cerr : std::cout;
   summary << FormatRunReport(*report);
   if (!options.stats_csv_path.empty()) {
     summary << absl::StrFormat("%-18s %s\n", "wrote stats", options.stats_csv_path);
@@ -85,7 +78,7 @@ absl::Status RunRunCommand(const RunCommandOptions& command) {
     summary << absl::StrFormat("%-18s %s\n", "wrote", path);
   }
   summary.flush();
-  if (command.json) PrintJsonLine(RunReportJson(*report));
+  if (command.outputs.json) PrintJsonLine(RunReportJson(*report));
   return absl::OkStatus();
 }
 

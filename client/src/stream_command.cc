@@ -52,7 +52,7 @@ absl::Status SendOptionsFromFlags(StreamSequenceOptions* options) {
 void PrintStreamSummary(const StreamCommandOptions& command, const StreamSequenceReport& report,
                         const std::vector<std::string>& written) {
   const StreamResult& result = report.stream;
-  std::ostream& summary = command.json ? std::cerr : std::cout;
+  std::ostream& summary = command.outputs.json ? std::cerr : std::cout;
   summary << FormatRunReport(report.run);
   summary << absl::StrFormat("%-18s %.2f ms p50, %.2f ms p99 (send -> pose)\n", "latency",
                              result.latency_p50_ms, result.latency_p99_ms);
@@ -106,15 +106,8 @@ absl::StatusOr<StreamCommandOptions> StreamCommandOptionsFromFlags() {
   absl::StatusOr<StereoOdometryOptions> engine = EngineOptionsFromFlags(*overrides);
   if (!engine.ok()) return engine.status();
 
-  options.stream.input = SequenceInputFromFlags(common->camera);
-  options.stream.engine = *std::move(engine);
-  options.stream.ground_truth_path = absl::GetFlag(FLAGS_gt);
-  options.stream.evaluation = common->evaluation;
-  options.stream.stats_csv_path = absl::GetFlag(FLAGS_stats);
-  options.output_path = absl::GetFlag(FLAGS_output);
-  options.format = common->format;
-  options.plot_path = absl::GetFlag(FLAGS_plot);
-  options.json = absl::GetFlag(FLAGS_json);
+  SetSequenceOptionsFromFlags(*common, *std::move(engine), &options.stream);
+  options.outputs = RunOutputsFromFlags(*common);
   return options;
 }
 
@@ -149,24 +142,25 @@ absl::Status RunStreamCommand(const StreamCommandOptions& command) {
   // keeping; a finished one with rejected frames writes nothing, like run.
   if (!report.ok() && answered < num_frames) {
     std::string kept;
-    if (!command.output_path.empty() && !answered_poses.empty()) {
-      absl::StatusOr<std::vector<std::string>> written =
-          WriteRunOutputs(answered_poses, std::nullopt, command.output_path, command.format, "");
-      kept = written.ok() ? absl::StrCat("; the ", answered_poses.size(), " of ", num_frames,
-                                         " frames answered before are in ", command.output_path)
-                          : absl::StrCat("; writing the answered frames failed: ",
-                                         written.status().message());
+    if (!command.outputs.output_path.empty() && !answered_poses.empty()) {
+      absl::StatusOr<std::vector<std::string>> written = WriteRunOutputs(
+          answered_poses, std::nullopt, command.outputs.output_path, command.outputs.format, "");
+      kept =
+          written.ok()
+              ? absl::StrCat("; the ", answered_poses.size(), " of ", num_frames,
+                             " frames answered before are in ", command.outputs.output_path)
+              : absl::StrCat("; writing the answered frames failed: ", written.status().message());
     }
     return absl::Status(report.status().code(), absl::StrCat(report.status().message(), kept));
   }
   if (!report.ok()) return report.status();
 
   absl::StatusOr<std::vector<std::string>> written =
-      WriteRunOutputs(report->run.trajectory, report->run.ground_truth, command.output_path,
-                      command.format, command.plot_path);
+      WriteRunOutputs(report->run.trajectory, report->run.ground_truth, command.outputs.output_path,
+                      command.outputs.format, command.outputs.plot_path);
   if (!written.ok()) return written.status();
   PrintStreamSummary(command, *report, *written);
-  if (command.json) PrintJsonLine(StreamJson(command, *report));
+  if (command.outputs.json) PrintJsonLine(StreamJson(command, *report));
   return absl::OkStatus();
 }
 

@@ -20,7 +20,6 @@ struct PreparedSequence {
   std::optional<SequenceInput> input;
   std::optional<GroundTruth> ground_truth;
   std::unique_ptr<StatsCsvFile> stats;
-  std::unique_ptr<FrameSource> source;
 };
 
 absl::StatusOr<PreparedSequence> Prepare(const StreamSequenceOptions& options) {
@@ -36,17 +35,18 @@ absl::StatusOr<PreparedSequence> Prepare(const StreamSequenceOptions& options) {
       StatsCsvFile::OpenIfWanted(options.stats_csv_path);
   if (!stats.ok()) return stats.status();
   prepared.stats = *std::move(stats);
-  prepared.source =
-      MakeSequenceFrameSource(&*prepared.input, options.encoding, options.jpeg_quality);
-  // Before the session exists, so a long preload cannot run into its idle
-  // timeout.
-  if (options.preload_max_bytes > 0) {
-    absl::StatusOr<std::unique_ptr<FrameSource>> loaded =
-        PreloadFrames(*prepared.source, options.preload_max_bytes);
-    if (!loaded.ok()) return loaded.status();
-    prepared.source = *std::move(loaded);
-  }
   return prepared;
+}
+
+// The frames as sent. Made once `input` has its final address: the source
+// keeps a pointer to it. Preloaded before the session exists, so a long
+// preload cannot run into the session's idle timeout.
+absl::StatusOr<std::unique_ptr<FrameSource>> MakeSource(const StreamSequenceOptions& options,
+                                                        const SequenceInput& input) {
+  std::unique_ptr<FrameSource> source =
+      MakeSequenceFrameSource(&input, options.encoding, options.jpeg_quality);
+  if (options.preload_max_bytes <= 0) return source;
+  return PreloadFrames(*source, options.preload_max_bytes);
 }
 
 // The report of a finished stream; an error for the first rejected frame.
@@ -93,6 +93,8 @@ absl::StatusOr<StreamSequenceReport> StreamSequence(const StreamSequenceOptions&
   absl::StatusOr<PreparedSequence> prepared = Prepare(options);
   if (!prepared.ok()) return prepared.status();
   const SequenceInput& input = *prepared->input;
+  absl::StatusOr<std::unique_ptr<FrameSource>> source = MakeSource(options, input);
+  if (!source.ok()) return source.status();
 
   std::unique_ptr<VoServiceClient> client = VoServiceClient::Connect(options.channel);
   const std::string label =
@@ -124,8 +126,7 @@ absl::StatusOr<StreamSequenceReport> StreamSequence(const StreamSequenceOptions&
   if (options.on_start) options.on_start(input.num_frames());
   const absl::Duration wait = options.start_at - absl::Now();
   if (wait > absl::ZeroDuration()) absl::SleepFor(wait);
-  absl::StatusOr<StreamResult> result =
-      StreamFrames(*client, session->id, *prepared->source, stream);
+  absl::StatusOr<StreamResult> result = StreamFrames(*client, session->id, **source, stream);
   if (!options.keep_session) {
     if (absl::StatusOr<vo::v1::SessionInfo> closed =
             client->CloseSession(session->id, options.rpc_timeout);

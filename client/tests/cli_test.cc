@@ -20,6 +20,7 @@
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
 #include "test_support.h"
 #include "vo/sim/synthetic_sequence.h"
 
@@ -171,6 +172,66 @@ TEST_F(CliTest, FlagOfAnotherCommandIsUsageError) {
   const CliResult r = Run({"eval", "--gt=a", "--estimate=b", "--sequence=x"});
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_THAT(r.err, HasSubstr("--sequence does not apply to 'eval'"));
+}
+
+// The gRPC commands take only their own flags too: a stray one is refused
+// before any server is contacted, not silently ignored. These flags exist in
+// every build, so the check holds with and without the gRPC commands.
+TEST_F(CliTest, FlagOfAnotherCommandIsUsageErrorForTheGrpcCommands) {
+  for (const std::vector<std::string>& args : std::vector<std::vector<std::string>>{
+           {"health", "--sequence=x"},
+           {"sessions", "--output=x"},
+           {"watch", "--session=s", "--sequence=x"},
+           {"stream", "--sequence=x", "--print_config"},
+           {"stream", "--sequence=x", "--estimate=y"},
+           {"batch", "--output_dir=d", "--sequences=x", "--sequence=x"},
+           {"batch", "--output_dir=d", "--sequences=x", "--output=x"},
+           {"batch", "--output_dir=d", "--sequences=x", "--plot=x.png"}}) {
+    const CliResult r = Run(args);
+    EXPECT_EQ(r.exit_code, 2) << absl::StrJoin(args, " ") << "\n" << r.err;
+    const std::string flag = args.back().substr(0, args.back().find('='));
+    EXPECT_THAT(r.err, HasSubstr(absl::StrCat(flag, " does not apply to '", args[0], "'")));
+  }
+}
+
+// gRPC flags a command has no use for (a stream's window for health, a
+// session id for stream): also usage errors.
+TEST_F(CliTest, GrpcFlagOfAnotherGrpcCommandIsUsageError) {
+  if (std::string(Run({"--version"}).out).find("gRPC commands built") == std::string::npos) {
+    GTEST_SKIP() << "this vo_client has no gRPC commands";
+  }
+  for (const std::vector<std::string>& args : std::vector<std::vector<std::string>>{
+           {"health", "--window=2"},
+           {"sessions", "--session=abc"},
+           {"watch", "--session=s", "--encoding=raw"},
+           {"stream", "--sequence=x", "--session=abc"},
+           {"stream", "--sequence=x", "--output_dir=d"},
+           {"batch", "--output_dir=d", "--sequences=x", "--keep_session"},
+           {"batch", "--output_dir=d", "--sequences=x", "--preload"}}) {
+    const CliResult r = Run(args);
+    EXPECT_EQ(r.exit_code, 2) << absl::StrJoin(args, " ") << "\n" << r.err;
+    EXPECT_THAT(r.err, HasSubstr("does not apply to"));
+  }
+}
+
+// batch lists --gt as a folder of <sequence name>.txt files and reads them
+// all before contacting a server: a missing one fails (exit 1) naming it.
+TEST_F(CliTest, BatchGtIsAFolderReadBeforeAnyServer) {
+  if (std::string(Run({"--version"}).out).find("gRPC commands built") == std::string::npos) {
+    GTEST_SKIP() << "this vo_client has no gRPC commands";
+  }
+  const CliResult help = Run({"batch", "--help"});
+  EXPECT_EQ(help.exit_code, 0);
+  EXPECT_THAT(help.out, HasSubstr("--gt=DIR"));
+  const std::string synth = Synth();
+  const std::string gt_dir = dir_ + "/gt";
+  fs::create_directories(gt_dir);
+  // Port 1 on loopback: nothing listens, so reaching it would fail otherwise.
+  const CliResult r = Run({"batch", "--servers=127.0.0.1:1", "--sequences=" + synth,
+                           "--output_dir=" + dir_ + "/out", "--gt=" + gt_dir});
+  EXPECT_EQ(r.exit_code, 1) << r.err;
+  EXPECT_THAT(r.err, HasSubstr(gt_dir + "/synth.txt"));
+  EXPECT_FALSE(fs::exists(dir_ + "/out"));
 }
 
 TEST_F(CliTest, MissingRequiredFlagIsUsageError) {

@@ -190,5 +190,36 @@ TEST(BatchFailover, ReportsAFailedSequenceAndExitsNonZeroWhenNoServerIsUp) {
   EXPECT_FALSE(std::filesystem::exists(dir + "/poses/synth.txt"));
 }
 
+// --gt=DIR scores each sequence against DIR/<name>.txt, as run scores it
+// against the same file given as --gt: the sequence folder here has no
+// poses.txt of its own.
+TEST(BatchFailover, GtFolderScoresEachSequenceAgainstItsOwnFile) {
+  const std::string dir = vo::testing::MakeTempDir("e2e_batch");
+  const std::string drive = dir + "/drive";
+  const CommandResult synth = RunCommand(
+      {VO_CLIENT_BINARY, "synth", "--output=" + drive, "--frames=6", "--seed=5"}, dir, "synth");
+  ASSERT_EQ(synth.exit_code, 0) << synth.err;
+  const std::string sequence = dir + "/sequences/clip";
+  MakeSubsequence(drive, 0, 6, sequence);
+  std::filesystem::create_directories(dir + "/gt");
+  std::filesystem::rename(sequence + "/poses.txt", dir + "/gt/clip.txt");
+
+  const CommandResult run = RunCommand({VO_CLIENT_BINARY, "run", "--sequence=" + sequence,
+                                        "--gt=" + dir + "/gt/clip.txt", "--lengths=1,2", "--json"},
+                                       dir, "run");
+  ASSERT_EQ(run.exit_code, 0) << run.err;
+  ServerProcess server(dir, {"--workers=1", "--engine_threads=1"});
+  ASSERT_GT(server.port(), 0);
+  const CommandResult batch = RunCommand(
+      {VO_CLIENT_BINARY, "batch", "--servers=" + server.address(), "--sequences=" + sequence,
+       "--output_dir=" + dir + "/poses", "--gt=" + dir + "/gt", "--lengths=1,2", "--json"},
+      dir, "batch", absl::Seconds(120));
+  ASSERT_EQ(batch.exit_code, 0) << batch.err;
+  const std::string item = SequenceJson(LastLine(batch.out), "clip");
+  const std::optional<double> ate = JsonNumberField(item, "ate_rmse_m");
+  ASSERT_TRUE(ate.has_value()) << item;
+  EXPECT_EQ(*ate, JsonNumberField(LastLine(run.out), "ate_rmse_m")) << item;
+}
+
 }  // namespace
 }  // namespace vo::e2e
