@@ -165,7 +165,12 @@ Command WatchEntry() {
                     "per-frame CSV of the watched poses, the columns of run --stats with the "
                     "server's decode and Track() times"},
                    {"json"}},
-                  ChannelFlags()}),
+                  ChannelFlags(),
+                  // One set of connection flags works for every gRPC command,
+                  // so watch takes this one too.
+                  {{"rpc_timeout_s", false,
+                    "taken like the other gRPC commands take it, but unused: watch makes no "
+                    "unary call"}}}),
           true};
 }
 
