@@ -3,9 +3,8 @@
 
 // Command-line flags of vo_client shared by several subcommands (run, eval,
 // plot, synth, and the gRPC stream command), and the helpers that turn them
-// into library inputs. Flags only a gRPC command uses are defined in that
-// command's own stream_*.cc / grpc_*.cc file; main.cc lists them under the
-// gRPC commands by that file name.
+// into library inputs. Flags only the gRPC commands use are in grpc_flags.h
+// (batch's own in batch_command.cc); cli.cc lists which command takes which.
 //
 // Exit codes: a flag that is missing or has a bad value is a usage error (2);
 // an input file that is missing or invalid, or a run that fails, is a

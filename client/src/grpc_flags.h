@@ -1,9 +1,9 @@
 #ifndef VO_CLIENT_SRC_GRPC_FLAGS_H_
 #define VO_CLIENT_SRC_GRPC_FLAGS_H_
 
-// Flags of the gRPC subcommands (stream, watch, sessions, health). The flags
-// they share with run (--sequence, --gt, --output, --json, ...) are in
-// flags.h.
+// Flags of the gRPC subcommands (stream, watch, sessions, health, batch;
+// batch's own are in batch_command.cc). The flags they share with run
+// (--sequence, --gt, --output, --json, ...) are in flags.h.
 
 #include <cstdint>
 #include <string>

@@ -174,22 +174,23 @@ TEST_F(CliTest, FlagOfAnotherCommandIsUsageError) {
   EXPECT_THAT(r.err, HasSubstr("--sequence does not apply to 'eval'"));
 }
 
-// The gRPC commands take only their own flags too: a stray one is refused
-// before any server is contacted, not silently ignored. These flags exist in
-// every build, so the check holds with and without the gRPC commands.
+// The gRPC commands take only their own flags too: a stray one (the second
+// word here) is refused before any server is contacted, not silently
+// ignored. These flags exist in every build, and come before the gRPC ones,
+// so the check holds with and without the gRPC commands.
 TEST_F(CliTest, FlagOfAnotherCommandIsUsageErrorForTheGrpcCommands) {
   for (const std::vector<std::string>& args : std::vector<std::vector<std::string>>{
            {"health", "--sequence=x"},
            {"sessions", "--output=x"},
-           {"watch", "--session=s", "--sequence=x"},
-           {"stream", "--sequence=x", "--print_config"},
-           {"stream", "--sequence=x", "--estimate=y"},
-           {"batch", "--output_dir=d", "--sequences=x", "--sequence=x"},
-           {"batch", "--output_dir=d", "--sequences=x", "--output=x"},
-           {"batch", "--output_dir=d", "--sequences=x", "--plot=x.png"}}) {
+           {"watch", "--sequence=x", "--session=s"},
+           {"stream", "--print_config", "--sequence=x"},
+           {"stream", "--estimate=y", "--sequence=x"},
+           {"batch", "--sequence=x", "--output_dir=d", "--sequences=x"},
+           {"batch", "--output=x", "--output_dir=d", "--sequences=x"},
+           {"batch", "--plot=x.png", "--output_dir=d", "--sequences=x"}}) {
     const CliResult r = Run(args);
     EXPECT_EQ(r.exit_code, 2) << absl::StrJoin(args, " ") << "\n" << r.err;
-    const std::string flag = args.back().substr(0, args.back().find('='));
+    const std::string flag = args[1].substr(0, args[1].find('='));
     EXPECT_THAT(r.err, HasSubstr(absl::StrCat(flag, " does not apply to '", args[0], "'")));
   }
 }
