@@ -4,7 +4,6 @@
 #include "vo/client/stream_sequence.h"
 
 #include <gmock/gmock.h>
-#include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -12,81 +11,22 @@
 #include <fstream>
 #include <iterator>
 #include <memory>
-#include <mutex>
 #include <string>
 
 #include "absl/strings/str_cat.h"
+#include "fake_vo_service.h"
 
 namespace vo::client {
 namespace {
 
-namespace v1 = ::vo::v1;
 using ::testing::HasSubstr;
 
 constexpr int kSampleFrames = 30;
 
-// Accepts any session and answers each frame with a pose whose x is the
-// frame index, or with a per-frame error for `error_frame`.
-class FakeService final : public v1::VisualOdometry::Service {
- public:
-  explicit FakeService(int error_frame = -1) : error_frame_(error_frame) {}
-
-  grpc::Status CreateSession(grpc::ServerContext*, const v1::CreateSessionRequest* request,
-                             v1::CreateSessionResponse* response) override {
-    std::lock_guard<std::mutex> lock(mu_);
-    ++num_created_;
-    response->set_session_id("0123456789abcdef0123456789abcdef");
-    *response->mutable_rectified_calibration() = request->calibration().rectified();
-    return grpc::Status::OK;
-  }
-
-  grpc::Status CloseSession(grpc::ServerContext*, const v1::CloseSessionRequest*,
-                            v1::CloseSessionResponse*) override {
-    std::lock_guard<std::mutex> lock(mu_);
-    ++num_closed_;
-    return grpc::Status::OK;
-  }
-
-  grpc::Status Track(grpc::ServerContext*,
-                     grpc::ServerReaderWriter<v1::PoseUpdate, v1::Frame>* stream) override {
-    v1::Frame frame;
-    while (stream->Read(&frame)) {
-      v1::PoseUpdate update;
-      update.set_frame_index(frame.frame_index());
-      update.set_timestamp_ns(frame.timestamp_ns());
-      if (static_cast<int>(frame.frame_index()) == error_frame_) {
-        update.mutable_error()->set_code(3);
-        update.mutable_error()->set_message("left image is 1x1, calibration expects 1241x376");
-      } else {
-        update.set_state(v1::TRACKING_STATE_TRACKING);
-        update.mutable_world_from_cam()->mutable_rotation()->set_w(1.0);
-        update.mutable_world_from_cam()->mutable_translation()->set_x(frame.frame_index());
-      }
-      if (!stream->Write(update)) break;
-    }
-    return grpc::Status::OK;
-  }
-
-  int num_created() {
-    std::lock_guard<std::mutex> lock(mu_);
-    return num_created_;
-  }
-  int num_closed() {
-    std::lock_guard<std::mutex> lock(mu_);
-    return num_closed_;
-  }
-
- private:
-  const int error_frame_;
-  std::mutex mu_;
-  int num_created_ = 0;
-  int num_closed_ = 0;
-};
-
 class StreamSequenceTest : public ::testing::Test {
  protected:
   void Serve(int error_frame = -1) {
-    service_ = std::make_unique<FakeService>(error_frame);
+    service_ = std::make_unique<testing::FakeVoService>(error_frame);
     grpc::ServerBuilder builder;
     int port = 0;
     builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port);
@@ -102,7 +42,7 @@ class StreamSequenceTest : public ::testing::Test {
     if (server_) server_->Shutdown();
   }
 
-  std::unique_ptr<FakeService> service_;
+  std::unique_ptr<testing::FakeVoService> service_;
   std::unique_ptr<grpc::Server> server_;
   StreamSequenceOptions options_;
 };
