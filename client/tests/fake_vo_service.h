@@ -5,9 +5,13 @@
 // client's bookkeeping (reports, files, sessions) is what is tested.
 
 #include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
 
+#include <memory>
 #include <mutex>
+#include <string>
 
+#include "absl/strings/str_cat.h"
 #include "vo/v1/visual_odometry.grpc.pb.h"
 
 namespace vo::client::testing {
@@ -70,6 +74,28 @@ class FakeVoService final : public v1::VisualOdometry::Service {
   std::mutex mu_;
   int num_created_ = 0;
   int num_closed_ = 0;
+};
+
+// A FakeVoService on an ephemeral loopback port for the length of a test.
+class FakeServerTest : public ::testing::Test {
+ protected:
+  // Returns the server's HOST:PORT.
+  std::string StartFakeServer(int error_frame = -1) {
+    service_ = std::make_unique<FakeVoService>(error_frame);
+    grpc::ServerBuilder builder;
+    int port = 0;
+    builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port);
+    builder.RegisterService(service_.get());
+    server_ = builder.BuildAndStart();
+    EXPECT_GT(port, 0);
+    return absl::StrCat("127.0.0.1:", port);
+  }
+  void TearDown() override {
+    if (server_) server_->Shutdown();
+  }
+
+  std::unique_ptr<FakeVoService> service_;
+  std::unique_ptr<grpc::Server> server_;
 };
 
 }  // namespace vo::client::testing

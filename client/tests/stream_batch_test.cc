@@ -9,10 +9,8 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
-#include <memory>
 #include <string>
 
-#include "absl/strings/str_cat.h"
 #include "fake_vo_service.h"
 
 namespace vo::client {
@@ -20,32 +18,21 @@ namespace {
 
 constexpr int kSampleFrames = 30;
 
-class StreamBatchTest : public ::testing::Test {
+class StreamBatchTest : public testing::FakeServerTest {
  protected:
   void Serve(int error_frame = -1) {
     // StreamBatch probes a server's health before its first sequence.
     grpc::EnableDefaultHealthCheckService(true);
-    service_ = std::make_unique<testing::FakeVoService>(error_frame);
-    grpc::ServerBuilder builder;
-    int port = 0;
-    builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port);
-    builder.RegisterService(service_.get());
-    server_ = builder.BuildAndStart();
-    ASSERT_GT(port, 0);
+    const std::string address = StartFakeServer(error_frame);
     const std::string sample = std::string(VO_SOURCE_DIR) + "/tests/data/kitti00_sample";
-    options_.servers = {absl::StrCat("127.0.0.1:", port)};
+    options_.servers = {address};
     options_.sequences = {{"first", sample}, {"second", sample}};
     output_dir_ = std::string(VO_BINARY_DIR) + "/test_tmp/stream_batch";
     std::filesystem::remove_all(output_dir_);
     options_.output_dir = output_dir_;
     options_.stream.max_reconnects = 0;
   }
-  void TearDown() override {
-    if (server_) server_->Shutdown();
-  }
 
-  std::unique_ptr<testing::FakeVoService> service_;
-  std::unique_ptr<grpc::Server> server_;
   StreamBatchOptions options_;
   std::string output_dir_;
 };

@@ -10,10 +10,8 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
-#include <memory>
 #include <string>
 
-#include "absl/strings/str_cat.h"
 #include "fake_vo_service.h"
 
 namespace vo::client {
@@ -23,27 +21,16 @@ using ::testing::HasSubstr;
 
 constexpr int kSampleFrames = 30;
 
-class StreamSequenceTest : public ::testing::Test {
+class StreamSequenceTest : public testing::FakeServerTest {
  protected:
   void Serve(int error_frame = -1) {
-    service_ = std::make_unique<testing::FakeVoService>(error_frame);
-    grpc::ServerBuilder builder;
-    int port = 0;
-    builder.AddListeningPort("127.0.0.1:0", grpc::InsecureServerCredentials(), &port);
-    builder.RegisterService(service_.get());
-    server_ = builder.BuildAndStart();
-    ASSERT_GT(port, 0);
-    options_.channel.target = absl::StrCat("127.0.0.1:", port);
+    const std::string address = StartFakeServer(error_frame);
+    options_.channel.target = address;
     options_.input.dir = std::string(VO_SOURCE_DIR) + "/tests/data/kitti00_sample";
     options_.stream.initial_backoff = absl::Milliseconds(1);
     options_.stream.max_reconnects = 0;
   }
-  void TearDown() override {
-    if (server_) server_->Shutdown();
-  }
 
-  std::unique_ptr<testing::FakeVoService> service_;
-  std::unique_ptr<grpc::Server> server_;
   StreamSequenceOptions options_;
 };
 
