@@ -7,6 +7,7 @@
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -92,6 +93,16 @@ class FakeServerTest : public ::testing::Test {
   }
   void TearDown() override {
     if (server_) server_->Shutdown();
+  }
+  // An empty folder of this test's own: ctest runs the tests of one binary
+  // as parallel processes, so a shared folder would be emptied under them.
+  std::string TestDir() const {
+    const ::testing::TestInfo* info = ::testing::UnitTest::GetInstance()->current_test_info();
+    const std::string dir =
+        absl::StrCat(VO_BINARY_DIR, "/test_tmp/", info->test_suite_name(), "_", info->name());
+    std::filesystem::remove_all(dir);
+    std::filesystem::create_directories(dir);
+    return dir;
   }
 
   std::unique_ptr<FakeVoService> service_;

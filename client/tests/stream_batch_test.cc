@@ -27,8 +27,7 @@ class StreamBatchTest : public testing::FakeServerTest {
     const std::string sample = std::string(VO_SOURCE_DIR) + "/tests/data/kitti00_sample";
     options_.servers = {address};
     options_.sequences = {{"first", sample}, {"second", sample}};
-    output_dir_ = std::string(VO_BINARY_DIR) + "/test_tmp/stream_batch";
-    std::filesystem::remove_all(output_dir_);
+    output_dir_ = TestDir() + "/poses";
     options_.output_dir = output_dir_;
     options_.stream.max_reconnects = 0;
   }

@@ -7,7 +7,6 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
-#include <filesystem>
 #include <fstream>
 #include <iterator>
 #include <string>
@@ -36,9 +35,7 @@ class StreamSequenceTest : public testing::FakeServerTest {
 
 TEST_F(StreamSequenceTest, ReportsEveryAnswerScoresItAndClosesTheSession) {
   Serve();
-  const std::string dir = std::string(VO_BINARY_DIR) + "/test_tmp/stream_sequence";
-  std::filesystem::create_directories(dir);
-  options_.stats_csv_path = dir + "/stats.csv";
+  options_.stats_csv_path = TestDir() + "/stats.csv";
   int started_with = 0;
   options_.on_start = [&started_with](int num_frames) { started_with = num_frames; };
   absl::StatusOr<StreamSequenceReport> report = StreamSequence(options_);
