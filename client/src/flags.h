@@ -3,9 +3,8 @@
 
 // Command-line flags of vo_client shared by several subcommands (run, eval,
 // plot, synth, and the gRPC stream command), and the helpers that turn them
-// into library inputs. Flags only a gRPC command uses are defined in that
-// command's own stream_*.cc / grpc_*.cc file; main.cc lists them under the
-// gRPC commands by that file name.
+// into library inputs. Flags only the gRPC commands use are in grpc_flags.h
+// (batch's own in batch_command.cc); cli.cc lists which command takes which.
 //
 // Exit codes: a flag that is missing or has a bad value is a usage error (2);
 // an input file that is missing or invalid, or a run that fails, is a
@@ -13,8 +12,10 @@
 
 #include <cstdint>
 #include <string>
+#include <utility>
 
 #include "absl/flags/declare.h"
+#include "absl/flags/flag.h"
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
@@ -60,16 +61,26 @@ inline constexpr int kExitOk = 0;
 inline constexpr int kExitFailure = 1;
 inline constexpr int kExitUsage = 2;
 
-// "vo_client <command>: <message>" and a pointer to --help on stderr; returns
-// kExitUsage.
-int UsageError(absl::string_view command, absl::string_view message);
-// "vo_client <command>: error: <message>" on stderr; returns kExitFailure.
-int Failure(absl::string_view command, const absl::Status& status);
+// How a command ends, as main maps it to the exit code: OK is kExitOk; a
+// usage error (built by UsageError) is kExitUsage; anything else is
+// kExitFailure. A usage error is an InvalidArgument marked as the command
+// line's fault, so that it is told apart from an input file with an invalid
+// value, which is a failure like any other bad input.
+absl::Status UsageError(absl::string_view message);
+bool IsUsageError(const absl::Status& status);
+// A failure the command has already told the user about (health prints
+// NOT_SERVING): exit 1 without a message.
+absl::Status ReportedFailure();
 
-// InvalidArgument "--<name> is required" when `value` is empty.
+// Prints what `status` means for the user on stderr and returns the exit
+// code: for a usage error "vo_client <command>: <message>" and a pointer to
+// --help; for a failure "vo_client <command>: error: <CODE>: <message>".
+int ExitCode(absl::string_view command, const absl::Status& status);
+
+// A usage error "--<name> is required" when `value` is empty.
 absl::Status RequireFlag(absl::string_view name, const std::string& value);
 
-// Flag values; InvalidArgument naming the flag is a usage error.
+// Flag values; usage errors naming the flag.
 absl::StatusOr<CameraPair> CameraFromFlags();             // --camera
 absl::StatusOr<TrajectoryFormat> FormatFromFlags();       // --format
 absl::StatusOr<EvaluationOptions> EvaluationFromFlags();  // --lengths
@@ -84,13 +95,35 @@ struct SequenceFlags {
 };
 absl::StatusOr<SequenceFlags> SequenceFlagsFromFlags();
 
-// Engine options: defaults, then the --config file (a failure when it is
-// missing or invalid), then the overrides; validated.
+// Engine options: defaults, then the --config file (a failure, not a usage
+// error, when it is missing or invalid), then the overrides; validated.
 absl::StatusOr<StereoOdometryOptions> EngineOptionsFromFlags(
     const EngineOptionOverrides& overrides);
 
 // --sequence, --calib and the given camera pair.
 SequenceInputOptions SequenceInputFromFlags(CameraPair camera);
+
+// The trajectory outputs of run and stream: --output (in --format), --plot
+// and --json.
+struct RunOutputs {
+  std::string output_path;  // empty: none
+  TrajectoryFormat format = TrajectoryFormat::kKitti;
+  std::string plot_path;  // empty: none
+  bool json = false;
+};
+RunOutputs RunOutputsFromFlags(const SequenceFlags& flags);
+
+// What RunSequenceOptions and StreamSequenceOptions share: --sequence,
+// --calib, --gt, --stats and the parsed camera and lengths.
+template <typename SequenceOptions>
+void SetSequenceOptionsFromFlags(const SequenceFlags& flags, StereoOdometryOptions engine,
+                                 SequenceOptions* options) {
+  options->input = SequenceInputFromFlags(flags.camera);
+  options->engine = std::move(engine);
+  options->ground_truth_path = absl::GetFlag(FLAGS_gt);
+  options->evaluation = flags.evaluation;
+  options->stats_csv_path = absl::GetFlag(FLAGS_stats);
+}
 
 // Prints `json` as the last line of stdout.
 void PrintJsonLine(const JsonObject& json);

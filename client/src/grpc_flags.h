@@ -1,9 +1,9 @@
 #ifndef VO_CLIENT_SRC_GRPC_FLAGS_H_
 #define VO_CLIENT_SRC_GRPC_FLAGS_H_
 
-// Flags of the gRPC subcommands (stream, watch, sessions, health). The flags
-// they share with run (--sequence, --gt, --output, --json, ...) are in
-// flags.h.
+// Flags of the gRPC subcommands (stream, watch, sessions, health, batch;
+// batch's own are in batch_command.cc). The flags they share with run
+// (--sequence, --gt, --output, --json, ...) are in flags.h.
 
 #include <cstdint>
 #include <string>
@@ -43,6 +43,14 @@ namespace vo::client {
 absl::StatusOr<ChannelOptions> ChannelOptionsFromFlags();
 // --rpc_timeout_s.
 absl::Duration RpcTimeoutFromFlags();
+
+// The server, how to reach it, and the deadline of one unary call: the
+// channel flags and --rpc_timeout_s.
+struct UnaryCallOptions {
+  ChannelOptions channel;
+  absl::Duration rpc_timeout = absl::Seconds(10);
+};
+absl::StatusOr<UnaryCallOptions> UnaryCallOptionsFromFlags();
 
 // How the stream and batch commands send frames: --encoding, --jpeg_quality,
 // and the StreamOptions of --rate_hz, --window and --max_reconnects (no

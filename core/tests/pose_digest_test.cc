@@ -28,7 +28,7 @@
 #include "test_support.h"
 #include "vo/core/kitti_sequence.h"
 #include "vo/core/stereo_odometry.h"
-#include "vo/core/synthetic_sequence.h"
+#include "vo/sim/synthetic_sequence.h"
 
 namespace vo {
 namespace {
