@@ -24,6 +24,8 @@ std::vector<std::string> StatsWithoutTimes(const std::string& csv) {
   std::vector<std::string> rows;
   for (absl::string_view line : absl::StrSplit(csv, '\n', absl::SkipEmpty())) {
     std::vector<absl::string_view> cells = absl::StrSplit(line, ',');
+    // decode_ms ... total_ms (columns 9-16) and dense_ms (the last).
+    if (cells.size() > 19) cells.pop_back();
     if (cells.size() > 16) cells.erase(cells.begin() + 9, cells.begin() + 17);
     rows.push_back(absl::StrJoin(cells, ","));
   }

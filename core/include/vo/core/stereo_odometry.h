@@ -37,14 +37,16 @@ absl::string_view ToString(TrackingState state);
 // Where Track()'s time went, milliseconds of each stage's own work. Stages
 // that run side by side on the engine's threads (the two KLT pyramids and
 // dense stereo) overlap, so the stages may add up to more than total_ms.
+// dense_ms comes last so that code which lists the fields in order (aggregate
+// initialisation) keeps its meaning.
 struct StageTimings {
   double pyramid_ms = 0.0;   // KLT pyramids of the current pair (the slower image)
-  double dense_ms = 0.0;     // dense disparity (DepthSource kStereoBm / kStereoSgbm)
   double detect_ms = 0.0;    // corners or descriptors
   double stereo_ms = 0.0;    // left-right matching and triangulation of a new reference
   double temporal_ms = 0.0;  // association with the reference, every strategy tried
   double motion_ms = 0.0;    // motion estimation, every association tried
   double total_ms = 0.0;     // wall time of the whole call
+  double dense_ms = 0.0;     // dense disparity (DepthSource kStereoBm / kStereoSgbm)
 };
 
 struct TrackResult {
