@@ -177,104 +177,104 @@ struct NormalEquations {
 // H_tt += A, H_tr += A P, H_rr += P^T A P, g_t += q, g_r += p x q, where
 // P = [p]x^T. About half the flops of accumulating the 4x6 rows, and A is
 // sparse: the v rows of both images are equal and the u rows have no y part.
-bool Linearize(const std::vector<StereoObservation>& observations, const int* indices, int n,
-               const Camera& cam, const Rigid3d& pose, double huber, NormalEquations* ne) {
-  const PoseMatrix pm(pose);
-  const double huber2 = huber * huber;
-  const double behind_cost = HuberCost(2.0 * kBehindCameraResidualPx, huber);
-  // Upper triangles of H_tt (A01 is always 0) and H_rr, all of H_tr.
+// The sums Linearize accumulates: the upper triangles of H_tt (A01 is
+// always 0) and H_rr, all of H_tr, the gradient and the cost.
+struct NormalSums {
   double tt00 = 0.0, tt02 = 0.0, tt11 = 0.0, tt12 = 0.0, tt22 = 0.0;
   double tr[3][3] = {};
   double rr00 = 0.0, rr01 = 0.0, rr02 = 0.0, rr11 = 0.0, rr12 = 0.0, rr22 = 0.0;
   double gt[3] = {};
   double gr[3] = {};
   double cost = 0.0;
-  for (int k = 0; k < n; ++k) {
-    const StereoObservation& o = observations[indices[k]];
-    const Eigen::Vector3d p = pm.rotation * o.point_in_ref + pm.translation;
-    const double w = o.weight;
-    if (!(p.z() > kMinDepthM)) {
-      // A constant penalty with no gradient: a step that pushes an inlier
-      // behind the camera is then never mistaken for a cost decrease.
-      cost += w * behind_cost;
-      continue;
-    }
-    const double x = p.x();
-    const double y = p.y();
-    const double z = p.z();
-    const double inv_z = 1.0 / z;
-    const double xn = x * inv_z;
-    const double yn = y * inv_z;
-    const double u_left = cam.fx * xn + cam.cx;
-    const double v = cam.fy * yn + cam.cy;
-    const double u_right = u_left - cam.fx_baseline * inv_z;
-    const double r0 = u_left - o.left_px.x();
-    const double r1 = v - o.left_px.y();
-    const double r2 = u_right - o.right_px.x();
-    const double r3 = v - o.right_px.y();
-    const double s2 = r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3;
-    double ww = w;
-    if (s2 <= huber2) {
-      cost += w * 0.5 * s2;
-    } else {
-      const double s = std::sqrt(s2);
-      ww = w * huber / s;
-      cost += w * huber * (s - 0.5 * huber);
-    }
-    // Pixel gradients: uL (f, 0, c_left), vL = vR (0, g, d), uR (f, 0,
-    // c_right).
-    const double f = cam.fx * inv_z;
-    const double g = cam.fy * inv_z;
-    const double c_left = -cam.fx * xn * inv_z;
-    const double c_right = -(u_right - cam.cx) * inv_z;
-    const double d = -cam.fy * yn * inv_z;
-    const double a00 = 2.0 * ww * f * f;
-    const double a02 = ww * f * (c_left + c_right);
-    const double a11 = 2.0 * ww * g * g;
-    const double a12 = 2.0 * ww * g * d;
-    const double a22 = ww * (c_left * c_left + c_right * c_right + 2.0 * d * d);
-    const double r_v = r1 + r3;
-    const double q0 = ww * f * (r0 + r2);
-    const double q1 = ww * g * r_v;
-    const double q2 = ww * (c_left * r0 + c_right * r2 + d * r_v);
-    // C = A P; the columns of P are (0, -z, y), (z, 0, -x), (-y, x, 0).
-    const double c00 = y * a02;
-    const double c10 = -z * a11 + y * a12;
-    const double c20 = -z * a12 + y * a22;
-    const double c01 = z * a00 - x * a02;
-    const double c11 = -x * a12;
-    const double c21 = z * a02 - x * a22;
-    const double c02 = -y * a00;
-    const double c12 = x * a11;
-    const double c22 = -y * a02 + x * a12;
-    tt00 += a00;
-    tt02 += a02;
-    tt11 += a11;
-    tt12 += a12;
-    tt22 += a22;
-    tr[0][0] += c00;
-    tr[0][1] += c01;
-    tr[0][2] += c02;
-    tr[1][0] += c10;
-    tr[1][1] += c11;
-    tr[1][2] += c12;
-    tr[2][0] += c20;
-    tr[2][1] += c21;
-    tr[2][2] += c22;
-    // P^T C, upper triangle.
-    rr00 += -z * c10 + y * c20;
-    rr01 += -z * c11 + y * c21;
-    rr02 += -z * c12 + y * c22;
-    rr11 += z * c01 - x * c21;
-    rr12 += z * c02 - x * c22;
-    rr22 += -y * c02 + x * c12;
-    gt[0] += q0;
-    gt[1] += q1;
-    gt[2] += q2;
-    gr[0] += y * q2 - z * q1;
-    gr[1] += z * q0 - x * q2;
-    gr[2] += x * q1 - y * q0;
+
+  // One observation of a point at p (current camera, in front of it).
+  void Add(const StereoObservation& o, const Eigen::Vector3d& p, const Camera& cam, double huber,
+           double huber2);
+  // Into H (both triangles), g and the cost; false when anything is not finite.
+  bool WriteTo(NormalEquations* ne) const;
+};
+
+inline void NormalSums::Add(const StereoObservation& o, const Eigen::Vector3d& p, const Camera& cam,
+                            double huber, double huber2) {
+  const double w = o.weight;
+  const double x = p.x();
+  const double y = p.y();
+  const double z = p.z();
+  const double inv_z = 1.0 / z;
+  const double xn = x * inv_z;
+  const double yn = y * inv_z;
+  const double u_left = cam.fx * xn + cam.cx;
+  const double v = cam.fy * yn + cam.cy;
+  const double u_right = u_left - cam.fx_baseline * inv_z;
+  const double r0 = u_left - o.left_px.x();
+  const double r1 = v - o.left_px.y();
+  const double r2 = u_right - o.right_px.x();
+  const double r3 = v - o.right_px.y();
+  const double s2 = r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3;
+  double ww = w;
+  if (s2 <= huber2) {
+    cost += w * 0.5 * s2;
+  } else {
+    const double s = std::sqrt(s2);
+    ww = w * huber / s;
+    cost += w * huber * (s - 0.5 * huber);
   }
+  // Pixel gradients: uL (f, 0, c_left), vL = vR (0, g, d), uR (f, 0,
+  // c_right).
+  const double f = cam.fx * inv_z;
+  const double g = cam.fy * inv_z;
+  const double c_left = -cam.fx * xn * inv_z;
+  const double c_right = -(u_right - cam.cx) * inv_z;
+  const double d = -cam.fy * yn * inv_z;
+  const double a00 = 2.0 * ww * f * f;
+  const double a02 = ww * f * (c_left + c_right);
+  const double a11 = 2.0 * ww * g * g;
+  const double a12 = 2.0 * ww * g * d;
+  const double a22 = ww * (c_left * c_left + c_right * c_right + 2.0 * d * d);
+  const double r_v = r1 + r3;
+  const double q0 = ww * f * (r0 + r2);
+  const double q1 = ww * g * r_v;
+  const double q2 = ww * (c_left * r0 + c_right * r2 + d * r_v);
+  // C = A P; the columns of P are (0, -z, y), (z, 0, -x), (-y, x, 0).
+  const double c00 = y * a02;
+  const double c10 = -z * a11 + y * a12;
+  const double c20 = -z * a12 + y * a22;
+  const double c01 = z * a00 - x * a02;
+  const double c11 = -x * a12;
+  const double c21 = z * a02 - x * a22;
+  const double c02 = -y * a00;
+  const double c12 = x * a11;
+  const double c22 = -y * a02 + x * a12;
+  tt00 += a00;
+  tt02 += a02;
+  tt11 += a11;
+  tt12 += a12;
+  tt22 += a22;
+  tr[0][0] += c00;
+  tr[0][1] += c01;
+  tr[0][2] += c02;
+  tr[1][0] += c10;
+  tr[1][1] += c11;
+  tr[1][2] += c12;
+  tr[2][0] += c20;
+  tr[2][1] += c21;
+  tr[2][2] += c22;
+  // P^T C, upper triangle.
+  rr00 += -z * c10 + y * c20;
+  rr01 += -z * c11 + y * c21;
+  rr02 += -z * c12 + y * c22;
+  rr11 += z * c01 - x * c21;
+  rr12 += z * c02 - x * c22;
+  rr22 += -y * c02 + x * c12;
+  gt[0] += q0;
+  gt[1] += q1;
+  gt[2] += q2;
+  gr[0] += y * q2 - z * q1;
+  gr[1] += z * q0 - x * q2;
+  gr[2] += x * q1 - y * q0;
+}
+
+bool NormalSums::WriteTo(NormalEquations* ne) const {
   Matrix6d& h = ne->hessian;
   h.setZero();
   h(0, 0) = tt00;
@@ -295,6 +295,26 @@ bool Linearize(const std::vector<StereoObservation>& observations, const int* in
   ne->gradient << gt[0], gt[1], gt[2], gr[0], gr[1], gr[2];
   ne->cost = cost;
   return std::isfinite(cost) && h.allFinite() && ne->gradient.allFinite();
+}
+
+bool Linearize(const std::vector<StereoObservation>& observations, const int* indices, int n,
+               const Camera& cam, const Rigid3d& pose, double huber, NormalEquations* ne) {
+  const PoseMatrix pm(pose);
+  const double huber2 = huber * huber;
+  const double behind_cost = HuberCost(2.0 * kBehindCameraResidualPx, huber);
+  NormalSums sums;
+  for (int k = 0; k < n; ++k) {
+    const StereoObservation& o = observations[indices[k]];
+    const Eigen::Vector3d p = pm.rotation * o.point_in_ref + pm.translation;
+    if (!(p.z() > kMinDepthM)) {
+      // A constant penalty with no gradient: a step that pushes an inlier
+      // behind the camera is then never mistaken for a cost decrease.
+      sums.cost += o.weight * behind_cost;
+      continue;
+    }
+    sums.Add(o, p, cam, huber, huber2);
+  }
+  return sums.WriteTo(ne);
 }
 
 // Eigenvalue ratio of H scaled to a unit diagonal; 0 when a direction has no
@@ -530,6 +550,128 @@ void StereoReprojectionResidual(const StereoObservation& obs, const StereoRig& r
   jacobian->rightCols<3>() = d_pixel_d_point * minus_p_hat;
 }
 
+namespace {
+
+// The observations that can be used, and those with enough disparity to
+// seed a minimal sample.
+struct UsableObservations {
+  std::vector<int> valid;
+  std::vector<int> sampleable;
+};
+
+UsableObservations SelectUsable(const std::vector<StereoObservation>& observations) {
+  UsableObservations usable;
+  usable.valid.reserve(observations.size());
+  usable.sampleable.reserve(observations.size());
+  for (int i = 0; i < static_cast<int>(observations.size()); ++i) {
+    const StereoObservation& o = observations[i];
+    if (!IsValidObservation(o)) continue;
+    usable.valid.push_back(i);
+    if (o.left_px.x() - o.right_px.x() >= kMinSampleDisparityPx) {
+      usable.sampleable.push_back(i);
+    }
+  }
+  return usable;
+}
+
+// RANSAC's best hypothesis and its inlier count (-1: none was finite).
+struct RansacBest {
+  Rigid3d pose;
+  int count = -1;
+  double sum = std::numeric_limits<double>::infinity();
+};
+
+// The prior, identity and minimal 3-point samples, scored by their inliers.
+// More inliers wins; equal counts go to the lower sum of squared inlier
+// errors, then to the earlier hypothesis. The order is fixed (prior,
+// identity, samples in RNG order), so the result is deterministic.
+RansacBest Ransac(const std::vector<StereoObservation>& observations,
+                  const UsableObservations& usable, const Camera& cam, const RansacOptions& ransac,
+                  const Rigid3d& prior, int* num_iterations) {
+  const int num_valid = static_cast<int>(usable.valid.size());
+  const double threshold2 = ransac.inlier_threshold_px * ransac.inlier_threshold_px;
+  RansacBest best;
+  int required = ransac.max_iterations;
+  const auto evaluate = [&](const Rigid3d& hypothesis) {
+    if (!hypothesis.IsFinite()) return;
+    double sum = 0.0;
+    const int count = CountInliers(observations, usable.valid, cam, PoseMatrix(hypothesis),
+                                   threshold2, std::max(best.count, 0), &sum);
+    if (count > best.count || (count == best.count && sum < best.sum)) {
+      best.count = count;
+      best.sum = sum;
+      best.pose = hypothesis;
+      // The ratio is over all valid observations although samples come from
+      // the sampleable subset: far points (the difference) are inliers about
+      // as often as near ones, and this errs towards more samples when not.
+      required = RequiredIterations(static_cast<double>(count) / num_valid, ransac.confidence,
+                                    ransac.max_iterations);
+    }
+  };
+  evaluate(prior);
+  evaluate(Rigid3d());
+
+  const std::vector<int>& sampleable = usable.sampleable;
+  const uint64_t num_sampleable = sampleable.size();
+  if (num_sampleable < 3) return best;
+  std::mt19937_64 rng(ransac.seed);
+  // Modulo, not std::uniform_int_distribution: mt19937_64's output is fixed
+  // by the standard but the distributions are not, and the bias of a 64-bit
+  // modulo is negligible (< 1e-15 for any realistic n).
+  std::array<int, 3> sample;
+  Rigid3d hypothesis;
+  while (*num_iterations < required) {
+    ++*num_iterations;
+    sample[0] = sampleable[rng() % num_sampleable];
+    do {
+      sample[1] = sampleable[rng() % num_sampleable];
+    } while (sample[1] == sample[0]);
+    do {
+      sample[2] = sampleable[rng() % num_sampleable];
+    } while (sample[2] == sample[0] || sample[2] == sample[1]);
+    if (MinimalHypothesis(observations, sample, cam, &hypothesis)) {
+      evaluate(hypothesis);
+    }
+  }
+  return best;
+}
+
+// Refines *pose on RANSAC's inliers, re-selects the inliers with the final
+// threshold and refines again when they changed. Fills *inliers (of the pose
+// returned) and *information; an error message, or empty on success.
+std::string RefineOnInliers(const std::vector<StereoObservation>& observations,
+                            const std::vector<int>& valid, const Camera& cam,
+                            const RansacOptions& ransac, const RefinementOptions& refinement,
+                            int needed, Rigid3d* pose, std::vector<int>* inliers,
+                            Matrix6d* information, int* num_iterations) {
+  SelectInliers(observations, valid, cam, *pose, ransac.inlier_threshold_px, inliers);
+  RefinementResult refined = Refine(observations, *inliers, cam, refinement, pose, num_iterations);
+  if (!refined.ok) return std::move(refined.message);
+  std::vector<int> reselected;
+  SelectInliers(observations, valid, cam, *pose, refinement.final_inlier_threshold_px, &reselected);
+  if (static_cast<int>(reselected.size()) < needed) {
+    return absl::StrCat("only ", reselected.size(), " inliers after refinement, need ", needed);
+  }
+  // The first round already converged on this set; a second one would only
+  // repeat it.
+  if (reselected != *inliers) {
+    refined = Refine(observations, reselected, cam, refinement, pose, num_iterations);
+    if (!refined.ok) return std::move(refined.message);
+    // Report the inliers of the pose actually returned.
+    SelectInliers(observations, valid, cam, *pose, refinement.final_inlier_threshold_px, inliers);
+  } else {
+    *inliers = std::move(reselected);
+  }
+  if (static_cast<int>(inliers->size()) < needed) {
+    return absl::StrCat("only ", inliers->size(), " inliers after the final refinement, need ",
+                        needed);
+  }
+  *information = refined.information;
+  return std::string();
+}
+
+}  // namespace
+
 MotionEstimate EstimateMotion(const std::vector<StereoObservation>& observations,
                               const StereoRig& rig, const RansacOptions& ransac,
                               const RefinementOptions& refinement,
@@ -543,120 +685,32 @@ MotionEstimate EstimateMotion(const std::vector<StereoObservation>& observations
   // determine a motion at all.
   const int needed = std::max(min_inliers, 3);
   const Camera cam{rig.fx, rig.fy, rig.cx, rig.cy, rig.fx * rig.baseline_m};
-
-  std::vector<int> valid;  // Indices of the observations that can be used.
-  // The subset with enough disparity to seed a minimal sample.
-  std::vector<int> sampleable;
-  valid.reserve(observations.size());
-  sampleable.reserve(observations.size());
-  for (int i = 0; i < static_cast<int>(observations.size()); ++i) {
-    const StereoObservation& o = observations[i];
-    if (!IsValidObservation(o)) continue;
-    valid.push_back(i);
-    if (o.left_px.x() - o.right_px.x() >= kMinSampleDisparityPx) {
-      sampleable.push_back(i);
-    }
-  }
-  const int num_valid = static_cast<int>(valid.size());
+  const UsableObservations usable = SelectUsable(observations);
+  const int num_valid = static_cast<int>(usable.valid.size());
   if (num_valid < needed) {
     return Failure(std::move(estimate), curr_from_ref_prior,
                    absl::StrCat("only ", num_valid, " valid observations of ", observations.size(),
                                 ", need ", needed));
   }
-
-  // --- RANSAC. ---
-  const double ransac_threshold2 = ransac.inlier_threshold_px * ransac.inlier_threshold_px;
-  Rigid3d best_pose;
-  int best_count = -1;
-  double best_sum = std::numeric_limits<double>::infinity();
-  int required = ransac.max_iterations;
-  // More inliers wins; equal counts go to the lower sum of squared inlier
-  // errors, then to the earlier hypothesis. The order is fixed (prior,
-  // identity, samples in RNG order), so the result is deterministic.
-  const auto evaluate = [&](const Rigid3d& hypothesis) {
-    if (!hypothesis.IsFinite()) return;
-    double sum = 0.0;
-    const int count = CountInliers(observations, valid, cam, PoseMatrix(hypothesis),
-                                   ransac_threshold2, std::max(best_count, 0), &sum);
-    if (count > best_count || (count == best_count && sum < best_sum)) {
-      best_count = count;
-      best_sum = sum;
-      best_pose = hypothesis;
-      // The ratio is over all valid observations although samples come from
-      // the sampleable subset: far points (the difference) are inliers about
-      // as often as near ones, and this errs towards more samples when not.
-      required = RequiredIterations(static_cast<double>(count) / num_valid, ransac.confidence,
-                                    ransac.max_iterations);
-    }
-  };
-  evaluate(curr_from_ref_prior);
-  evaluate(Rigid3d());
-
-  const uint64_t num_sampleable = sampleable.size();
-  if (num_sampleable >= 3) {
-    std::mt19937_64 rng(ransac.seed);
-    // Modulo, not std::uniform_int_distribution: mt19937_64's output is fixed
-    // by the standard but the distributions are not, and the bias of a 64-bit
-    // modulo is negligible (< 1e-15 for any realistic n).
-    std::array<int, 3> sample;
-    Rigid3d hypothesis;
-    while (estimate.num_ransac_iterations < required) {
-      ++estimate.num_ransac_iterations;
-      sample[0] = sampleable[rng() % num_sampleable];
-      do {
-        sample[1] = sampleable[rng() % num_sampleable];
-      } while (sample[1] == sample[0]);
-      do {
-        sample[2] = sampleable[rng() % num_sampleable];
-      } while (sample[2] == sample[0] || sample[2] == sample[1]);
-      if (MinimalHypothesis(observations, sample, cam, &hypothesis)) {
-        evaluate(hypothesis);
-      }
-    }
-  }
-  if (best_count < needed) {
-    return Failure(
-        std::move(estimate), curr_from_ref_prior,
-        absl::StrCat("RANSAC found ", std::max(best_count, 0), " inliers of ", num_valid,
-                     " valid observations (", num_sampleable, " usable for sampling) after ",
-                     estimate.num_ransac_iterations, " samples, need ", needed));
-  }
-
-  // --- Refinement: RANSAC inliers, then re-selected inliers. ---
-  Rigid3d pose = best_pose;
-  std::vector<int> inliers;
-  SelectInliers(observations, valid, cam, pose, ransac.inlier_threshold_px, &inliers);
-  RefinementResult refined =
-      Refine(observations, inliers, cam, refinement, &pose, &estimate.num_refinement_iterations);
-  if (!refined.ok) {
-    return Failure(std::move(estimate), curr_from_ref_prior, std::move(refined.message));
-  }
-  std::vector<int> reselected;
-  SelectInliers(observations, valid, cam, pose, refinement.final_inlier_threshold_px, &reselected);
-  if (static_cast<int>(reselected.size()) < needed) {
-    return Failure(
-        std::move(estimate), curr_from_ref_prior,
-        absl::StrCat("only ", reselected.size(), " inliers after refinement, need ", needed));
-  }
-  // The first round already converged on this set; a second one would only
-  // repeat it.
-  if (reselected != inliers) {
-    refined = Refine(observations, reselected, cam, refinement, &pose,
-                     &estimate.num_refinement_iterations);
-    if (!refined.ok) {
-      return Failure(std::move(estimate), curr_from_ref_prior, std::move(refined.message));
-    }
-    // Report the inliers of the pose actually returned.
-    SelectInliers(observations, valid, cam, pose, refinement.final_inlier_threshold_px, &inliers);
-  } else {
-    inliers = std::move(reselected);
-  }
-  if (static_cast<int>(inliers.size()) < needed) {
+  const RansacBest best = Ransac(observations, usable, cam, ransac, curr_from_ref_prior,
+                                 &estimate.num_ransac_iterations);
+  if (best.count < needed) {
     return Failure(std::move(estimate), curr_from_ref_prior,
-                   absl::StrCat("only ", inliers.size(),
-                                " inliers after the final refinement, need ", needed));
+                   absl::StrCat("RANSAC found ", std::max(best.count, 0), " inliers of ", num_valid,
+                                " valid observations (", usable.sampleable.size(),
+                                " usable for sampling) after ", estimate.num_ransac_iterations,
+                                " samples, need ", needed));
   }
 
+  Rigid3d pose = best.pose;
+  std::vector<int> inliers;
+  Matrix6d information;
+  if (std::string error =
+          RefineOnInliers(observations, usable.valid, cam, ransac, refinement, needed, &pose,
+                          &inliers, &information, &estimate.num_refinement_iterations);
+      !error.empty()) {
+    return Failure(std::move(estimate), curr_from_ref_prior, std::move(error));
+  }
   double sum_squared = 0.0;
   Eigen::Vector4d residual;
   for (const int i : inliers) {
@@ -664,14 +718,14 @@ MotionEstimate EstimateMotion(const std::vector<StereoObservation>& observations
     sum_squared += residual.squaredNorm();
   }
   const double rmse = std::sqrt(sum_squared / (4.0 * inliers.size()));
-  if (!pose.IsFinite() || !std::isfinite(rmse) || !refined.information.allFinite()) {
+  if (!pose.IsFinite() || !std::isfinite(rmse) || !information.allFinite()) {
     return Failure(std::move(estimate), curr_from_ref_prior, "non-finite result after refinement");
   }
   estimate.success = true;
   estimate.curr_from_ref = pose;
   estimate.inlier_indices = std::move(inliers);
   estimate.rmse_px = rmse;
-  estimate.information = refined.information;
+  estimate.information = information;
   return estimate;
 }
 
