@@ -65,11 +65,11 @@ double Rmse(const Eigen::Matrix3Xd& a, const Eigen::Matrix3Xd& b) {
   return std::sqrt((a - b).colwise().squaredNorm().mean());
 }
 
-}  // namespace
-
-absl::StatusOr<EvaluationResult> EvaluateTrajectory(const std::vector<Rigid3d>& ground_truth,
-                                                    const std::vector<Rigid3d>& estimate,
-                                                    const EvaluationOptions& options) {
+// The inputs EvaluateTrajectory can score: enough common, finite poses and
+// sensible segment options.
+absl::Status CheckEvaluationInputs(const std::vector<Rigid3d>& ground_truth,
+                                   const std::vector<Rigid3d>& estimate,
+                                   const EvaluationOptions& options) {
   if (estimate.size() > ground_truth.size()) {
     return absl::InvalidArgumentError(absl::StrCat(
         "estimate has ", estimate.size(), " poses but ground truth only ", ground_truth.size()));
@@ -97,12 +97,14 @@ absl::StatusOr<EvaluationResult> EvaluateTrajectory(const std::vector<Rigid3d>& 
       return absl::InvalidArgumentError(absl::StrCat("estimated pose ", i, " is not finite"));
     }
   }
+  return absl::OkStatus();
+}
 
-  EvaluationResult result;
-  result.num_frames = n;
-
-  // Relative-pose errors over segments, following the KITTI devkit's
-  // calcSequenceErrors, but in double precision.
+// Relative-pose errors over segments of the first n frames, following the
+// KITTI devkit's calcSequenceErrors, but in double precision.
+void AddSegmentErrors(const std::vector<Rigid3d>& ground_truth,
+                      const std::vector<Rigid3d>& estimate, int n, const EvaluationOptions& options,
+                      EvaluationResult* result) {
   std::vector<Eigen::Matrix4d> gt(n), est(n);
   for (int i = 0; i < n; ++i) {
     gt[i] = ToMatrix4(ground_truth[i]);
@@ -126,11 +128,23 @@ absl::StatusOr<EvaluationResult> EvaluateTrajectory(const std::vector<Rigid3d>& 
       ++num_segments;
     }
   }
-  result.num_segments = num_segments;
+  result->num_segments = num_segments;
   if (num_segments > 0) {
-    result.t_err_pct = 100.0 * sum_t_err / num_segments;
-    result.r_err_deg_per_m = kRadToDeg * sum_r_err / num_segments;
+    result->t_err_pct = 100.0 * sum_t_err / num_segments;
+    result->r_err_deg_per_m = kRadToDeg * sum_r_err / num_segments;
   }
+}
+
+}  // namespace
+
+absl::StatusOr<EvaluationResult> EvaluateTrajectory(const std::vector<Rigid3d>& ground_truth,
+                                                    const std::vector<Rigid3d>& estimate,
+                                                    const EvaluationOptions& options) {
+  if (absl::Status s = CheckEvaluationInputs(ground_truth, estimate, options); !s.ok()) return s;
+  const int n = static_cast<int>(estimate.size());
+  EvaluationResult result;
+  result.num_frames = n;
+  AddSegmentErrors(ground_truth, estimate, n, options, &result);
 
   // Absolute position errors.
   Eigen::Matrix3Xd p_gt(3, n), p_est(3, n);

@@ -98,28 +98,8 @@ internal::Association StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur
   }
   if (n > 0) pool_.Run(tasks);
 
-  // Circular check: left(ref) -> left(t) by KLT, left(t) -> right(t) by a row
-  // search, which must land where right(ref) -> right(t) by KLT landed; the
-  // loop back to left(ref) is the reference's own stereo match. With dense
-  // depth the right end is read from the disparity instead.
-  std::vector<uint8_t> ok(n, 0);
-  const float margin = static_cast<float>(options_.stereo.patch_radius_px + 1);
-  pool_.ParallelFor(n, [&](int begin, int end) {
-    for (int i = begin; i < end; ++i) {
-      if (!status_left[i] || !status_right[i] || !Inside(left[i], rig_.image_size, margin)) {
-        continue;
-      }
-      if (dense) {
-        const float d = internal::SampleDisparity(cur.disparity, left[i]);
-        if (!std::isfinite(d)) continue;
-        right[i] = cv::Point2f(left[i].x - d, left[i].y);
-      } else if (!Inside(right[i], rig_.image_size, margin) ||
-                 !ClosesLoop(*cur.frame, left[i], right[i])) {
-        continue;
-      }
-      ok[i] = left[i].x - right[i].x > 0.f;
-    }
-  });
+  for (int i = 0; i < n; ++i) status_left[i] = status_left[i] && status_right[i];
+  const std::vector<uint8_t> ok = CheckTracks(cur, status_left, &left, &right);
 
   Association a;
   a.curr_from_ref_guess = curr_from_ref_guess;
@@ -134,6 +114,36 @@ internal::Association StereoOdometry::Impl::AssociateKlt(const CurrentFrame& cur
   }
   result->timings.temporal_ms += internal::MsSince(start);
   return a;
+}
+
+std::vector<uint8_t> StereoOdometry::Impl::CheckTracks(const CurrentFrame& cur,
+                                                       const std::vector<uint8_t>& tracked,
+                                                       std::vector<cv::Point2f>* left,
+                                                       std::vector<cv::Point2f>* right) {
+  // Circular check: left(ref) -> left(t) by KLT, left(t) -> right(t) by a row
+  // search, which must land where right(ref) -> right(t) by KLT landed; the
+  // loop back to left(ref) is the reference's own stereo match. With dense
+  // depth the right end is read from the disparity instead.
+  const int n = static_cast<int>(tracked.size());
+  const bool dense = !cur.disparity.empty();
+  std::vector<uint8_t> ok(n, 0);
+  const float margin = static_cast<float>(options_.stereo.patch_radius_px + 1);
+  pool_.ParallelFor(n, [&](int begin, int end) {
+    for (int i = begin; i < end; ++i) {
+      cv::Point2f& l = (*left)[i];
+      cv::Point2f& r = (*right)[i];
+      if (!tracked[i] || !Inside(l, rig_.image_size, margin)) continue;
+      if (dense) {
+        const float d = internal::SampleDisparity(cur.disparity, l);
+        if (!std::isfinite(d)) continue;
+        r = cv::Point2f(l.x - d, l.y);
+      } else if (!Inside(r, rig_.image_size, margin) || !ClosesLoop(*cur.frame, l, r)) {
+        continue;
+      }
+      ok[i] = l.x - r.x > 0.f;
+    }
+  });
+  return ok;
 }
 
 bool StereoOdometry::Impl::ClosesLoop(const StereoFrame& frame, cv::Point2f left,

@@ -148,136 +148,176 @@ void StereoOdometry::Impl::SaveState(std::string* out) const {
   }
 }
 
-absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
-  auto corrupt = [](absl::string_view what) {
-    return absl::InvalidArgumentError(absl::StrCat("engine state is corrupt: ", what));
-  };
-  ByteReader r(state);
-  uint32_t magic = 0, version = 0;
-  if (!r.Get(&magic) || magic != kMagic) {
+namespace {
+
+absl::Status Corrupt(absl::string_view what) {
+  return absl::InvalidArgumentError(absl::StrCat("engine state is corrupt: ", what));
+}
+
+// Everything a state holds, read and checked before any of it replaces the
+// engine's own.
+struct SavedState {
+  uint32_t version = 0;
+  uint8_t has_reference = 0, has_velocity = 0;
+  Rigid3d world_from_cam, velocity;
+  double velocity_dt_s = 0;
+  int64_t last_timestamp_ns = 0, num_frames = 0, last_tracked_timestamp_ns = 0;
+  internal::ScalarEstimate offset, k1;
+  internal::Reference reference;
+  cv::Mat left, right;  // the reference's base images (empty: none stored)
+};
+
+absl::Status ReadHeader(ByteReader* r, const Fingerprint& expected, SavedState* s) {
+  uint32_t magic = 0;
+  if (!r->Get(&magic) || magic != kMagic) {
     return absl::InvalidArgumentError("not an engine state (bad magic number)");
   }
-  if (!r.Get(&version) || version < kOldestVersion || version > kVersion) {
-    return absl::InvalidArgumentError(absl::StrCat("engine state has version ", version,
+  if (!r->Get(&s->version) || s->version < kOldestVersion || s->version > kVersion) {
+    return absl::InvalidArgumentError(absl::StrCat("engine state has version ", s->version,
                                                    ", this engine reads ", kOldestVersion, " to ",
                                                    kVersion));
   }
   Fingerprint saved;
-  if (!r.Get(&saved)) return corrupt("truncated header");
-  if (!(saved == Fingerprint::Of(rig_, options_))) {
+  if (!r->Get(&saved)) return Corrupt("truncated header");
+  if (!(saved == expected)) {
     return absl::InvalidArgumentError(
         absl::StrCat("engine state was saved for ", saved.width, "x", saved.height,
                      " images or other matcher/depth/detector/pyramid options than this engine's"));
   }
-  uint8_t has_reference = 0, has_velocity = 0;
-  Rigid3d world_from_cam, velocity;
-  double velocity_dt_s = 0;
-  int64_t last_timestamp_ns = 0, num_frames = 0;
-  r.Get(&has_reference);
-  r.Get(&has_velocity);
-  if (!GetRigid(&r, &world_from_cam) || !GetRigid(&r, &velocity)) return corrupt("pose");
-  r.Get(&velocity_dt_s);
-  r.Get(&last_timestamp_ns);
-  r.Get(&num_frames);
-  if (!r.ok() || has_reference > 1 || has_velocity > 1 || !(velocity_dt_s > 0.0) ||
-      !(velocity_dt_s < 1e9) || num_frames < 0 || num_frames > kMaxFrames) {
-    return corrupt("counters");
-  }
-  double offset_px = options_.self_calibration.initial_disparity_offset_px;
-  double offset_information = 0.0, offset_weighted_sum = 0.0;
-  if (version >= 2) {
-    r.Get(&offset_px);
-    r.Get(&offset_information);
-    r.Get(&offset_weighted_sum);
-    if (!r.ok() || !(std::abs(offset_px) <= options_.self_calibration.max_disparity_offset_px) ||
-        !(offset_information >= 0.0 && offset_information < 1e300) ||
-        !std::isfinite(offset_weighted_sum)) {
-      return corrupt("disparity offset");
-    }
-  }
-  int64_t last_tracked_timestamp_ns = last_timestamp_ns;
-  if (version >= 3 && !r.Get(&last_tracked_timestamp_ns)) return corrupt("last tracked time");
-  double k1 = 0.0, k1_information = 0.0, k1_weighted_sum = 0.0;
-  if (version >= 4) {
-    r.Get(&k1);
-    r.Get(&k1_information);
-    r.Get(&k1_weighted_sum);
-    if (!r.ok() || !(std::abs(k1) <= internal::kMaxRadialK1) ||
-        !(k1_information >= 0.0 && k1_information < 1e300) || !std::isfinite(k1_weighted_sum)) {
-      return corrupt("radial distortion");
-    }
-  }
+  return absl::OkStatus();
+}
 
-  Reference ref;
-  if (has_reference) {
-    r.Get(&ref.timestamp_ns);
-    if (!GetRigid(&r, &ref.world_from_cam)) return corrupt("reference pose");
-    r.Get(&ref.left_klt_median);
-    r.Get(&ref.right_klt_median);
-    for (double m : {ref.left_klt_median, ref.right_klt_median}) {
-      if (!(m >= 0.0 && m <= 1024.0)) return corrupt("reference grey level");
-    }
-    cv::Mat left, right;
-    if (!r.GetMat(&left) || !r.GetMat(&right)) return corrupt("reference images");
-    for (const cv::Mat* m : {&left, &right}) {
-      if (!m->empty() && (m->type() != CV_8UC1 || m->size() != rig_.image_size)) {
-        return corrupt("reference image size or type");
-      }
-    }
-    if (!left.empty()) BuildPyramid(left, &ref.left_pyramid);
-    if (!right.empty()) BuildPyramid(right, &ref.right_pyramid);
-    uint64_t n = 0;
-    if (!r.GetCount(4 * sizeof(float) + 3 * sizeof(double) + sizeof(int32_t), &n)) {
-      return corrupt("feature count");
-    }
-    ref.features.resize(n);
-    for (Feature& f : ref.features) {
-      int32_t age = 0;
-      r.Get(&f.left.x);
-      r.Get(&f.left.y);
-      r.Get(&f.right.x);
-      r.Get(&f.right.y);
-      for (int i = 0; i < 3; ++i) r.Get(&f.point_in_cam[i]);
-      r.Get(&age);
-      f.age = age;
-      // point_in_cam is NaN for descriptor features without depth: allowed.
-      const bool point_ok =
-          f.point_in_cam.array().isNaN().all() || f.point_in_cam.norm() <= kMaxPointM;
-      if (!r.ok() || !(std::abs(f.left.x) <= kMaxPixel) || !(std::abs(f.left.y) <= kMaxPixel) ||
-          !(std::abs(f.right.x) <= kMaxPixel) || !(std::abs(f.right.y) <= kMaxPixel) || age < 0 ||
-          age > kMaxAge || !point_ok) {
-        return corrupt("feature");
-      }
-    }
-    internal::DescriptorFrame& d = ref.descriptors;
-    uint64_t num_left_keypoints = 0;
-    if (!GetPoints(&r, &d.left_points) || !GetPoints(&r, &d.right_points) ||
-        !r.GetMat(&d.left_descriptors) || !r.GetMat(&d.right_descriptors) ||
-        !r.Get(&num_left_keypoints)) {
-      return corrupt("descriptors");
-    }
-    d.num_left_keypoints = num_left_keypoints;
-    if (d.left_points.size() != d.right_points.size() ||
-        (!d.left_descriptors.empty() &&
-         static_cast<size_t>(d.left_descriptors.rows) != d.left_points.size()) ||
-        (!d.right_descriptors.empty() &&
-         static_cast<size_t>(d.right_descriptors.rows) != d.right_points.size())) {
-      return corrupt("descriptor counts");
+absl::Status ReadMotion(ByteReader* r, SavedState* s) {
+  r->Get(&s->has_reference);
+  r->Get(&s->has_velocity);
+  if (!GetRigid(r, &s->world_from_cam) || !GetRigid(r, &s->velocity)) return Corrupt("pose");
+  r->Get(&s->velocity_dt_s);
+  r->Get(&s->last_timestamp_ns);
+  r->Get(&s->num_frames);
+  if (!r->ok() || s->has_reference > 1 || s->has_velocity > 1 || !(s->velocity_dt_s > 0.0) ||
+      !(s->velocity_dt_s < 1e9) || s->num_frames < 0 || s->num_frames > kMaxFrames) {
+    return Corrupt("counters");
+  }
+  return absl::OkStatus();
+}
+
+// One self-calibrated estimate: its value within +-max_abs, finite sums.
+bool ReadEstimate(ByteReader* r, double max_abs, internal::ScalarEstimate* e) {
+  r->Get(&e->value);
+  r->Get(&e->information);
+  r->Get(&e->weighted_sum);
+  return r->ok() && std::abs(e->value) <= max_abs && e->information >= 0.0 &&
+         e->information < 1e300 && std::isfinite(e->weighted_sum);
+}
+
+// The fields later versions added; older states start the estimates from
+// the options' initial value (k1 from 0) and count the last frame as tracked.
+absl::Status ReadVersionedFields(ByteReader* r, const SelfCalibrationOptions& sc, SavedState* s) {
+  s->offset.value = sc.initial_disparity_offset_px;
+  if (s->version >= 2 && !ReadEstimate(r, sc.max_disparity_offset_px, &s->offset)) {
+    return Corrupt("disparity offset");
+  }
+  s->last_tracked_timestamp_ns = s->last_timestamp_ns;
+  if (s->version >= 3 && !r->Get(&s->last_tracked_timestamp_ns)) {
+    return Corrupt("last tracked time");
+  }
+  if (s->version >= 4 && !ReadEstimate(r, internal::kMaxRadialK1, &s->k1)) {
+    return Corrupt("radial distortion");
+  }
+  return absl::OkStatus();
+}
+
+absl::Status ReadFeatures(ByteReader* r, std::vector<internal::Feature>* features) {
+  uint64_t n = 0;
+  if (!r->GetCount(4 * sizeof(float) + 3 * sizeof(double) + sizeof(int32_t), &n)) {
+    return Corrupt("feature count");
+  }
+  features->resize(n);
+  for (internal::Feature& f : *features) {
+    int32_t age = 0;
+    r->Get(&f.left.x);
+    r->Get(&f.left.y);
+    r->Get(&f.right.x);
+    r->Get(&f.right.y);
+    for (int i = 0; i < 3; ++i) r->Get(&f.point_in_cam[i]);
+    r->Get(&age);
+    f.age = age;
+    // point_in_cam is NaN for descriptor features without depth: allowed.
+    const bool point_ok =
+        f.point_in_cam.array().isNaN().all() || f.point_in_cam.norm() <= kMaxPointM;
+    if (!r->ok() || !(std::abs(f.left.x) <= kMaxPixel) || !(std::abs(f.left.y) <= kMaxPixel) ||
+        !(std::abs(f.right.x) <= kMaxPixel) || !(std::abs(f.right.y) <= kMaxPixel) || age < 0 ||
+        age > kMaxAge || !point_ok) {
+      return Corrupt("feature");
     }
   }
-  if (!r.AtEnd()) return corrupt("trailing or missing bytes");
+  return absl::OkStatus();
+}
 
-  has_reference_ = has_reference;
-  reference_ = std::move(ref);
-  has_velocity_ = has_velocity;
-  velocity_prev_from_curr_ = velocity;
-  velocity_dt_s_ = velocity_dt_s;
-  world_from_cam_ = world_from_cam;
-  last_timestamp_ns_ = last_timestamp_ns;
-  last_tracked_timestamp_ns_ = last_tracked_timestamp_ns;
-  num_frames_ = num_frames;
-  calibration_.Restore({offset_px, offset_information, offset_weighted_sum},
-                       {k1, k1_information, k1_weighted_sum});
+absl::Status ReadDescriptors(ByteReader* r, internal::DescriptorFrame* d) {
+  uint64_t num_left_keypoints = 0;
+  if (!GetPoints(r, &d->left_points) || !GetPoints(r, &d->right_points) ||
+      !r->GetMat(&d->left_descriptors) || !r->GetMat(&d->right_descriptors) ||
+      !r->Get(&num_left_keypoints)) {
+    return Corrupt("descriptors");
+  }
+  d->num_left_keypoints = num_left_keypoints;
+  if (d->left_points.size() != d->right_points.size() ||
+      (!d->left_descriptors.empty() &&
+       static_cast<size_t>(d->left_descriptors.rows) != d->left_points.size()) ||
+      (!d->right_descriptors.empty() &&
+       static_cast<size_t>(d->right_descriptors.rows) != d->right_points.size())) {
+    return Corrupt("descriptor counts");
+  }
+  return absl::OkStatus();
+}
+
+absl::Status ReadReference(ByteReader* r, const cv::Size& image_size, SavedState* s) {
+  internal::Reference& ref = s->reference;
+  r->Get(&ref.timestamp_ns);
+  if (!GetRigid(r, &ref.world_from_cam)) return Corrupt("reference pose");
+  r->Get(&ref.left_klt_median);
+  r->Get(&ref.right_klt_median);
+  for (double m : {ref.left_klt_median, ref.right_klt_median}) {
+    if (!(m >= 0.0 && m <= 1024.0)) return Corrupt("reference grey level");
+  }
+  if (!r->GetMat(&s->left) || !r->GetMat(&s->right)) return Corrupt("reference images");
+  for (const cv::Mat* m : {&s->left, &s->right}) {
+    if (!m->empty() && (m->type() != CV_8UC1 || m->size() != image_size)) {
+      return Corrupt("reference image size or type");
+    }
+  }
+  if (absl::Status st = ReadFeatures(r, &ref.features); !st.ok()) return st;
+  return ReadDescriptors(r, &ref.descriptors);
+}
+
+}  // namespace
+
+absl::Status StereoOdometry::Impl::RestoreState(absl::string_view state) {
+  ByteReader r(state);
+  SavedState s;
+  if (absl::Status st = ReadHeader(&r, Fingerprint::Of(rig_, options_), &s); !st.ok()) return st;
+  if (absl::Status st = ReadMotion(&r, &s); !st.ok()) return st;
+  if (absl::Status st = ReadVersionedFields(&r, options_.self_calibration, &s); !st.ok()) {
+    return st;
+  }
+  if (s.has_reference) {
+    if (absl::Status st = ReadReference(&r, rig_.image_size, &s); !st.ok()) return st;
+    if (!s.left.empty()) BuildPyramid(s.left, &s.reference.left_pyramid);
+    if (!s.right.empty()) BuildPyramid(s.right, &s.reference.right_pyramid);
+  }
+  if (!r.AtEnd()) return Corrupt("trailing or missing bytes");
+
+  has_reference_ = s.has_reference;
+  reference_ = std::move(s.reference);
+  has_velocity_ = s.has_velocity;
+  velocity_prev_from_curr_ = s.velocity;
+  velocity_dt_s_ = s.velocity_dt_s;
+  world_from_cam_ = s.world_from_cam;
+  last_timestamp_ns_ = s.last_timestamp_ns;
+  last_tracked_timestamp_ns_ = s.last_tracked_timestamp_ns;
+  num_frames_ = s.num_frames;
+  calibration_.Restore(s.offset, s.k1);
   return absl::OkStatus();
 }
 

@@ -220,6 +220,11 @@ class StereoOdometry::Impl {
   // these instead of the frames' own pyramids.
   Association AssociateKlt(const CurrentFrame& cur, const Rigid3d& curr_from_ref_guess,
                            const internal::DeepPyramids* deep, TrackResult* result);
+  // Which of the tracks (`tracked`: KLT converged in both images) end inside
+  // the images and pass the circular check (or, with dense depth, get their
+  // right end from the disparity, written into *right).
+  std::vector<uint8_t> CheckTracks(const CurrentFrame& cur, const std::vector<uint8_t>& tracked,
+                                   std::vector<cv::Point2f>* left, std::vector<cv::Point2f>* right);
   // The circular check of a sparse track ending at left/right in `frame`: on
   // one row, and the row search from the left end lands where the right
   // track did.
