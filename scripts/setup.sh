@@ -3,10 +3,11 @@
 # only those that are missing (checked with dpkg-query), so a second run does
 # nothing. Runs as root (or through sudo when that is available).
 #
-#   scripts/setup.sh          build, test and run (g++ also does ASan/UBSan/TSan)
+#   scripts/setup.sh          build and run, and the C++ tests (g++ also does ASan/UBSan/TSan)
 #   scripts/setup.sh --fuzz   also clang and its runtimes (libFuzzer), for
 #                             scripts/fuzz.sh
 #   scripts/setup.sh --format also clang-format, for scripts/check-format.sh
+#   scripts/setup.sh --tests  also what only the tests need (scripts/test.sh)
 set -euo pipefail
 
 log() { echo "[$(date '+%Y-%m-%d %H:%M:%S')] setup: $*"; }
@@ -17,13 +18,19 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler grpc-proto
   libcpp-httplib-dev python3-grpcio python3-protobuf
+)
+# What only the tests use (scripts/test.sh asks for these): the Python client
+# package's tests and its offline pip install, and the certificates the TLS
+# tests make. Not in the container's build stage, which runs setup.sh plainly.
+TEST_PACKAGES=(
   python3-numpy python3-pytest python3-pip python3-setuptools python3-wheel python3-venv openssl
 )
 for arg in "$@"; do
   case "${arg}" in
     --fuzz) PACKAGES+=(clang libclang-rt-14-dev) ;;
     --format) PACKAGES+=(clang-format git) ;;
-    *) echo "setup.sh: unknown argument '${arg}' (--fuzz, --format or nothing)" >&2; exit 2 ;;
+    --tests) PACKAGES+=("${TEST_PACKAGES[@]}") ;;
+    *) echo "setup.sh: unknown argument '${arg}' (--fuzz, --format, --tests or nothing)" >&2; exit 2 ;;
   esac
 done
 

@@ -28,6 +28,9 @@ for arg in "$@"; do
   esac
 done
 
+log "setup (with the test-only packages)"
+scripts/setup.sh --tests
+
 if [[ -z "${SANITIZE}" ]]; then
   log "build"
   scripts/build.sh
