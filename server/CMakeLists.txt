@@ -27,6 +27,8 @@ add_library(vo_server_lib
   src/vo_server.cc
   src/vo_service.cc
   src/watch_reactor.cc
+  src/web_event_stream.cc
+  src/web_server.cc
   src/worker_pool.cc)
 target_include_directories(vo_server_lib
   PUBLIC $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>
@@ -47,6 +49,20 @@ target_sources(vo_server_lib PRIVATE ${VO_SERVER_PROTO_OUT}/checkpoint.pb.cc)
 # Generated code is not ours to warn about.
 set_source_files_properties(${VO_SERVER_PROTO_OUT}/checkpoint.pb.cc PROPERTIES COMPILE_OPTIONS -w)
 target_include_directories(vo_server_lib SYSTEM PRIVATE ${VO_SERVER_PROTO_OUT})
+
+# The web view's files (web/), compiled in as byte arrays: the binary serves
+# its pages with nothing to install and nothing fetched at run time.
+file(GLOB VO_WEB_FILES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/web/*.html
+  ${CMAKE_CURRENT_SOURCE_DIR}/web/*.js ${CMAKE_CURRENT_SOURCE_DIR}/web/*.css)
+add_custom_command(
+  OUTPUT ${VO_SERVER_PROTO_OUT}/web_assets.cc
+  COMMAND ${CMAKE_COMMAND} -DOUT=${VO_SERVER_PROTO_OUT}/web_assets.cc -DDIR=${CMAKE_CURRENT_SOURCE_DIR}/web
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/web/embed_web_assets.cmake
+  DEPENDS ${VO_WEB_FILES} ${CMAKE_CURRENT_SOURCE_DIR}/web/embed_web_assets.cmake
+  COMMENT "Embedding the web view's files")
+target_sources(vo_server_lib PRIVATE ${VO_SERVER_PROTO_OUT}/web_assets.cc)
+set_source_files_properties(${VO_SERVER_PROTO_OUT}/web_assets.cc PROPERTIES
+  INCLUDE_DIRECTORIES ${CMAKE_CURRENT_SOURCE_DIR}/src)
 target_link_libraries(vo_server_lib
   PUBLIC vo_core vo_proto vo_wire gRPC::grpc++ absl::status absl::statusor absl::time
   PRIVATE gRPC::grpc++_reflection protobuf::libprotobuf glog::glog PkgConfig::VO_HTTPLIB

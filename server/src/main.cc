@@ -45,6 +45,12 @@ ABSL_FLAG(std::string, metrics_listen, "",
           "HOST:PORT for Prometheus metrics on /metrics (empty: off)");
 ABSL_FLAG(std::string, metrics_port_file, "",
           "If set, the bound metrics port is written to this file (before --port_file)");
+ABSL_FLAG(std::string, http_listen, "",
+          "HOST:PORT for the web view: live session pages, a JSON API and /metrics (empty: off; "
+          "HTTPS with --tls_cert, tokens with --auth_tokens_file)");
+ABSL_FLAG(std::string, http_port_file, "",
+          "If set, the bound web view port is written to this file (before --port_file)");
+ABSL_FLAG(int, max_viewers, 16, "Live viewers (event streams) the web view serves at once");
 ABSL_FLAG(double, shutdown_grace_s, 10.0,
           "On SIGTERM/SIGINT, time for open streams to answer their frames before they are "
           "cancelled (seconds)");
@@ -142,6 +148,8 @@ int main(int argc, char** argv) {
   options.max_image_pixels = absl::GetFlag(FLAGS_max_image_pixels);
   options.max_message_bytes = absl::GetFlag(FLAGS_max_message_bytes);
   options.metrics_listen = absl::GetFlag(FLAGS_metrics_listen);
+  options.http_listen = absl::GetFlag(FLAGS_http_listen);
+  options.max_viewers = absl::GetFlag(FLAGS_max_viewers);
   options.tls_cert_file = absl::GetFlag(FLAGS_tls_cert);
   options.tls_key_file = absl::GetFlag(FLAGS_tls_key);
   options.tls_client_ca_file = absl::GetFlag(FLAGS_tls_client_ca);
@@ -177,6 +185,7 @@ int main(int argc, char** argv) {
   };
   if (!write_port(absl::GetFlag(FLAGS_metrics_port_file), (*server)->metrics_port(),
                   "metrics_port_file") ||
+      !write_port(absl::GetFlag(FLAGS_http_port_file), (*server)->http_port(), "http_port_file") ||
       !write_port(absl::GetFlag(FLAGS_port_file), (*server)->port(), "port_file")) {
     (*server)->Shutdown(absl::ZeroDuration());
     return 1;

@@ -21,6 +21,7 @@
 #include "session_registry.h"
 #include "tls.h"
 #include "vo_service.h"
+#include "web_server.h"
 #include "worker_pool.h"
 
 namespace vo::server {
@@ -113,6 +114,14 @@ absl::Status VoServerOptions::Validate() const {
       return absl::InvalidArgumentError(absl::StrCat("metrics_listen: ", s.message()));
     }
   }
+  if (!http_listen.empty()) {
+    std::string host;
+    int port = 0;
+    if (absl::Status s = SplitHostPort(http_listen, &host, &port); !s.ok()) {
+      return absl::InvalidArgumentError(absl::StrCat("http_listen: ", s.message()));
+    }
+  }
+  if (max_viewers < 0) return absl::InvalidArgumentError("max_viewers must be >= 0");
   return absl::OkStatus();
 }
 
@@ -133,6 +142,7 @@ struct VoServer::Impl {
   std::unique_ptr<VoService> service;
   std::unique_ptr<grpc::Server> server;
   std::unique_ptr<MetricsHttpServer> metrics_http;
+  std::unique_ptr<WebServer> web;
   std::thread reaper;
 
   std::mutex mu;
@@ -274,6 +284,19 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
     }
     impl.metrics_http = *std::move(http);
   }
+  if (!options.http_listen.empty()) {
+    absl::StatusOr<std::unique_ptr<WebServer>> web =
+        WebServer::Start(WebServerOptions{options.http_listen, options.tls_cert_file,
+                                          options.tls_key_file, options.max_viewers},
+                         impl.service.get(), impl.metrics.get());
+    if (!web.ok()) {
+      impl.server->Shutdown(std::chrono::system_clock::now());
+      impl.pool->Shutdown();
+      return web.status();
+    }
+    impl.web = *std::move(web);
+    LOG(INFO) << "web view on " << options.http_listen << " (port " << impl.web->port() << ")";
+  }
 
   impl.reaper =
       std::thread([&impl, timeout = registry_options.idle_timeout] { impl.ReaperLoop(timeout); });
@@ -303,6 +326,8 @@ VoServer::~VoServer() { Shutdown(absl::ZeroDuration()); }
 int VoServer::metrics_port() const {
   return impl_->metrics_http != nullptr ? impl_->metrics_http->port() : 0;
 }
+
+int VoServer::http_port() const { return impl_->web != nullptr ? impl_->web->port() : 0; }
 
 std::shared_ptr<grpc::Channel> VoServer::InProcessChannel() {
   return impl_->server->InProcessChannel(grpc::ChannelArguments());
@@ -343,6 +368,7 @@ void VoServer::Shutdown(absl::Duration grace) {
   }
   if (impl.reaper.joinable()) impl.reaper.join();
   impl.metrics_http.reset();
+  impl.web.reset();
   impl.pool->Shutdown();
   LOG(INFO) << "shutdown complete";
   {

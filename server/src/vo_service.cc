@@ -44,21 +44,26 @@ VoService::~VoService() = default;
 
 absl::StatusOr<std::string> VoService::Authenticate(
     const grpc::CallbackServerContext& context) const {
+  std::vector<absl::string_view> values;
+  const auto [begin, end] = context.client_metadata().equal_range("authorization");
+  for (auto it = begin; it != end; ++it) values.emplace_back(it->second.data(), it->second.size());
+  return AuthenticateHeaders(values);
+}
+
+absl::StatusOr<std::string> VoService::AuthenticateHeaders(
+    const std::vector<absl::string_view>& authorization) const {
   if (options_.tokens == nullptr) return std::string(kAnonymousPrincipal);
-  const auto& metadata = context.client_metadata();
-  // Exactly one header: with two, which one counts would be up to whoever
-  // reads them, and a proxy might check a different one than we do.
-  const auto [begin, end] = metadata.equal_range("authorization");
-  if (begin == end) {
+  if (authorization.empty()) {
     return absl::UnauthenticatedError(
         "this server requires 'authorization: Bearer <token>' metadata "
         "(vo_client --auth_token_file)");
   }
-  if (std::next(begin) != end) {
+  // Exactly one header: with two, which one counts would be up to whoever
+  // reads them, and a proxy might check a different one than we do.
+  if (authorization.size() > 1) {
     return absl::UnauthenticatedError("more than one authorization metadata entry");
   }
-  return options_.tokens->Authenticate(
-      absl::string_view(begin->second.data(), begin->second.size()));
+  return options_.tokens->Authenticate(authorization.front());
 }
 
 absl::Status VoService::AnswerForMissingSession(absl::string_view id, const absl::Status& not_found,
@@ -90,10 +95,30 @@ absl::StatusOr<std::shared_ptr<Session>> VoService::FindAuthorized(
     grpc::CallbackServerContext* context, absl::string_view session_id) const {
   absl::StatusOr<std::string> principal = Authenticate(*context);
   if (!principal.ok()) return principal.status();
+  return FindOwned(*principal, session_id, context);
+}
+
+absl::StatusOr<std::shared_ptr<Session>> VoService::FindOwned(
+    absl::string_view principal, absl::string_view session_id,
+    grpc::CallbackServerContext* context) const {
   absl::StatusOr<std::shared_ptr<Session>> session = registry_->Get(session_id);
   if (!session.ok()) return AnswerForMissingSession(session_id, session.status(), context);
-  if (absl::Status s = CheckOwner(**session, *principal); !s.ok()) return s;
+  if (absl::Status s = CheckOwner(**session, principal); !s.ok()) return s;
   return session;
+}
+
+void VoService::ListSessionsOf(absl::string_view principal,
+                               v1::ListSessionsResponse* response) const {
+  for (const std::shared_ptr<Session>& session : registry_->ListOwnedBy(principal)) {
+    SessionInfoToProto(session->Info(), response->add_sessions());
+  }
+}
+
+void VoService::AppendTrajectory(const std::vector<TrajectoryEntry>& entries, uint64_t from_frame,
+                                 v1::GetTrajectoryResponse* response) {
+  for (const TrajectoryEntry& e : entries) {
+    if (e.frame_index >= from_frame) *response->add_poses() = PoseUpdateFromEntry(e, false);
+  }
 }
 
 bool VoService::RegisterStream(DrainableStream* stream) {
@@ -268,14 +293,14 @@ grpc::ServerUnaryReactor* VoService::GetTrajectory(grpc::CallbackServerContext* 
   // Thousands of poses to copy and format: on the pool.
   pool_->Post([session = *std::move(session), format, response, reactor] {
     const std::vector<TrajectoryEntry> entries = session->trajectory().Snapshot();
-    Trajectory text_poses;
-    for (const TrajectoryEntry& e : entries) {
-      *response->add_poses() = PoseUpdateFromEntry(e, /*replayed=*/false);
-      if (format.has_value()) {
+    AppendTrajectory(entries, 0, response);
+    if (format.has_value()) {
+      Trajectory text_poses;
+      for (const TrajectoryEntry& e : entries) {
         text_poses.push_back(StampedPose{e.result.timestamp_ns * 1e-9, e.result.world_from_cam});
       }
+      response->set_text(FormatTrajectory(text_poses, *format));
     }
-    if (format.has_value()) response->set_text(FormatTrajectory(text_poses, *format));
     reactor->Finish(grpc::Status::OK);
   });
   return reactor;
@@ -290,9 +315,7 @@ grpc::ServerUnaryReactor* VoService::ListSessions(grpc::CallbackServerContext* c
     reactor->Finish(ToGrpcStatus(principal.status()));
     return reactor;
   }
-  for (const std::shared_ptr<Session>& session : registry_->ListOwnedBy(*principal)) {
-    SessionInfoToProto(session->Info(), response->add_sessions());
-  }
+  ListSessionsOf(*principal, response);
   reactor->Finish(grpc::Status::OK);
   return reactor;
 }

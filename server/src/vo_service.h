@@ -8,6 +8,7 @@
 #include <mutex>
 #include <set>
 #include <string>
+#include <vector>
 
 #include "absl/status/statusor.h"
 #include "absl/time/time.h"
@@ -132,6 +133,23 @@ class VoService final : public vo::v1::VisualOdometry::CallbackService {
   // own reaction, before Finish.
   absl::StatusOr<std::shared_ptr<Session>> FindAuthorized(grpc::CallbackServerContext* context,
                                                           absl::string_view session_id) const;
+
+  // The transport-neutral halves of the above, shared with the HTTP API
+  // (web_server.h) so both check callers and sessions the same way.
+  // `authorization`: the values of the call's authorization header(s).
+  absl::StatusOr<std::string> AuthenticateHeaders(
+      const std::vector<absl::string_view>& authorization) const;
+  // FindAuthorized for an authenticated `principal`; `context` may be null
+  // (no trailing metadata for a redirect).
+  absl::StatusOr<std::shared_ptr<Session>> FindOwned(absl::string_view principal,
+                                                     absl::string_view session_id,
+                                                     grpc::CallbackServerContext* context) const;
+  // ListSessions' answer for `principal`.
+  void ListSessionsOf(absl::string_view principal, vo::v1::ListSessionsResponse* response) const;
+  // Stored poses (a TrajectoryStore snapshot) from `from_frame` on, as
+  // GetTrajectory sends them. Converts every pose: call off gRPC's threads.
+  static void AppendTrajectory(const std::vector<TrajectoryEntry>& entries, uint64_t from_frame,
+                               vo::v1::GetTrajectoryResponse* response);
   // False when draining (the stream must finish with UNAVAILABLE).
   bool RegisterStream(DrainableStream* stream);
   // Idempotent. After it returns the service no longer pins `stream`.

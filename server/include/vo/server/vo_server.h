@@ -56,6 +56,11 @@ struct VoServerOptions {
   int64_t max_message_bytes = 0;
   // HOST:PORT for Prometheus text on /metrics; empty = no metrics endpoint.
   std::string metrics_listen;
+  // HOST:PORT for the web view (pages, JSON API, /metrics; web_server.h);
+  // empty = off. HTTPS with tls_cert_file, the token of auth_tokens_file.
+  std::string http_listen;
+  // Live viewers (event streams) the web view serves at once.
+  int max_viewers = 16;
   // Folder for session checkpoints; empty = none. Set: every processed frame
   // and the engine state after it are written there before the frame is
   // answered, and on start the sessions found there are continued, so a
@@ -108,6 +113,7 @@ class VoServer {
 
   int port() const { return port_; }
   int metrics_port() const;  // 0 without a metrics endpoint
+  int http_port() const;     // 0 without the web view
   const VoServerOptions& options() const { return options_; }
 
   // A channel to this server that bypasses the network (unit tests).
