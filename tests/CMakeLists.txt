@@ -59,6 +59,32 @@ if(EXISTS ${VO_PYTHON3} AND VO_PROTO_PYTHON_DIR)
   endif()
 endif()
 
+# The web view in a real browser: Debian's chromium, headless, driven by
+# puppeteer-core (tests/web/package-lock.json, installed into the build tree
+# by the fixture e2e/web_npm_ci). The page test skips (77) without chromium
+# or node_modules, unless CI is set.
+find_program(VO_NODE node)
+find_program(VO_NPM npm)
+if(VO_NODE AND VO_NPM)
+  set(VO_WEB_TEST_DIR ${CMAKE_BINARY_DIR}/tests/web)
+  add_test(NAME e2e/web_npm_ci
+    COMMAND ${CMAKE_COMMAND} -DSRC=${CMAKE_CURRENT_SOURCE_DIR}/web -DDST=${VO_WEB_TEST_DIR}
+      -DNPM=${VO_NPM} -P ${CMAKE_CURRENT_SOURCE_DIR}/web/NpmCi.cmake)
+  set_tests_properties(e2e/web_npm_ci PROPERTIES FIXTURES_SETUP vo_web_node_modules
+    LABELS e2e TIMEOUT 300)
+  add_test(NAME e2e/web_session_page
+    COMMAND ${VO_NODE} ${CMAKE_CURRENT_SOURCE_DIR}/web/session_page_test.js
+      --server_binary=$<TARGET_FILE:vo_server> --client_binary=$<TARGET_FILE:vo_client>
+      --sequence=${PROJECT_SOURCE_DIR}/tests/data/kitti00_sample
+      --work_dir=${CMAKE_BINARY_DIR}/test_tmp/web_session_page)
+  vo_test_labels(VO_WEB_TEST_LABELS e2e/web_session_page e2e)
+  set_tests_properties(e2e/web_session_page PROPERTIES FIXTURES_REQUIRED vo_web_node_modules
+    ENVIRONMENT "NODE_PATH=${VO_WEB_TEST_DIR}/node_modules" SKIP_RETURN_CODE 77
+    LABELS "${VO_WEB_TEST_LABELS}" RUN_SERIAL TRUE TIMEOUT 120)
+else()
+  message(STATUS "tests/: node or npm missing; the web view's browser test is not registered")
+endif()
+
 # The stereo_vo Python package (client/python): pip-installed into the build
 # tree, pytest against real servers, and the Python examples of
 # client/examples/. CTest names python/test_<file>, label `python`.

@@ -73,13 +73,14 @@
     if (!manual) top.fit(extentOf(data.x, data.z), 30);
     if (follow.checked && n) { top.cu = data.x[n - 1]; top.cv = data.z[n - 1]; }
     Plot.drawGrid(ctx, top);
-    Plot.drawPath(ctx, top, data.x, data.z);
     ctx.fillStyle = Plot.LOST_COLOR;
     for (const i of data.lostAt) {
       const [x, y] = top.toPixel(data.x[i], data.z[i]);
-      ctx.fillRect(x - 2, y - 2, 4, 4);
+      ctx.fillRect(x - 3, y - 3, 6, 6);
     }
+    // Under the path, so the path's own pixels show its whole extent.
     if (n) drawMarker(ctx, top, data.x[n - 1], data.z[n - 1], data.forward);
+    Plot.drawPath(ctx, top, data.x, data.z);
   }
 
   function drawSide() {
