@@ -1,0 +1,289 @@
+// vo_server's web view (--http_listen) over real HTTP on 127.0.0.1: the
+// event stream of a run equals GetTrajectory, a stalled viewer neither slows
+// tracking nor makes the server hold poses for it, tokens and owners are
+// checked as on gRPC, and the limits answer with their codes.
+
+#include <arpa/inet.h>
+#include <google/protobuf/util/json_util.h>
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "absl/strings/match.h"
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_split.h"
+#include "process_util.h"
+#include "sample_session.h"
+#include "test_support.h"
+#include "vo/v1/visual_odometry.grpc.pb.h"
+// Last: httplib pulls in <resolv.h>, whose `_res` macro breaks Eigen headers.
+#include <httplib.h>
+
+namespace vo::e2e {
+namespace {
+
+constexpr char kAliceToken[] = "alice-web-token-0123456789";
+constexpr char kBobToken[] = "bob-web-token-0123456789";
+constexpr int kSampleFrames = 30;
+
+// A vo_server with the web view on an ephemeral port.
+struct WebServerProcess {
+  WebServerProcess(const std::string& dir, std::vector<std::string> flags)
+      : http_port_file(dir + "/server.http_port") {
+    flags.push_back("--http_listen=127.0.0.1:0");
+    flags.push_back("--http_port_file=" + http_port_file);
+    server = std::make_unique<ServerProcess>(dir, flags);
+    EXPECT_TRUE(
+        absl::SimpleAtoi(absl::StripAsciiWhitespace(ReadWholeFile(http_port_file)), &http_port));
+  }
+  httplib::Client Http() const { return httplib::Client("127.0.0.1", http_port); }
+
+  std::string http_port_file;
+  std::unique_ptr<ServerProcess> server;
+  int http_port = 0;
+};
+
+std::vector<std::string> StreamArgs(const ServerProcess& server, std::vector<std::string> extra) {
+  std::vector<std::string> argv = {VO_CLIENT_BINARY, "stream", "--server=" + server.address(),
+                                   "--sequence=" + Sample(), "--json"};
+  argv.insert(argv.end(), extra.begin(), extra.end());
+  return argv;
+}
+
+// The first session id in /api/sessions, once one has processed a frame.
+std::string WaitForSession(httplib::Client& http) {
+  std::string id;
+  PollUntil(
+      [&] {
+        httplib::Result r = http.Get("/api/sessions");
+        vo::v1::ListSessionsResponse list;
+        if (!r || r->status != 200 ||
+            !google::protobuf::util::JsonStringToMessage(r->body, &list).ok() ||
+            list.sessions().empty() || list.sessions(0).frames_processed() == 0) {
+          return false;
+        }
+        id = list.sessions(0).session_id();
+        return true;
+      },
+      absl::Seconds(20));
+  return id;
+}
+
+// The `data:` payloads of `count` events of /events (from_frame = `from`).
+std::vector<std::string> ReadEvents(int port, const std::string& id, int count, int from = 0) {
+  std::vector<std::string> events;
+  std::string buffer;
+  httplib::Client http("127.0.0.1", port);
+  http.set_read_timeout(20, 0);
+  http.Get(absl::StrCat("/api/sessions/", id, "/events?from_frame=", from),
+           [&](const char* data, size_t size) {
+             buffer.append(data, size);
+             for (size_t end; (end = buffer.find("\n\n")) != std::string::npos;) {
+               for (absl::string_view line : absl::StrSplit(buffer.substr(0, end), '\n')) {
+                 if (absl::ConsumePrefix(&line, "data: ")) events.emplace_back(line);
+               }
+               buffer.erase(0, end + 2);
+             }
+             return static_cast<int>(events.size()) < count;
+           });
+  return events;
+}
+
+std::string PoseJson(const vo::v1::PoseUpdate& pose) {
+  std::string json;
+  google::protobuf::util::JsonPrintOptions options;
+  options.always_print_primitive_fields = true;
+  EXPECT_TRUE(google::protobuf::util::MessageToJsonString(pose, &json, options).ok());
+  return json;
+}
+
+TEST(WebView, EventsOfALiveRunEqualGetTrajectory) {
+  const std::string dir = vo::testing::MakeTempDir("e2e_web");
+  WebServerProcess web(dir, {});
+  ChildProcess client(StreamArgs(*web.server, {"--rate_hz=20", "--keep_session"}),
+                      dir + "/client.stdout", dir + "/client.stderr");
+  httplib::Client http = web.Http();
+  const std::string id = WaitForSession(http);
+  ASSERT_FALSE(id.empty());
+  const std::vector<std::string> events = ReadEvents(web.http_port, id, kSampleFrames);
+  ASSERT_EQ(client.WaitFor(absl::Seconds(60)), 0) << client.Stderr();
+
+  auto stub = vo::v1::VisualOdometry::NewStub(
+      grpc::CreateChannel(web.server->address(), grpc::InsecureChannelCredentials()));
+  grpc::ClientContext context;
+  vo::v1::GetTrajectoryRequest request;
+  request.set_session_id(id);
+  vo::v1::GetTrajectoryResponse trajectory;
+  ASSERT_TRUE(stub->GetTrajectory(&context, request, &trajectory).ok());
+  ASSERT_EQ(trajectory.poses_size(), kSampleFrames);
+  ASSERT_EQ(events.size(), static_cast<size_t>(kSampleFrames));
+  for (int i = 0; i < kSampleFrames; ++i) {
+    EXPECT_EQ(events[i], PoseJson(trajectory.poses(i))) << "frame " << i;
+  }
+  // The trajectory endpoint is GetTrajectory in JSON, from any frame on.
+  httplib::Result tail = http.Get(absl::StrCat("/api/sessions/", id, "/trajectory?from_frame=25"));
+  ASSERT_TRUE(tail && tail->status == 200);
+  vo::v1::GetTrajectoryResponse parsed;
+  ASSERT_TRUE(google::protobuf::util::JsonStringToMessage(tail->body, &parsed).ok());
+  ASSERT_EQ(parsed.poses_size(), 5);
+  EXPECT_EQ(PoseJson(parsed.poses(0)), PoseJson(trajectory.poses(25)));
+}
+
+// A socket that asks for /events and then reads nothing, with the smallest
+// receive buffer the kernel allows, so the server's writes block at once.
+int OpenStalledViewer(int port, const std::string& id) {
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  int small = 1024;
+  setsockopt(fd, SOL_SOCKET, SO_RCVBUF, &small, sizeof(small));
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_port = htons(static_cast<uint16_t>(port));
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  EXPECT_EQ(connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)), 0);
+  const std::string request =
+      absl::StrCat("GET /api/sessions/", id, "/events?from_frame=0 HTTP/1.1\r\nHost: x\r\n\r\n");
+  EXPECT_EQ(write(fd, request.data(), request.size()), static_cast<ssize_t>(request.size()));
+  return fd;
+}
+
+void CloseSession(const ServerProcess& server, const std::string& id) {
+  vo::v1::CloseSessionRequest request;
+  request.set_session_id(id);
+  vo::v1::CloseSessionResponse closed;
+  grpc::ClientContext context;
+  EXPECT_TRUE(vo::v1::VisualOdometry::NewStub(
+                  grpc::CreateChannel(server.address(), grpc::InsecureChannelCredentials()))
+                  ->CloseSession(&context, request, &closed)
+                  .ok());
+}
+
+struct StalledRun {
+  double fps = 0.0;
+  int64_t rss_growth_kib = 0;
+  size_t events_after_stall = 0;
+  std::string last_event;
+};
+
+// One `stream --preload` run, the same steps with or without a viewer that
+// asks for the session's events and reads none until the run is over.
+StalledRun RunWithViewer(const WebServerProcess& web, const std::string& dir, bool stall) {
+  StalledRun run;
+  const int64_t rss_before = ResidentKib(web.server->process().pid());
+  ChildProcess client(StreamArgs(*web.server, {"--preload", "--keep_session"}),
+                      dir + "/client.stdout", dir + "/client.stderr");
+  httplib::Client http = web.Http();
+  const std::string id = WaitForSession(http);
+  const int fd = stall ? OpenStalledViewer(web.http_port, id) : -1;
+  EXPECT_EQ(client.WaitFor(absl::Seconds(60)), 0) << client.Stderr();
+  run.fps = JsonNumberField(LastLine(client.Stdout()), "fps").value_or(0.0);
+  run.rss_growth_kib = ResidentKib(web.server->process().pid()) - rss_before;
+  if (stall) {
+    // The viewer reads again: every pose, once, in order, from the store.
+    const std::vector<std::string> events = ReadEvents(web.http_port, id, kSampleFrames);
+    run.events_after_stall = events.size();
+    if (!events.empty()) run.last_event = events.back();
+    close(fd);
+  }
+  CloseSession(*web.server, id);
+  return run;
+}
+
+TEST(WebView, StalledViewerDoesNotSlowTrackingAndIsResynchronisedFromTheTrajectory) {
+  const std::string dir = vo::testing::MakeTempDir("e2e_web");
+  WebServerProcess web(dir, {});
+  // Runs with and without the stalled viewer alternate, so load from
+  // elsewhere on the machine hits both alike; the best of each is compared.
+  double baseline = 0.0, stalled = 0.0;
+  for (int round = 0; round < 3; ++round) {
+    baseline = std::max(baseline, RunWithViewer(web, dir, false).fps);
+    const StalledRun run = RunWithViewer(web, dir, true);
+    stalled = std::max(stalled, run.fps);
+    EXPECT_EQ(run.events_after_stall, static_cast<size_t>(kSampleFrames));
+    EXPECT_TRUE(absl::StrContains(run.last_event, "\"frameIndex\":\"29\""));
+    // A session's engine and trajectory, not a copy of its events per viewer.
+    EXPECT_LT(run.rss_growth_kib, 64 * 1024);
+  }
+  EXPECT_GE(stalled, 0.95 * baseline) << "stalled " << stalled << " fps, baseline " << baseline;
+}
+
+std::string WriteTokens(const std::string& dir) {
+  WriteWholeFile(dir + "/tokens.txt",
+                 absl::StrCat("alice ", kAliceToken, "\nbob ", kBobToken, "\n"));
+  WriteWholeFile(dir + "/alice.token", kAliceToken);
+  return dir + "/tokens.txt";
+}
+
+TEST(WebView, TokensAndOwnersAreCheckedAsOnGrpc) {
+  const std::string dir = vo::testing::MakeTempDir("e2e_web");
+  WebServerProcess web(dir, {"--auth_tokens_file=" + WriteTokens(dir)});
+  const CommandResult r = RunCommand(
+      StreamArgs(*web.server, {"--keep_session", "--auth_token_file=" + dir + "/alice.token"}), dir,
+      "alice");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string id = JsonStringField(LastLine(r.out), "session_id");
+  ASSERT_FALSE(id.empty());
+  const std::string trajectory = absl::StrCat("/api/sessions/", id, "/trajectory");
+  httplib::Client http = web.Http();
+  for (const std::string& path : {std::string("/"), std::string("/api/sessions"), trajectory}) {
+    httplib::Result anonymous = http.Get(path);
+    ASSERT_TRUE(anonymous);
+    EXPECT_EQ(anonymous->status, 401) << path;
+  }
+  const httplib::Headers alice = {{"Authorization", absl::StrCat("Bearer ", kAliceToken)}};
+  const httplib::Headers bob = {{"Authorization", absl::StrCat("Bearer ", kBobToken)}};
+  EXPECT_EQ(http.Get(trajectory, bob)->status, 403);
+  EXPECT_EQ(http.Get(absl::StrCat("/api/sessions/", id, "/events"), bob)->status, 403);
+  EXPECT_EQ(http.Get("/api/sessions", bob)->body, "{\"sessions\":[]}");
+  httplib::Result own = http.Get("/api/sessions", alice);
+  EXPECT_TRUE(absl::StrContains(own->body, id));
+  httplib::Result poses = http.Get(trajectory, alice);
+  EXPECT_EQ(poses->status, 200);
+  EXPECT_EQ(http.Get("/api/sessions/0123456789abcdef0123456789abcdef/trajectory", alice)->status,
+            404);
+  // A browser: ?token= becomes an HttpOnly cookie, and the cookie is enough.
+  httplib::Result page = http.Get(absl::StrCat("/sessions/", id, "?token=", kAliceToken));
+  ASSERT_TRUE(page);
+  EXPECT_EQ(page->status, 303);
+  const std::string cookie = page->get_header_value("Set-Cookie");
+  EXPECT_TRUE(absl::StrContains(cookie, "HttpOnly")) << cookie;
+  const std::string pair = cookie.substr(0, cookie.find(';'));
+  EXPECT_EQ(http.Get(trajectory, {{"Cookie", pair}})->status, 200);
+  EXPECT_EQ(http.Get(trajectory, {{"Cookie", "vo_token=wrong-token-0123456789"}})->status, 401);
+}
+
+TEST(WebView, LimitsAnswerWithTheirCodes) {
+  const std::string dir = vo::testing::MakeTempDir("e2e_web");
+  WebServerProcess web(dir, {"--max_viewers=1"});
+  const CommandResult r = RunCommand(StreamArgs(*web.server, {"--keep_session"}), dir, "client");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string id = JsonStringField(LastLine(r.out), "session_id");
+  httplib::Client http = web.Http();
+  EXPECT_EQ(http.Get("/no/such/page")->status, 404);
+  EXPECT_EQ(http.Get("/api/sessions/unknown/trajectory")->status, 404);
+  EXPECT_EQ(http.Get("/static/nothing.js")->status, 404);
+  EXPECT_EQ(http.Get("/?" + std::string(4000, 'a'))->status, 414);
+  httplib::Headers big;
+  for (int i = 0; i < 10; ++i) big.emplace(absl::StrCat("X-Filler-", i), std::string(1000, 'b'));
+  EXPECT_EQ(http.Get("/", big)->status, 431);
+  EXPECT_EQ(http.Get("/metrics")->status, 200);
+  // One viewer at a time: a second one is refused while the first watches.
+  const int fd = OpenStalledViewer(web.http_port, id);
+  EXPECT_TRUE(PollUntil(
+      [&] {
+        httplib::Result second = http.Get(absl::StrCat("/api/sessions/", id, "/events"));
+        return second && second->status == 503;
+      },
+      absl::Seconds(5)));
+  close(fd);
+}
+
+}  // namespace
+}  // namespace vo::e2e
