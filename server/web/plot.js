@@ -118,6 +118,10 @@ const Plot = (function () {
     ctx.fillText(`frame ${maxFrame}`, w - 80, h - 3);
     ctx.strokeStyle = GRID_COLOR;
     ctx.strokeRect(left + 0.5, top + 0.5, w - left - 4, h - top - bottom);
+    // A faint band over the whole height, so a lost run is seen at a glance.
+    ctx.fillStyle = 'rgba(220, 38, 38, 0.12)';
+    const band = Math.max(2, (w - left - 4) / Math.max(maxFrame, 1));
+    for (const f of lostFrames) ctx.fillRect(xOf(f) - band / 2, top, band, h - top - bottom);
     ctx.strokeStyle = LOST_COLOR;
     ctx.beginPath();
     for (const f of lostFrames) {

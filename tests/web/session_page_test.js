@@ -6,7 +6,7 @@
 // run with flat (textureless) frames shows one lost marker per lost frame.
 //
 // node session_page_test.js --server_binary=B --client_binary=B
-//   --sequence=DIR --work_dir=DIR [--screenshot=OUT.png]
+//   --sequence=DIR --work_dir=DIR [--screenshot=OUT.png] [--screenshot_lost=OUT.png]
 // Exit 0 pass, 1 fail, 77 skipped (no chromium or puppeteer-core; a failure
 // when the environment variable CI is set).
 const {spawn, spawnSync} = require('child_process');
@@ -101,8 +101,11 @@ function withFlatFrames(sourceDir, dir, first, count) {
   for (const f of ['calib.txt', 'times.txt']) fs.copyFileSync(path.join(source, f), path.join(dir, f));
 }
 
+// Once more on a network error: Node may reuse a kept-alive connection
+// just as the server closes it for idleness.
 async function api(base, p) {
-  const r = await fetch(base + p);
+  let r;
+  try { r = await fetch(base + p); } catch (e) { r = await fetch(base + p); }
   return r.json();
 }
 
@@ -139,7 +142,7 @@ async function pathPixelBox(browser, png) {
 async function liveRun(ctx) {
   const {browser, base, grpc, work} = ctx;
   const client = spawn(args.client_binary, ['stream', `--server=${grpc}`, `--sequence=${args.sequence}`,
-    '--rate_hz=10', '--keep_session', '--label=kitti00 sample'], {stdio: ['ignore', 'pipe', 'pipe']});
+    '--rate_hz=10', '--keep_session', `--label=${path.basename(args.sequence)}`], {stdio: ['ignore', 'pipe', 'pipe']});
   const done = new Promise((r) => client.on('exit', r));
   const sessions = await until('the session', async () => {
     const s = (await api(base, '/api/sessions')).sessions || [];
@@ -154,7 +157,9 @@ async function liveRun(ctx) {
   await until('the frame counter', async () =>
     Number(await page.$eval('#frames', (e) => e.textContent)) === processed, 20000).catch(() => {});
   const shown = Number(await page.$eval('#frames', (e) => e.textContent));
-  check(shown === processed && processed === 30, `frame counter ${shown} = frames processed ${processed} (30)`);
+  const frames = fs.readFileSync(path.join(args.sequence, 'times.txt'), 'utf8').trim().split('\n').length;
+  check(shown === processed && processed === frames,
+        `frame counter ${shown} = frames processed ${processed} (${frames} in the sequence)`);
   await sleep(300);  // one more animation frame after the last pose
   const expected = await page.evaluate(() => {
     const e = window.voView.extent(), t = window.voView.top;
@@ -193,6 +198,7 @@ async function lostRun(ctx) {
   const label = Number(await page.$eval('#lost', (e) => e.textContent));
   check(lost >= 4, `flat frames are lost: ${lost} lost frames`);
   check(markers === lost && label === lost, `lost markers ${markers}, counter ${label} = lost frames ${lost}`);
+  if (args.screenshot_lost) await page.screenshot({path: args.screenshot_lost, fullPage: true});
   await page.close();
 }
 
