@@ -285,5 +285,27 @@ TEST(WebView, LimitsAnswerWithTheirCodes) {
   close(fd);
 }
 
+TEST(WebView, ServesHttpsWithTheGrpcCertificate) {
+  const std::string dir = vo::testing::MakeTempDir("e2e_web");
+  const CommandResult cert =
+      RunCommand({"/usr/bin/openssl", "req", "-x509", "-newkey", "ec", "-pkeyopt",
+                  "ec_paramgen_curve:prime256v1", "-nodes", "-keyout", dir + "/key.pem", "-out",
+                  dir + "/cert.pem", "-days", "1", "-subj", "/CN=localhost", "-addext",
+                  "subjectAltName=IP:127.0.0.1,DNS:localhost"},
+                 dir, "openssl", absl::Seconds(60));
+  ASSERT_EQ(cert.exit_code, 0) << cert.err;
+  WebServerProcess web(dir, {"--tls_cert=" + dir + "/cert.pem", "--tls_key=" + dir + "/key.pem"});
+  httplib::SSLClient https("127.0.0.1", web.http_port);
+  https.set_ca_cert_path((dir + "/cert.pem").c_str());
+  https.enable_server_certificate_verification(true);
+  httplib::Result r = https.Get("/api/sessions");
+  ASSERT_TRUE(r) << httplib::to_string(r.error());
+  EXPECT_EQ(r->status, 200);
+  EXPECT_EQ(r->body, "{\"sessions\":[]}");
+  // Plain HTTP on the HTTPS port gets no page.
+  httplib::Result plain = web.Http().Get("/api/sessions");
+  EXPECT_TRUE(!plain || plain->status != 200);
+}
+
 }  // namespace
 }  // namespace vo::e2e
