@@ -18,7 +18,8 @@
 
   // What the browser test reads: the world -> pixel transforms and counts.
   window.voView = {top, side, data, frames: 0, lostMarkers: 0, ready: false,
-                   extent: () => extentOf(data.x, data.z)};
+                   extent: () => extentOf(data.x, data.z),
+                   addPose: (p) => addPose(p), render: () => render()};
 
   function extentOf(us, vs) {
     const e = {minU: Infinity, maxU: -Infinity, minV: Infinity, maxV: -Infinity};
@@ -93,7 +94,10 @@
 
   function draw() {
     requestAnimationFrame(draw);
-    if (!dirty) return;
+    if (dirty) render();
+  }
+
+  function render() {
     dirty = false;
     drawTop();
     drawSide();

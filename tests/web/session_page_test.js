@@ -178,6 +178,47 @@ async function liveRun(ctx) {
   await page.close();
 }
 
+// 10,000 more poses (a copy of the last one, moved along a circle) through
+// the page's own pose path: one redraw of everything stays quick.
+async function longSessionStaysUsable(page, have) {
+  const ms = await page.evaluate((have) => {
+    const v = window.voView;
+    const last = v.data.frame[v.data.frame.length - 1];
+    for (let i = 1; i <= 10000; i++) {
+      const a = i / 1000;
+      v.addPose({frameIndex: String(last + i), state: 'TRACKING_STATE_TRACKING',
+                 worldFromCam: {translation: {x: 200 * Math.sin(a), y: 0, z: 200 * (1 - Math.cos(a))},
+                                rotation: {w: 1, x: 0, y: 0, z: 0}},
+                 stats: {numInliers: 300, numTemporalMatches: 400, reprojectionRmsePx: 0.3},
+                 timings: {totalMs: 20}});
+    }
+    const t0 = performance.now();
+    v.render();
+    return performance.now() - t0;
+  }, have);
+  const frames = await page.evaluate(() => window.voView.frames);
+  check(frames === have + 10000, `page holds ${frames} frames`);
+  check(ms < 150, `one redraw at ${frames} frames takes ${ms.toFixed(1)} ms (< 150)`);
+}
+
+// The sessions list shows the session live and a click opens its page.
+async function listPage(ctx, label) {
+  const page = await ctx.browser.newPage();
+  await page.goto(`${ctx.base}/`);
+  await until('the session row', () => page.evaluate((label) =>
+    [...document.querySelectorAll('#sessions tr')].some((r) => r.cells[0].textContent === label),
+  label), 10000);
+  const row = await page.evaluate((label) => {
+    const r = [...document.querySelectorAll('#sessions tr')].find((x) => x.cells[0].textContent === label);
+    return {frames: Number(r.cells[2].textContent), id: r.dataset.id};
+  }, label);
+  check(row.frames > 0, `the list shows ${row.frames} frames for '${label}'`);
+  await Promise.all([page.waitForNavigation(),
+                     page.evaluate((id) => document.querySelector(`tr[data-id="${id}"]`).click(), row.id)]);
+  check(page.url().endsWith(`/sessions/${row.id}`), `a click opens ${page.url()}`);
+  await page.close();
+}
+
 async function lostRun(ctx) {
   const {browser, base, grpc, work} = ctx;
   const seq = path.join(work, 'flat_sequence');
@@ -199,6 +240,7 @@ async function lostRun(ctx) {
   check(lost >= 4, `flat frames are lost: ${lost} lost frames`);
   check(markers === lost && label === lost, `lost markers ${markers}, counter ${label} = lost frames ${lost}`);
   if (args.screenshot_lost) await page.screenshot({path: args.screenshot_lost, fullPage: true});
+  await longSessionStaysUsable(page, poses.length);
   await page.close();
 }
 
@@ -219,6 +261,7 @@ async function main() {
       args: ['--no-sandbox', '--disable-gpu']});
     await liveRun(ctx);
     await lostRun(ctx);
+    await listPage(ctx, 'flat frames');
   } catch (e) {
     check(false, `error: ${e.stack || e}`);
   } finally {
