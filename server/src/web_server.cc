@@ -82,16 +82,16 @@ std::string CookieToken(const httplib::Request& req) {
   return "";
 }
 
-// The caller's principal: the Authorization header(s) if any, else the
-// cookie a page visit with ?token= set, else ?token= itself.
+// The caller's principal: the Authorization header(s) if any, else ?token=
+// (a fresh one wins over a stale cookie), else the cookie it set.
 absl::StatusOr<std::string> PrincipalOf(const VoService& service, const httplib::Request& req) {
   std::vector<std::string> values;
   for (size_t i = 0; i < req.get_header_value_count("Authorization"); ++i) {
     values.push_back(req.get_header_value("Authorization", i));
   }
   if (values.empty()) {
-    std::string token = CookieToken(req);
-    if (token.empty()) token = req.get_param_value("token");
+    std::string token = req.get_param_value("token");
+    if (token.empty()) token = CookieToken(req);
     if (!token.empty()) values.push_back(absl::StrCat("Bearer ", token));
   }
   std::vector<absl::string_view> views(values.begin(), values.end());

@@ -12,6 +12,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cstdio>
 #include <string>
 #include <thread>
 #include <vector>
@@ -200,9 +201,10 @@ TEST(WebView, StalledViewerDoesNotSlowTrackingAndIsResynchronisedFromTheTrajecto
   const std::string dir = vo::testing::MakeTempDir("e2e_web");
   WebServerProcess web(dir, {});
   // Runs with and without the stalled viewer alternate, so load from
-  // elsewhere on the machine hits both alike; the best of each is compared.
+  // elsewhere on the machine hits both alike; the best of each is compared
+  // (the best run is the one least disturbed by that load).
   double baseline = 0.0, stalled = 0.0;
-  for (int round = 0; round < 3; ++round) {
+  for (int round = 0; round < 4; ++round) {
     baseline = std::max(baseline, RunWithViewer(web, dir, false).fps);
     const StalledRun run = RunWithViewer(web, dir, true);
     stalled = std::max(stalled, run.fps);
@@ -211,6 +213,7 @@ TEST(WebView, StalledViewerDoesNotSlowTrackingAndIsResynchronisedFromTheTrajecto
     // A session's engine and trajectory, not a copy of its events per viewer.
     EXPECT_LT(run.rss_growth_kib, 64 * 1024);
   }
+  std::printf("best fps: %.2f without a viewer, %.2f with a stalled one\n", baseline, stalled);
   EXPECT_GE(stalled, 0.95 * baseline) << "stalled " << stalled << " fps, baseline " << baseline;
 }
 
