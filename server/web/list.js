@@ -1,6 +1,7 @@
 'use strict';
 // The sessions table: polls /api/sessions (ListSessionsResponse JSON) and
-// derives fps from the change in frames between polls.
+// derives fps from the change in frames over the server's own activity
+// clock, so a slow or throttled page still shows the server's rate.
 (function () {
   const POLL_MS = 1000;
   const previous = new Map();  // session id -> {frames, t}
@@ -24,15 +25,18 @@
     if (cls) td.className = cls;
   }
 
+  // RFC 3339 with nanoseconds, cut to what Date.parse reads everywhere.
+  function millis(time) { return Date.parse(String(time).replace(/(\.\d{3})\d*Z$/, '$1Z')); }
+
   async function render(sessions) {
-    const now = performance.now();
     const latencies = await Promise.all(sessions.map(latencyMs));
     body.replaceChildren();
     sessions.forEach((s, i) => {
       const frames = Number(s.framesProcessed);
+      const t = millis(s.lastActivityTime);
       const before = previous.get(s.sessionId);
-      const fps = before && now > before.t ? (frames - before.frames) * 1000 / (now - before.t) : 0;
-      previous.set(s.sessionId, {frames, t: now});
+      const fps = before && t > before.t ? (frames - before.frames) * 1000 / (t - before.t) : 0;
+      previous.set(s.sessionId, {frames, t});
       const row = body.insertRow();
       row.dataset.id = s.sessionId;
       row.onclick = () => { location.href = `/sessions/${encodeURIComponent(s.sessionId)}`; };
