@@ -78,7 +78,7 @@ set(VO_SLOW_TESTS
   [[^e2e/concurrent_sessions_test\.ConcurrentSessions\.EightStreamsEachMatchTheirSoloRun$]]
   # 22 s: the bundled sequence streamed once per lossless encoding and run.
   [[^e2e/stream_vs_run_test\.StreamVsRun\.StreamGivesTheSamePosesAsRunForEveryLosslessEncoding$]]
-  # 20-28 s: eight alternating runs with and without a stalled web viewer.
+  # 15-30 s: two to four rounds of two concurrent runs, one with a stalled web viewer.
   [[^e2e/web_view_test\.WebView\.StalledViewerDoesNotSlowTrackingAndIsResynchronisedFromTheTrajectory$]]
   # 37 s: cmake --install, then builds a consumer project against the package
   # (a packaging check; a consumer without -fsanitize cannot link sanitizer builds).

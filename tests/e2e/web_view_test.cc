@@ -166,55 +166,88 @@ void CloseSession(const ServerProcess& server, const std::string& id) {
                   .ok());
 }
 
-struct StalledRun {
-  double fps = 0.0;
+// The id of the session labelled `label`, once it exists.
+std::string WaitForLabel(httplib::Client& http, const std::string& label) {
+  std::string id;
+  PollUntil(
+      [&] {
+        httplib::Result r = http.Get("/api/sessions");
+        vo::v1::ListSessionsResponse list;
+        if (!r || !google::protobuf::util::JsonStringToMessage(r->body, &list).ok()) return false;
+        for (const vo::v1::SessionInfo& s : list.sessions()) {
+          if (s.label() == label) id = s.session_id();
+        }
+        return !id.empty();
+      },
+      absl::Seconds(20));
+  return id;
+}
+
+struct PairedRun {
+  double stalled_fps = 0.0;  // the session with a viewer that reads nothing
+  double other_fps = 0.0;    // the same frames at the same time, unwatched
   int64_t rss_growth_kib = 0;
-  size_t events_after_stall = 0;
-  std::string last_event;
+  std::vector<std::string> events_after_stall;
 };
 
-// One `stream --preload` run, the same steps with or without a viewer that
-// asks for the session's events and reads none until the run is over.
-StalledRun RunWithViewer(const WebServerProcess& web, const std::string& dir, bool stall) {
-  StalledRun run;
+// Two sessions stream the sample at the same moment (--start_at_unix_s), so
+// load from elsewhere on the machine hits both alike; one of them has a
+// viewer that asks for its events and reads none until the run is over.
+PairedRun RunPair(const WebServerProcess& web, const std::string& dir, int round) {
+  PairedRun run;
   const int64_t rss_before = ResidentKib(web.server->process().pid());
-  ChildProcess client(StreamArgs(*web.server, {"--preload", "--keep_session"}),
-                      dir + "/client.stdout", dir + "/client.stderr");
-  httplib::Client http = web.Http();
-  const std::string id = WaitForSession(http);
-  const int fd = stall ? OpenStalledViewer(web.http_port, id) : -1;
-  EXPECT_EQ(client.WaitFor(absl::Seconds(60)), 0) << client.Stderr();
-  run.fps = JsonNumberField(LastLine(client.Stdout()), "fps").value_or(0.0);
-  run.rss_growth_kib = ResidentKib(web.server->process().pid()) - rss_before;
-  if (stall) {
-    // The viewer reads again: every pose, once, in order, from the store.
-    const std::vector<std::string> events = ReadEvents(web.http_port, id, kSampleFrames);
-    run.events_after_stall = events.size();
-    if (!events.empty()) run.last_event = events.back();
-    close(fd);
+  const std::string start =
+      absl::StrCat("--start_at_unix_s=", absl::ToUnixSeconds(absl::Now()) + 4);
+  std::vector<std::unique_ptr<ChildProcess>> clients;
+  for (const char* label : {"a", "b"}) {
+    clients.push_back(std::make_unique<ChildProcess>(
+        StreamArgs(*web.server,
+                   {"--preload", "--keep_session", start, absl::StrCat("--label=", label, round)}),
+        absl::StrCat(dir, "/", label, ".stdout"), absl::StrCat(dir, "/", label, ".stderr")));
   }
-  CloseSession(*web.server, id);
+  httplib::Client http = web.Http();
+  const int watched = round % 2;  // the roles swap every round
+  const std::string ids[2] = {WaitForLabel(http, absl::StrCat("a", round)),
+                              WaitForLabel(http, absl::StrCat("b", round))};
+  const int fd = OpenStalledViewer(web.http_port, ids[watched]);
+  double fps[2] = {0.0, 0.0};
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_EQ(clients[i]->WaitFor(absl::Seconds(60)), 0) << clients[i]->Stderr();
+    fps[i] = JsonNumberField(LastLine(clients[i]->Stdout()), "fps").value_or(0.0);
+  }
+  run.stalled_fps = fps[watched];
+  run.other_fps = fps[1 - watched];
+  run.rss_growth_kib = ResidentKib(web.server->process().pid()) - rss_before;
+  // The viewer reads again: every pose, once, in order, from the store.
+  run.events_after_stall = ReadEvents(web.http_port, ids[watched], kSampleFrames);
+  close(fd);
+  for (const std::string& id : ids) CloseSession(*web.server, id);
   return run;
 }
 
 TEST(WebView, StalledViewerDoesNotSlowTrackingAndIsResynchronisedFromTheTrajectory) {
   const std::string dir = vo::testing::MakeTempDir("e2e_web");
   WebServerProcess web(dir, {});
-  // Runs with and without the stalled viewer alternate, so load from
-  // elsewhere on the machine hits both alike; the best of each is compared
-  // (the best run is the one least disturbed by that load).
-  double baseline = 0.0, stalled = 0.0;
-  for (int round = 0; round < 4; ++round) {
-    baseline = std::max(baseline, RunWithViewer(web, dir, false).fps);
-    const StalledRun run = RunWithViewer(web, dir, true);
-    stalled = std::max(stalled, run.fps);
-    EXPECT_EQ(run.events_after_stall, static_cast<size_t>(kSampleFrames));
-    EXPECT_TRUE(absl::StrContains(run.last_event, "\"frameIndex\":\"29\""));
-    // A session's engine and trajectory, not a copy of its events per viewer.
-    EXPECT_LT(run.rss_growth_kib, 64 * 1024);
+  // The mean ratio over rounds that swap which session is watched; more
+  // rounds only while it is short: a real slowdown never closes the gap.
+  double ratio_sum = 0.0;
+  int rounds = 0;
+  while (rounds < 2 || (rounds < 4 && ratio_sum / rounds < 0.95)) {
+    const PairedRun run = RunPair(web, dir, rounds);
+    ASSERT_GT(run.other_fps, 0.0);
+    ratio_sum += run.stalled_fps / run.other_fps;
+    ++rounds;
+    std::printf("round %d: %.2f fps with a stalled viewer, %.2f without\n", rounds, run.stalled_fps,
+                run.other_fps);
+    ASSERT_EQ(run.events_after_stall.size(), static_cast<size_t>(kSampleFrames));
+    for (int i = 0; i < kSampleFrames; ++i) {
+      EXPECT_TRUE(absl::StrContains(run.events_after_stall[i],
+                                    absl::StrCat("{\"frameIndex\":\"", i, "\"")));
+    }
+    // Two sessions' engines and trajectories, not a copy of events per viewer.
+    EXPECT_LT(run.rss_growth_kib, 96 * 1024);
   }
-  std::printf("best fps: %.2f without a viewer, %.2f with a stalled one\n", baseline, stalled);
-  EXPECT_GE(stalled, 0.95 * baseline) << "stalled " << stalled << " fps, baseline " << baseline;
+  EXPECT_GE(ratio_sum / rounds, 0.95);
 }
 
 std::string WriteTokens(const std::string& dir) {
