@@ -30,7 +30,7 @@ function skipOrFail(why) {
 
 let puppeteer;
 try { puppeteer = require('puppeteer-core'); } catch (e) {
-  skipOrFail('puppeteer-core is not installed (the build runs npm ci in tests/web when npm exists)');
+  skipOrFail('puppeteer-core is not installed (the CTest fixture e2e/web_npm_ci runs npm ci into build/tests/web; NODE_PATH must point at its node_modules)');
 }
 if (!fs.existsSync(CHROMIUM)) skipOrFail(`${CHROMIUM} is missing (scripts/setup.sh installs chromium)`);
 
