@@ -24,6 +24,7 @@ PACKAGES=(
 # tests make. Not in the container's build stage, which runs setup.sh plainly.
 TEST_PACKAGES=(
   python3-numpy python3-pytest python3-pip python3-setuptools python3-wheel python3-venv openssl
+  chromium  # the web view's browser test (tests/web, with puppeteer-core from npm)
 )
 for arg in "$@"; do
   case "${arg}" in
