@@ -21,7 +21,8 @@ PACKAGES=(
 )
 # What only the tests use (scripts/test.sh asks for these): the Python client
 # package's tests and its offline pip install, and the certificates the TLS
-# tests make. Not in the container's build stage, which runs setup.sh plainly.
+# tests make, and the browser of the web page test. Not in the container's build stage,
+# which runs setup.sh plainly.
 TEST_PACKAGES=(
   python3-numpy python3-pytest python3-pip python3-setuptools python3-wheel python3-venv openssl
   chromium  # the web view's browser test (tests/web, with puppeteer-core from npm)
