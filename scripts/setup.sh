@@ -17,6 +17,7 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler grpc-proto
   libcpp-httplib-dev python3-grpcio python3-protobuf
+  libwebsocketpp-dev libasio-dev nlohmann-json3-dev
   python3-numpy python3-pytest python3-pip python3-setuptools python3-wheel python3-venv openssl
 )
 for arg in "$@"; do

@@ -11,10 +11,19 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(VO_HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 
 find_package(OpenSSL REQUIRED)  # libcrypto: token digests, TLS file checks (gRPC uses it too)
+# The Foxglove endpoint: websocketpp (libwebsocketpp-dev) over standalone Asio
+# (libasio-dev), JSON with nlohmann-json3-dev; all three are header-only.
+find_path(VO_WEBSOCKETPP_INCLUDE websocketpp/server.hpp REQUIRED)
+find_path(VO_ASIO_INCLUDE asio.hpp REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
 
 add_library(vo_server_lib
   src/auth.cc
   src/checkpoint_store.cc
+  src/foxglove_handshake.cc
+  src/foxglove_messages.cc
+  src/foxglove_server.cc
+  src/foxglove_session_feed.cc
   src/legacy_checkpoint_format.cc
   src/metrics.cc
   src/proto_conversion.cc
@@ -51,7 +60,9 @@ target_link_libraries(vo_server_lib
   PUBLIC vo_core vo_proto vo_wire gRPC::grpc++ absl::status absl::statusor absl::time
   PRIVATE gRPC::grpc++_reflection protobuf::libprotobuf glog::glog PkgConfig::VO_HTTPLIB
           opencv_core opencv_imgcodecs absl::strings absl::str_format Threads::Threads
-          OpenSSL::Crypto)
+          OpenSSL::Crypto nlohmann_json::nlohmann_json)
+target_include_directories(vo_server_lib SYSTEM PRIVATE ${VO_WEBSOCKETPP_INCLUDE} ${VO_ASIO_INCLUDE})
+target_compile_definitions(vo_server_lib PRIVATE ASIO_STANDALONE)
 
 add_executable(vo_server src/main.cc)
 target_compile_definitions(vo_server PRIVATE VO_VERSION="${PROJECT_VERSION}")
@@ -64,7 +75,7 @@ if(VO_BUILD_TESTS)
   target_include_directories(vo_server_test_deps INTERFACE ${CMAKE_CURRENT_SOURCE_DIR}/src)
   target_link_libraries(vo_server_test_deps INTERFACE vo_server_lib vo_core_test_support
     glog::glog opencv_core opencv_imgcodecs absl::strings absl::str_format absl::time
-    protobuf::libprotobuf gRPC::grpc++ PkgConfig::VO_HTTPLIB)
+    protobuf::libprotobuf gRPC::grpc++ PkgConfig::VO_HTTPLIB nlohmann_json::nlohmann_json)
   file(GLOB VO_SERVER_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/tests/*_test.cc)
   vo_add_tests(server vo_server_test_deps ${VO_SERVER_TESTS})
 endif()

@@ -80,3 +80,21 @@ add_test(NAME e2e/install_package
 vo_test_labels(VO_INSTALL_TEST_LABELS e2e/install_package e2e)
 set_tests_properties(e2e/install_package PROPERTIES LABELS "${VO_INSTALL_TEST_LABELS}"
   RUN_SERIAL TRUE TIMEOUT 900)
+
+# Foxglove: the official WebSocket client from npm (@foxglove/ws-protocol on
+# `ws`, tests/foxglove) against vo_server --foxglove_listen. run.sh does
+# `npm ci` into the build tree at test time (configure stays offline) and
+# skips (exit 77) without node or the packages, except under CI.
+foreach(mode stream auth)
+  add_test(NAME e2e/foxglove_${mode}
+    COMMAND ${PROJECT_SOURCE_DIR}/tests/foxglove/run.sh ${CMAKE_BINARY_DIR}/foxglove_npm ${mode}
+      --server_binary=$<TARGET_FILE:vo_server>
+      --client_binary=$<TARGET_FILE:vo_client>
+      --python=${VO_PYTHON3}
+      --python_site=${CMAKE_BINARY_DIR}/python_site
+      --sequence=${PROJECT_SOURCE_DIR}/tests/data/kitti00_sample
+      --work_dir=${CMAKE_BINARY_DIR}/test_tmp/foxglove_${mode})
+  vo_test_labels(VO_FOXGLOVE_TEST_LABELS e2e/foxglove_${mode} e2e)
+  set_tests_properties(e2e/foxglove_${mode} PROPERTIES LABELS "${VO_FOXGLOVE_TEST_LABELS}"
+    RUN_SERIAL TRUE TIMEOUT 300 SKIP_RETURN_CODE 77)
+endforeach()

@@ -79,6 +79,11 @@ ABSL_FLAG(std::vector<std::string>, peer_addresses, {},
           "Comma-separated HOST:PORT of every replica, each as it advertises itself (this one "
           "may be included): lets a replica name a session's owner; needs "
           "--advertise_address");
+ABSL_FLAG(std::string, foxglove_listen, "",
+          "HOST:PORT for the Foxglove WebSocket protocol (live sessions in Foxglove); empty = off");
+ABSL_FLAG(std::string, foxglove_port_file, "",
+          "Write the Foxglove port here (before --port_file), e.g. with --foxglove_listen=HOST:0");
+ABSL_FLAG(int, foxglove_max_clients, 8, "Foxglove clients connected at once");
 ABSL_FLAG(bool, version, false, "Print the version and exit");
 
 #ifndef VO_VERSION
@@ -154,6 +159,8 @@ int main(int argc, char** argv) {
   for (const std::string& peer : absl::GetFlag(FLAGS_peer_addresses)) {
     if (!peer.empty()) options.peer_addresses.push_back(peer);  // tolerate "a,,b" and "a,"
   }
+  options.foxglove_listen = absl::GetFlag(FLAGS_foxglove_listen);
+  options.foxglove_max_clients = absl::GetFlag(FLAGS_foxglove_max_clients);
   const double grace_s = absl::GetFlag(FLAGS_shutdown_grace_s);
   if (!(grace_s >= 0.0)) {
     LOG(ERROR) << "--shutdown_grace_s is " << grace_s << ", expected >= 0";
@@ -177,6 +184,8 @@ int main(int argc, char** argv) {
   };
   if (!write_port(absl::GetFlag(FLAGS_metrics_port_file), (*server)->metrics_port(),
                   "metrics_port_file") ||
+      !write_port(absl::GetFlag(FLAGS_foxglove_port_file), (*server)->foxglove_port(),
+                  "foxglove_port_file") ||
       !write_port(absl::GetFlag(FLAGS_port_file), (*server)->port(), "port_file")) {
     (*server)->Shutdown(absl::ZeroDuration());
     return 1;

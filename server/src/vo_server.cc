@@ -16,6 +16,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "auth.h"
+#include "foxglove_server.h"
 #include "metrics.h"
 #include "session.h"
 #include "session_registry.h"
@@ -113,6 +114,7 @@ absl::Status VoServerOptions::Validate() const {
       return absl::InvalidArgumentError(absl::StrCat("metrics_listen: ", s.message()));
     }
   }
+  if (foxglove_max_clients < 1) return bad("foxglove_max_clients", foxglove_max_clients, ">= 1");
   return absl::OkStatus();
 }
 
@@ -133,6 +135,7 @@ struct VoServer::Impl {
   std::unique_ptr<VoService> service;
   std::unique_ptr<grpc::Server> server;
   std::unique_ptr<MetricsHttpServer> metrics_http;
+  std::unique_ptr<FoxgloveServer> foxglove;
   std::thread reaper;
 
   std::mutex mu;
@@ -275,6 +278,26 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
     impl.metrics_http = *std::move(http);
   }
 
+  if (!options.foxglove_listen.empty()) {
+    FoxgloveServerOptions foxglove_options;
+    foxglove_options.listen = options.foxglove_listen;
+    foxglove_options.max_clients = options.foxglove_max_clients;
+    foxglove_options.tokens = tokens;
+    absl::StatusOr<std::unique_ptr<FoxgloveServer>> foxglove =
+        FoxgloveServer::Start(foxglove_options, impl.registry.get());
+    if (!foxglove.ok()) {
+      impl.server->Shutdown(std::chrono::system_clock::now());
+      impl.pool->Shutdown();
+      return foxglove.status();
+    }
+    impl.foxglove = *std::move(foxglove);
+    if (credentials != nullptr) {
+      LOG(WARNING) << "--foxglove_listen serves plaintext ws:// although gRPC uses TLS: keep it "
+                      "on a trusted network or behind a TLS proxy (docs/SERVICE.md)";
+    }
+    LOG(INFO) << "Foxglove WebSocket on port " << impl.foxglove->port();
+  }
+
   impl.reaper =
       std::thread([&impl, timeout = registry_options.idle_timeout] { impl.ReaperLoop(timeout); });
   LOG(INFO) << "vo_server listening on " << options.listen << " (port " << port << "), " << workers
@@ -304,6 +327,10 @@ int VoServer::metrics_port() const {
   return impl_->metrics_http != nullptr ? impl_->metrics_http->port() : 0;
 }
 
+int VoServer::foxglove_port() const {
+  return impl_->foxglove != nullptr ? impl_->foxglove->port() : 0;
+}
+
 std::shared_ptr<grpc::Channel> VoServer::InProcessChannel() {
   return impl_->server->InProcessChannel(grpc::ChannelArguments());
 }
@@ -326,6 +353,8 @@ void VoServer::Shutdown(absl::Duration grace) {
   if (grpc::HealthCheckServiceInterface* health = impl.server->GetHealthCheckService()) {
     health->SetServingStatus(false);
   }
+  // Viewers go first: they only watch, and their watchers leave the sessions.
+  if (impl.foxglove != nullptr) impl.foxglove->Stop();
   impl.registry->StartDraining();
   impl.service->StartDraining();
   // Track streams answer what they have read and end by themselves; while

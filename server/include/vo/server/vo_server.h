@@ -76,6 +76,11 @@ struct VoServerOptions {
   // advertises itself: the tag -> address map for x-vo-owner. A tag not in
   // it stays NOT_FOUND. Needs advertise_address.
   std::vector<std::string> peer_addresses;
+  // HOST:PORT for the Foxglove WebSocket protocol (live view of sessions in
+  // Foxglove); empty = off. Plaintext ws:// even with TLS (docs/SERVICE.md).
+  std::string foxglove_listen;
+  // Foxglove clients connected at once; more are refused at the upgrade.
+  int foxglove_max_clients = 8;
 
   // InvalidArgument naming the bad field.
   absl::Status Validate() const;
@@ -107,7 +112,8 @@ class VoServer {
   VoServer& operator=(const VoServer&) = delete;
 
   int port() const { return port_; }
-  int metrics_port() const;  // 0 without a metrics endpoint
+  int metrics_port() const;   // 0 without a metrics endpoint
+  int foxglove_port() const;  // 0 without --foxglove_listen
   const VoServerOptions& options() const { return options_; }
 
   // A channel to this server that bypasses the network (unit tests).
