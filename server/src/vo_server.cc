@@ -45,6 +45,24 @@ void EnableHealthAndReflectionOnce() {
   });
 }
 
+absl::StatusOr<std::unique_ptr<FoxgloveServer>> StartFoxglove(
+    const VoServerOptions& options, std::shared_ptr<const TokenTable> tokens,
+    SessionRegistry* registry, bool grpc_uses_tls) {
+  FoxgloveServerOptions foxglove_options;
+  foxglove_options.listen = options.foxglove_listen;
+  foxglove_options.max_clients = options.foxglove_max_clients;
+  foxglove_options.tokens = std::move(tokens);
+  absl::StatusOr<std::unique_ptr<FoxgloveServer>> foxglove =
+      FoxgloveServer::Start(foxglove_options, registry);
+  if (!foxglove.ok()) return foxglove.status();
+  if (grpc_uses_tls) {
+    LOG(WARNING) << "--foxglove_listen serves plaintext ws:// although gRPC uses TLS: keep it on "
+                    "a trusted network or behind a TLS proxy (docs/SERVICE.md)";
+  }
+  LOG(INFO) << "Foxglove WebSocket on port " << (*foxglove)->port();
+  return foxglove;
+}
+
 }  // namespace
 
 absl::Status VoServerOptions::Validate() const {
@@ -279,23 +297,14 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
   }
 
   if (!options.foxglove_listen.empty()) {
-    FoxgloveServerOptions foxglove_options;
-    foxglove_options.listen = options.foxglove_listen;
-    foxglove_options.max_clients = options.foxglove_max_clients;
-    foxglove_options.tokens = tokens;
     absl::StatusOr<std::unique_ptr<FoxgloveServer>> foxglove =
-        FoxgloveServer::Start(foxglove_options, impl.registry.get());
+        StartFoxglove(options, tokens, impl.registry.get(), credentials != nullptr);
     if (!foxglove.ok()) {
       impl.server->Shutdown(std::chrono::system_clock::now());
       impl.pool->Shutdown();
       return foxglove.status();
     }
     impl.foxglove = *std::move(foxglove);
-    if (credentials != nullptr) {
-      LOG(WARNING) << "--foxglove_listen serves plaintext ws:// although gRPC uses TLS: keep it "
-                      "on a trusted network or behind a TLS proxy (docs/SERVICE.md)";
-    }
-    LOG(INFO) << "Foxglove WebSocket on port " << impl.foxglove->port();
   }
 
   impl.reaper =
