@@ -1,6 +1,7 @@
 #include "foxglove_server.h"
 
 #include <glog/logging.h>
+#include <pthread.h>
 
 #include <asio.hpp>
 #include <functional>
@@ -44,7 +45,9 @@ struct Viewer {
     size_t path_size_sent = 0;
     absl::Time path_sent = absl::InfinitePast();
   };
-  std::map<std::string, Cursor> cursors;  // by session id
+  // By subscription, then session: each subscription replays a session from
+  // its first pose, whenever it was made.
+  std::map<uint32_t, std::map<std::string, Cursor>> cursors;
 
   const uint32_t* Subscription(uint32_t channel) const {
     auto it = subscription_by_channel.find(channel);
@@ -89,9 +92,12 @@ struct FoxgloveServer::Impl {
   void AddFeed(const std::shared_ptr<Session>& session);
   void RemoveFeed(const std::string& id);
   void Pump(Hdl hdl, Viewer& viewer, FoxgloveSessionFeed& feed);
-  void SendPose(Hdl hdl, const Viewer& viewer, const FoxgloveSessionFeed& feed,
-                const TrajectoryEntry& entry);
-  void SendPath(Hdl hdl, const Viewer& viewer, FoxgloveSessionFeed& feed, Viewer::Cursor& cursor);
+  // Sends the subscription's poses from its cursor on; false once the
+  // socket holds max_queued_bytes.
+  bool PumpChannel(WsServer::connection_type& con, Hdl hdl, uint32_t subscription, uint32_t channel,
+                   const FoxgloveSessionFeed& feed, Viewer::Cursor& cursor);
+  void SendPath(Hdl hdl, uint32_t subscription, const FoxgloveSessionFeed& feed,
+                Viewer::Cursor& cursor);
   void PumpAll(const FoxgloveSessionFeed* only);
   void OnTick();
   void ArmTimer();
@@ -210,6 +216,7 @@ void FoxgloveServer::Impl::Unsubscribe(Viewer& viewer, const FoxgloveClientOp& o
     if (it == viewer.channel_by_subscription.end()) continue;
     viewer.subscription_by_channel.erase(it->second);
     viewer.channel_by_subscription.erase(it);
+    viewer.cursors.erase(id);
   }
 }
 
@@ -256,31 +263,43 @@ void FoxgloveServer::Impl::RemoveFeed(const std::string& id) {
     if (!Visible(viewer, feed)) continue;
     for (uint32_t channel : channels) {
       if (const uint32_t* sub = viewer.Subscription(channel)) {
-        viewer.channel_by_subscription.erase(*sub);
+        const uint32_t subscription = *sub;
+        viewer.cursors.erase(subscription);
+        viewer.channel_by_subscription.erase(subscription);
         viewer.subscription_by_channel.erase(channel);
       }
     }
-    viewer.cursors.erase(id);
+    for (auto& [sub, by_session] : viewer.cursors) by_session.erase(id);
     Send(hdl, unadvertise, Opcode::text);
   }
   feeds.erase(id);
 }
 
 void FoxgloveServer::Impl::Pump(Hdl hdl, Viewer& viewer, FoxgloveSessionFeed& feed) {
-  const bool per_pose = viewer.Subscription(feed.pose_channel()) != nullptr ||
-                        viewer.Subscription(feed.stats_channel()) != nullptr ||
-                        viewer.Subscription(kTfChannel) != nullptr;
-  const bool path = viewer.Subscription(feed.path_channel()) != nullptr;
-  if (!per_pose && !path) return;
   std::error_code ec;
   WsServer::connection_ptr con = ws.get_con_from_hdl(hdl, ec);
   if (ec) return;
-  Viewer::Cursor& cursor = viewer.cursors[feed.session()->id()];
+  for (uint32_t channel : {feed.pose_channel(), kTfChannel, feed.stats_channel()}) {
+    const uint32_t* sub = viewer.Subscription(channel);
+    if (sub == nullptr) continue;
+    Viewer::Cursor& cursor = viewer.cursors[*sub][feed.session()->id()];
+    if (!PumpChannel(*con, hdl, *sub, channel, feed, cursor)) return;  // the socket is full
+  }
+  if (const uint32_t* sub = viewer.Subscription(feed.path_channel())) {
+    if (con->get_buffered_amount() <= options.max_queued_bytes) {
+      SendPath(hdl, *sub, feed, viewer.cursors[*sub][feed.session()->id()]);
+    }
+  }
+}
+
+bool FoxgloveServer::Impl::PumpChannel(WsServer::connection_type& con, Hdl hdl,
+                                       uint32_t subscription, uint32_t channel,
+                                       const FoxgloveSessionFeed& feed, Viewer::Cursor& cursor) {
   const TrajectoryStore& trajectory = feed.session()->trajectory();
-  while (per_pose) {
-    if (con->get_buffered_amount() > options.max_queued_bytes) {
+  while (true) {
+    if (con.get_buffered_amount() > options.max_queued_bytes) {
       cursor.lagging = true;
-      return;
+      return false;
     }
     if (cursor.lagging) {
       // Fell behind: the poses it missed are in /path; go on from the newest.
@@ -290,33 +309,19 @@ void FoxgloveServer::Impl::Pump(Hdl hdl, Viewer& viewer, FoxgloveSessionFeed& fe
       }
     }
     std::optional<TrajectoryEntry> entry = trajectory.FirstAtOrAfter(cursor.next_index);
-    if (!entry.has_value()) break;
+    if (!entry.has_value()) return true;
     cursor.next_index = entry->frame_index + 1;
-    SendPose(hdl, viewer, feed, *entry);
-  }
-  if (path && con->get_buffered_amount() <= options.max_queued_bytes) {
-    SendPath(hdl, viewer, feed, cursor);
-  }
-}
-
-void FoxgloveServer::Impl::SendPose(Hdl hdl, const Viewer& viewer, const FoxgloveSessionFeed& feed,
-                                    const TrajectoryEntry& entry) {
-  const uint64_t log_time_ns =
-      static_cast<uint64_t>(std::max<int64_t>(0, entry.result.timestamp_ns));
-  if (const uint32_t* sub = viewer.Subscription(feed.pose_channel())) {
-    Send(hdl, FoxgloveMessageData(*sub, log_time_ns, FoxglovePoseInFrame(entry)), Opcode::binary);
-  }
-  if (const uint32_t* sub = viewer.Subscription(kTfChannel)) {
-    Send(hdl,
-         FoxgloveMessageData(*sub, log_time_ns, FoxgloveFrameTransform(entry, feed.camera_frame())),
-         Opcode::binary);
-  }
-  if (const uint32_t* sub = viewer.Subscription(feed.stats_channel())) {
-    Send(hdl, FoxgloveMessageData(*sub, log_time_ns, FoxgloveTrackStats(entry)), Opcode::binary);
+    const uint64_t log_time_ns =
+        static_cast<uint64_t>(std::max<int64_t>(0, entry->result.timestamp_ns));
+    const std::string payload = channel == kTfChannel
+                                    ? FoxgloveFrameTransform(*entry, feed.camera_frame())
+                                : channel == feed.pose_channel() ? FoxglovePoseInFrame(*entry)
+                                                                 : FoxgloveTrackStats(*entry);
+    Send(hdl, FoxgloveMessageData(subscription, log_time_ns, payload), Opcode::binary);
   }
 }
 
-void FoxgloveServer::Impl::SendPath(Hdl hdl, const Viewer& viewer, FoxgloveSessionFeed& feed,
+void FoxgloveServer::Impl::SendPath(Hdl hdl, uint32_t subscription, const FoxgloveSessionFeed& feed,
                                     Viewer::Cursor& cursor) {
   const absl::Time now = absl::Now();
   const TrajectoryStore& trajectory = feed.session()->trajectory();
@@ -330,9 +335,7 @@ void FoxgloveServer::Impl::SendPath(Hdl hdl, const Viewer& viewer, FoxgloveSessi
   const uint64_t log_time_ns =
       poses.empty() ? 0
                     : static_cast<uint64_t>(std::max<int64_t>(0, poses.back().result.timestamp_ns));
-  Send(hdl,
-       FoxgloveMessageData(*viewer.Subscription(feed.path_channel()), log_time_ns,
-                           FoxglovePosesInFrame(poses)),
+  Send(hdl, FoxgloveMessageData(subscription, log_time_ns, FoxglovePosesInFrame(poses)),
        Opcode::binary);
 }
 
@@ -406,7 +409,11 @@ absl::StatusOr<std::unique_ptr<FoxgloveServer>> FoxgloveServer::Start(FoxgloveSe
   const int bound = ws.get_local_endpoint(ec).port();
   p->SyncSessions();
   p->ArmTimer();
-  impl->thread = std::thread([p] { p->io.run(); });
+  impl->thread = std::thread([p] {
+    // Named, so top -H and the benchmark can tell the viewers' CPU apart.
+    pthread_setname_np(pthread_self(), "vo-foxglove");
+    p->io.run();
+  });
   return std::unique_ptr<FoxgloveServer>(new FoxgloveServer(std::move(impl), bound));
 }
 

@@ -174,9 +174,16 @@ async function testStream(args) {
     viewer.subscribe(viewer.topic('/tf').id);
     const stream = run(args.client_binary, ['stream', `--server=${server.grpc}`,
       `--sequence=${args.sequence}`, '--keep_session']);
+    // A viewer whose socket reads nothing must not hold up tracking.
+    const stalled = connect(server.foxPort);
+    await waitFor('the stalled viewer', () => stalled.topic('/tf'));
+    stalled.subscribe(stalled.topic('/tf').id);
+    stalled.ws._socket.pause();
     await waitFor('the session channels', () => viewer.topic('/pose'));
-    for (const suffix of ['/pose', '/path', '/stats']) viewer.subscribe(viewer.topic(suffix).id);
     await stream;
+    // Subscribed after the run (and after /tf moved on): each subscription
+    // replays the session from its first pose.
+    for (const suffix of ['/pose', '/path', '/stats']) viewer.subscribe(viewer.topic(suffix).id);
     const [session] = await trajectory(args, server);
     const expected = session.poses;
     assert.ok(expected.length >= 10, `trajectory has ${expected.length} poses`);
@@ -193,6 +200,11 @@ async function testStream(args) {
     assert.equal(tf.length, expected.length, 'tf messages');
     assert.ok(tf.every((m) => m.message.parent_frame_id === 'world'), 'tf parent');
     const paths = viewer.received(viewer.topic('/path')).length;
+    stalled.ws._socket.resume();
+    await waitFor('the stalled viewer to catch up',
+      () => stalled.received(stalled.topic('/tf')).length >= expected.length);
+    const lastTf = stalled.received(stalled.topic('/tf')).at(-1).logTime;
+    assert.equal(lastTf, BigInt(expected.at(-1).timestamp_ns), 'the stalled viewer ends at the newest pose');
     const { schemas, checked } = checkSchemas(viewer);
     await run(args.python, [path.join(__dirname, 'trajectory.py'), server.grpc, 'close'],
       { PYTHONPATH: args.python_site });
@@ -200,8 +212,10 @@ async function testStream(args) {
     assert.equal(viewer.errors.length, 0, `client errors: ${viewer.errors}`);
     console.log(`stream: ${poses.length}/${expected.length} poses, largest difference ` +
       `${worst.toExponential(2)} (<= ${kTolerance}), ${tf.length} tf, ${paths} path messages, ` +
-      `${schemas} schemas compiled, ${checked} messages valid, unadvertised on close`);
+      `${schemas} schemas compiled, ${checked} messages valid, a stalled viewer caught up with ` +
+      `${stalled.received(stalled.topic('/tf')).length} tf, unadvertised on close`);
     viewer.client.close();
+    stalled.client.close();
   } finally {
     await server.stop();
   }
