@@ -94,6 +94,8 @@ function connect(port, { token, header } = {}) {
   });
   viewer.client.on('unadvertise', (ids) => viewer.unadvertised.push(...ids));
   viewer.client.on('error', (e) => viewer.errors.push(e));
+  viewer.statuses = [];
+  viewer.client.on('status', (status) => viewer.statuses.push(status));
   viewer.client.on('close', () => { viewer.closed = true; });
   viewer.subscriptions = new Map();  // subscription id -> channel id
   viewer.client.on('message', ({ subscriptionId, timestamp, data }) => {
@@ -247,9 +249,21 @@ async function testAuth(args) {
     assert.equal(aliceTopics.length, 3, "alice's session channels");
     assert.equal(await upgradeStatus(server.foxPort, { query: `?token=${tokens.alice}` }), 503,
       'a third client beyond --foxglove_max_clients=2');
+    // Hostile client messages: each gets a status back and the viewer stays connected.
+    for (const bad of ['not json', JSON.stringify({ op: 'advertise', channels: [] }),
+      JSON.stringify({ op: 'subscribe', subscriptions: [{ id: 1, channelId: 999999 }] })]) {
+      alice.ws.send(bad);
+    }
+    alice.ws.send(new Uint8Array([1, 2, 3]));
+    await waitFor('four status messages', () => alice.statuses.length >= 4, 5000);
+    assert.deepEqual(alice.statuses.map((m) => m.level), [2, 1, 1, 2], 'status levels');
+    alice.subscribe(alice.topic('/pose').id);
+    await waitFor('poses after the bad messages', () => alice.received(alice.topic('/pose')).length >= 30);
+    assert.ok(!alice.closed, 'alice is still connected');
     console.log(`auth: no token 401, unknown token 401, wrong subprotocol 400, other principal ` +
       `sees ${bobTopics.length} channel (/tf), owner sees ${aliceTopics.length} session channels, ` +
-      `client 3 of 2 refused 503`);
+      `client 3 of 2 refused 503, 4 bad client messages answered with status and the viewer ` +
+      `went on (${alice.received(alice.topic('/pose')).length} poses)`);
     bob.client.close();
     alice.client.close();
   } finally {
