@@ -372,6 +372,10 @@ void FoxgloveServer::Impl::StopOnLoop() {
     ws.close(hdl, websocketpp::close::status::going_away, "server is shutting down", ec);
   }
   feeds.clear();  // unregisters every watcher before the loop ends
+  if (viewers.empty()) {
+    io.stop();
+    return;
+  }
   // Closing handshakes get a moment; then the loop ends regardless.
   timer.expires_after(std::chrono::milliseconds(500));
   timer.async_wait([this](const std::error_code&) { io.stop(); });
