@@ -130,7 +130,9 @@ bool FoxgloveServer::Impl::Validate(Hdl hdl) {
                     absl::StrCat("at most ", options.max_clients, " Foxglove clients"));
     return false;
   }
-  con->select_subprotocol(std::string(kFoxgloveSubprotocol));
+  std::error_code ec;
+  con->select_subprotocol(std::string(kFoxgloveSubprotocol), ec);
+  if (ec) return false;
   accepted[hdl] = std::move(principal);
   return true;
 }
