@@ -18,6 +18,7 @@ PACKAGES=(
   libgtest-dev libgmock-dev libbenchmark-dev
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler grpc-proto
   libcpp-httplib-dev python3-grpcio python3-protobuf
+  libwebsocketpp-dev libasio-dev nlohmann-json3-dev
 )
 # What only the tests use (scripts/test.sh asks for these): the Python client
 # package's tests and its offline pip install, and the certificates the TLS

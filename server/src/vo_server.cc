@@ -16,6 +16,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "auth.h"
+#include "foxglove_server.h"
 #include "metrics.h"
 #include "session.h"
 #include "session_registry.h"
@@ -43,6 +44,24 @@ void EnableHealthAndReflectionOnce() {
     grpc::EnableDefaultHealthCheckService(true);
     grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   });
+}
+
+absl::StatusOr<std::unique_ptr<FoxgloveServer>> StartFoxglove(
+    const VoServerOptions& options, std::shared_ptr<const TokenTable> tokens,
+    SessionRegistry* registry, bool grpc_uses_tls) {
+  FoxgloveServerOptions foxglove_options;
+  foxglove_options.listen = options.foxglove_listen;
+  foxglove_options.max_clients = options.foxglove_max_clients;
+  foxglove_options.tokens = std::move(tokens);
+  absl::StatusOr<std::unique_ptr<FoxgloveServer>> foxglove =
+      FoxgloveServer::Start(foxglove_options, registry);
+  if (!foxglove.ok()) return foxglove.status();
+  if (grpc_uses_tls) {
+    LOG(WARNING) << "--foxglove_listen serves plaintext ws:// although gRPC uses TLS: keep it on "
+                    "a trusted network or behind a TLS proxy (docs/SERVICE.md)";
+  }
+  LOG(INFO) << "Foxglove WebSocket on port " << (*foxglove)->port();
+  return foxglove;
 }
 
 }  // namespace
@@ -122,6 +141,7 @@ absl::Status VoServerOptions::Validate() const {
     }
   }
   if (max_viewers < 0) return absl::InvalidArgumentError("max_viewers must be >= 0");
+  if (foxglove_max_clients < 1) return bad("foxglove_max_clients", foxglove_max_clients, ">= 1");
   return absl::OkStatus();
 }
 
@@ -143,6 +163,7 @@ struct VoServer::Impl {
   std::unique_ptr<grpc::Server> server;
   std::unique_ptr<MetricsHttpServer> metrics_http;
   std::unique_ptr<WebServer> web;
+  std::unique_ptr<FoxgloveServer> foxglove;
   std::thread reaper;
 
   std::mutex mu;
@@ -298,6 +319,17 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
     LOG(INFO) << "web view on " << options.http_listen << " (port " << impl.web->port() << ")";
   }
 
+  if (!options.foxglove_listen.empty()) {
+    absl::StatusOr<std::unique_ptr<FoxgloveServer>> foxglove =
+        StartFoxglove(options, tokens, impl.registry.get(), credentials != nullptr);
+    if (!foxglove.ok()) {
+      impl.server->Shutdown(std::chrono::system_clock::now());
+      impl.pool->Shutdown();
+      return foxglove.status();
+    }
+    impl.foxglove = *std::move(foxglove);
+  }
+
   impl.reaper =
       std::thread([&impl, timeout = registry_options.idle_timeout] { impl.ReaperLoop(timeout); });
   LOG(INFO) << "vo_server listening on " << options.listen << " (port " << port << "), " << workers
@@ -328,6 +360,9 @@ int VoServer::metrics_port() const {
 }
 
 int VoServer::http_port() const { return impl_->web != nullptr ? impl_->web->port() : 0; }
+int VoServer::foxglove_port() const {
+  return impl_->foxglove != nullptr ? impl_->foxglove->port() : 0;
+}
 
 std::shared_ptr<grpc::Channel> VoServer::InProcessChannel() {
   return impl_->server->InProcessChannel(grpc::ChannelArguments());
@@ -351,6 +386,8 @@ void VoServer::Shutdown(absl::Duration grace) {
   if (grpc::HealthCheckServiceInterface* health = impl.server->GetHealthCheckService()) {
     health->SetServingStatus(false);
   }
+  // Viewers go first: they only watch, and their watchers leave the sessions.
+  if (impl.foxglove != nullptr) impl.foxglove->Stop();
   impl.registry->StartDraining();
   impl.service->StartDraining();
   // Track streams answer what they have read and end by themselves; while
