@@ -20,6 +20,7 @@ add_library(vo_server_lib
   src/proto_conversion.cc
   src/session.cc
   src/session_builder.cc
+  src/session_lease.cc
   src/session_registry.cc
   src/status_conversion.cc
   src/tls.cc

@@ -111,6 +111,8 @@ void RemoveTree(const std::string& dir) {
     ::unlink(absl::StrCat(dir, "/", name).c_str());
     ::unlink(absl::StrCat(dir, "/", name, ".tmp").c_str());
   }
+  const int64_t leases = LatestLeaseGeneration(dir);
+  for (int64_t g = 1; g <= leases; ++g) ::unlink(LeasePath(dir, g).c_str());
   ::rmdir(dir.c_str());
 }
 
@@ -315,6 +317,11 @@ absl::Status CheckpointStore::AddSession(const std::string& id, const std::strin
   if (!IsSessionId(id)) return absl::InvalidArgumentError("bad session id for a checkpoint");
   const std::string dir = SessionDir(id);
   if (::mkdir(dir.c_str(), 0700) != 0 && errno != EEXIST) return ErrnoError("cannot create", dir);
+  // Leased before anything else is written: a replica scanning the folder
+  // meanwhile sees a live owner, not a session to adopt.
+  if (leases_ != nullptr) {
+    if (absl::Status s = leases_->Acquire(id, dir); !s.ok()) return s;
+  }
   if (absl::Status s = WriteSessionRecord(dir, principal, request); !s.ok()) return s;
 
   auto files = std::make_shared<OpenFiles>();
@@ -339,6 +346,11 @@ absl::Status CheckpointStore::SaveFrame(const std::string& id, const TrajectoryE
   }
   std::lock_guard<std::mutex> files_lock(files->mu);
   if (files->removed) return absl::NotFoundError("session checkpoint was removed");
+  // Only the lease holder writes: a replica that stalled past its lease
+  // must not append to a trajectory its successor is extending.
+  if (leases_ != nullptr && !leases_->Holds(id)) {
+    return absl::FailedPreconditionError("this replica no longer holds the session's lease");
+  }
   const std::string dir = SessionDir(id);
   const absl::Time now = absl::Now();
   const bool sync = now - files->last_sync >= fsync_interval_;
@@ -373,8 +385,42 @@ void CheckpointStore::RemoveSession(const std::string& id) {
     std::lock_guard<std::mutex> files_lock(files->mu);
     files->removed = true;
   }
+  if (leases_ != nullptr) {
+    // Lost to another replica: the folder is its session now.
+    if (!leases_->Holds(id)) {
+      leases_->Forget(id);
+      return;
+    }
+    leases_->Forget(id);
+  }
   RemoveTree(SessionDir(id));
   SyncDir(dir_);
+}
+
+void CheckpointStore::ForgetSession(const std::string& id) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (auto it = open_.find(id); it != open_.end()) {
+    std::lock_guard<std::mutex> files_lock(it->second->mu);
+    it->second->removed = true;
+    open_.erase(it);
+  }
+  if (leases_ != nullptr) leases_->Release(id);
+}
+
+absl::StatusOr<CheckpointStore::StoredSession> CheckpointStore::Adopt(const std::string& id) {
+  if (!IsSessionId(id) || !FileExists(SessionDir(id))) {
+    return absl::NotFoundError(absl::StrCat("no checkpoint of session '", id, "'"));
+  }
+  if (leases_ != nullptr) {
+    if (absl::Status s = leases_->Acquire(id, SessionDir(id)); !s.ok()) return s;
+  }
+  absl::StatusOr<StoredSession> stored = LoadSession(id);
+  if (!stored.ok()) {
+    if (leases_ != nullptr) leases_->Release(id);
+    return absl::DataLossError(
+        absl::StrCat("checkpoint ", SessionDir(id), ": ", stored.status().message()));
+  }
+  return stored;
 }
 
 std::vector<absl::StatusOr<CheckpointStore::StoredSession>> CheckpointStore::LoadAll() {
@@ -388,6 +434,15 @@ std::vector<absl::StatusOr<CheckpointStore::StoredSession>> CheckpointStore::Loa
   std::sort(ids.begin(), ids.end());
   std::vector<absl::StatusOr<StoredSession>> out;
   for (const std::string& id : ids) {
+    if (leases_ != nullptr) {
+      absl::Status leased = leases_->Acquire(id, SessionDir(id));
+      // Another live replica's session: not ours to continue.
+      if (absl::IsUnavailable(leased)) continue;
+      if (!leased.ok()) {
+        out.push_back(leased);
+        continue;
+      }
+    }
     absl::StatusOr<StoredSession> stored = LoadSession(id);
     if (!stored.ok()) {
       stored = absl::DataLossError(

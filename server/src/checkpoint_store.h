@@ -12,6 +12,7 @@
 #include "absl/status/statusor.h"
 #include "absl/strings/string_view.h"
 #include "absl/time/time.h"
+#include "session_lease.h"
 #include "types.h"
 #include "vo/v1/visual_odometry.pb.h"
 
@@ -63,7 +64,20 @@ class CheckpointStore {
   };
   // Every session in the folder. A session whose files cannot be read is
   // reported as an error naming its folder (and left on disk for a human).
+  // With leases, only sessions this replica can lease (new, released, run
+  // out, or its own) are loaded; another live replica's are skipped.
   std::vector<absl::StatusOr<StoredSession>> LoadAll();
+  // One session another replica ran (its process is gone): leases it and
+  // loads it as LoadAll would. NOT_FOUND without a folder; UNAVAILABLE
+  // while a live replica holds the lease; DATA_LOSS for unreadable files
+  // or a corrupt lease.
+  absl::StatusOr<StoredSession> Adopt(const std::string& id);
+  // Drops the open files of a session this replica lost, leaving the folder.
+  void ForgetSession(const std::string& id);
+
+  // Shared folders (several replicas): every write needs the session's
+  // lease in `leases` (not owned, outlives the store). Call before use.
+  void EnableLeases(SessionLeases* leases) { leases_ = leases; }
 
   const std::string& dir() const { return dir_; }
 
@@ -77,6 +91,7 @@ class CheckpointStore {
 
   const std::string dir_;
   const absl::Duration fsync_interval_;
+  SessionLeases* leases_ = nullptr;
   std::mutex mu_;
   // shared_ptr: a SaveFrame in progress keeps its files while RemoveSession
   // takes the session out of the map.

@@ -70,6 +70,12 @@ ABSL_FLAG(std::string, checkpoint_dir, "",
 ABSL_FLAG(double, checkpoint_fsync_interval_s, 1.0,
           "fsync checkpoint files at most this often per session (a killed process loses "
           "nothing; a power cut at most this interval)");
+ABSL_FLAG(std::string, replica_id, "",
+          "This replica's name in the session leases of a shared --checkpoint_dir (empty: "
+          "host, pid and random bits, unique per process)");
+ABSL_FLAG(double, lease_ttl_s, 2.0,
+          "A session lease lasts this long without renewal: how soon another replica sharing "
+          "--checkpoint_dir takes over the sessions of one that died");
 ABSL_FLAG(std::string, advertise_address, "",
           "HOST:PORT clients reach this replica at (e.g. the pod IP): new session ids carry "
           "its tag (<8 hex>-<32 hex>) and calls for another replica's session end with "
@@ -150,6 +156,8 @@ int main(int argc, char** argv) {
   options.max_stream_duration_s = absl::GetFlag(FLAGS_max_stream_duration_s);
   options.checkpoint_dir = absl::GetFlag(FLAGS_checkpoint_dir);
   options.checkpoint_fsync_interval_s = absl::GetFlag(FLAGS_checkpoint_fsync_interval_s);
+  options.replica_id = absl::GetFlag(FLAGS_replica_id);
+  options.lease_ttl_s = absl::GetFlag(FLAGS_lease_ttl_s);
   options.advertise_address = absl::GetFlag(FLAGS_advertise_address);
   for (const std::string& peer : absl::GetFlag(FLAGS_peer_addresses)) {
     if (!peer.empty()) options.peer_addresses.push_back(peer);  // tolerate "a,,b" and "a,"

@@ -51,6 +51,8 @@ Metrics::Metrics()
 }
 
 void Metrics::SessionCreated() { sessions_created_.fetch_add(1, std::memory_order_relaxed); }
+void Metrics::SessionAdopted() { sessions_adopted_.fetch_add(1, std::memory_order_relaxed); }
+uint64_t Metrics::sessions_adopted() const { return sessions_adopted_.load(); }
 
 void Metrics::SessionEnded(SessionEndReason reason) {
   sessions_ended_[reason == SessionEndReason::kClosed ? 0 : 1].fetch_add(1,
@@ -94,7 +96,7 @@ void Metrics::ObserveStageMs(Stage stage, double ms) {
 }
 
 int64_t Metrics::active_sessions() const {
-  return static_cast<int64_t>(sessions_created_.load()) -
+  return static_cast<int64_t>(sessions_created_.load() + sessions_adopted_.load()) -
          static_cast<int64_t>(sessions_ended_[0].load() + sessions_ended_[1].load());
 }
 
@@ -117,6 +119,9 @@ std::string Metrics::RenderPrometheus() const {
   absl::StrAppend(&out, "vo_sessions_active ", active_sessions(), "\n");
   header("vo_sessions_created_total", "counter", "Sessions created.");
   absl::StrAppend(&out, "vo_sessions_created_total ", sessions_created_.load(), "\n");
+  header("vo_sessions_adopted_total", "counter",
+         "Sessions taken over from another replica's checkpoints (its lease had run out).");
+  absl::StrAppend(&out, "vo_sessions_adopted_total ", sessions_adopted_.load(), "\n");
   header("vo_sessions_ended_total", "counter", "Sessions closed by a client or evicted when idle.");
   absl::StrAppend(&out, "vo_sessions_ended_total{reason=\"closed\"} ", sessions_ended_[0].load(),
                   "\n", "vo_sessions_ended_total{reason=\"evicted\"} ", sessions_ended_[1].load(),

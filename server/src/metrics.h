@@ -41,6 +41,10 @@ class Metrics {
   Metrics();
 
   void SessionCreated();
+  // A session continued from another replica's checkpoints (not counted as
+  // created: it was created once, elsewhere).
+  void SessionAdopted();
+  uint64_t sessions_adopted() const;
   void SessionEnded(SessionEndReason reason);
   void SessionCreateFailed(absl::StatusCode code);
   void FrameProcessed(TrackingState state);
@@ -66,6 +70,7 @@ class Metrics {
   static constexpr int kNumCodes = 17;  // google.rpc.Code 0..16
 
   std::atomic<uint64_t> sessions_created_{0};
+  std::atomic<uint64_t> sessions_adopted_{0};
   std::array<std::atomic<uint64_t>, 2> sessions_ended_{};
   std::array<std::atomic<uint64_t>, kNumCodes> session_create_errors_{};
   std::array<std::atomic<uint64_t>, 3> frames_processed_{};  // by TrackingState

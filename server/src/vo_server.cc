@@ -18,6 +18,7 @@
 #include "auth.h"
 #include "metrics.h"
 #include "session.h"
+#include "session_lease.h"
 #include "session_registry.h"
 #include "tls.h"
 #include "vo_service.h"
@@ -74,6 +75,9 @@ absl::Status VoServerOptions::Validate() const {
   if (!(checkpoint_fsync_interval_s >= 0.0) || checkpoint_fsync_interval_s > 3600.0) {
     return bad("checkpoint_fsync_interval_s", checkpoint_fsync_interval_s, "0..3600");
   }
+  if (!(lease_ttl_s >= 0.2) || lease_ttl_s > 600.0) {
+    return bad("lease_ttl_s", lease_ttl_s, "0.2..600");
+  }
   if (max_stream_duration_s < 0) {
     return bad("max_stream_duration_s", max_stream_duration_s, ">= 0 (0 = no limit)");
   }
@@ -127,6 +131,8 @@ int64_t VoServerOptions::ResolvedMaxMessageBytes() const {
 
 struct VoServer::Impl {
   std::unique_ptr<Metrics> metrics;
+  // Before checkpoints and registry: both call it until they are destroyed.
+  std::unique_ptr<SessionLeases> leases;
   std::unique_ptr<CheckpointStore> checkpoints;
   std::unique_ptr<WorkerPool> pool;
   std::unique_ptr<SessionRegistry> registry;
@@ -228,6 +234,18 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
     }
     impl.checkpoints = *std::move(store);
     service_options.checkpoints = impl.checkpoints.get();
+    SessionLeasesOptions lease_options;
+    lease_options.owner = options.replica_id.empty() ? DefaultLeaseOwner() : options.replica_id;
+    lease_options.ttl = absl::Seconds(options.lease_ttl_s);
+    // Another replica runs it now: forget it here without touching its files.
+    lease_options.on_lost = [registry = impl.registry.get()](const std::vector<std::string>& ids) {
+      for (const std::string& id : ids) (void)registry->Remove(id);
+    };
+    impl.leases = std::make_unique<SessionLeases>(std::move(lease_options));
+    impl.checkpoints->EnableLeases(impl.leases.get());
+    service_options.adopt_sessions = true;
+    LOG(INFO) << "session leases in " << options.checkpoint_dir << " as replica "
+              << impl.leases->owner() << ", ttl " << absl::FormatDuration(impl.leases->ttl());
   }
   impl.service = std::make_unique<VoService>(service_options, impl.registry.get(), impl.pool.get(),
                                              impl.metrics.get());
@@ -332,6 +350,12 @@ void VoServer::Shutdown(absl::Duration grace) {
   // they do, health reports NOT_SERVING and new work gets UNAVAILABLE.
   if (!impl.service->WaitForStreamsToEnd(deadline)) {
     LOG(WARNING) << "streams still open at the shutdown deadline: cancelling them";
+  }
+  // Every answered frame is checkpointed: give the sessions up now, so
+  // another replica continues them without waiting for the leases to run out.
+  if (impl.leases != nullptr) {
+    impl.leases->StopRenewing();
+    impl.leases->ReleaseAll();
   }
   // Unary calls still running get until the deadline, then are cancelled.
   impl.server->Shutdown(absl::ToChronoTime(std::max(deadline, absl::Now())));

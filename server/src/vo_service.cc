@@ -91,6 +91,15 @@ absl::StatusOr<std::shared_ptr<Session>> VoService::FindAuthorized(
   absl::StatusOr<std::string> principal = Authenticate(*context);
   if (!principal.ok()) return principal.status();
   absl::StatusOr<std::shared_ptr<Session>> session = registry_->Get(session_id);
+  if (!session.ok() && options_.checkpoints != nullptr && options_.adopt_sessions) {
+    session = Adopt(session_id);
+    // A live replica holds it and has a tag of its own: redirect there.
+    if (absl::IsUnavailable(session.status()) &&
+        options_.replicas.OwnerOf(session_id).kind == ReplicaMap::Owner::Kind::kPeer) {
+      return AnswerForMissingSession(session_id, absl::NotFoundError(""), context);
+    }
+    if (!session.ok() && !absl::IsNotFound(session.status())) return session.status();
+  }
   if (!session.ok()) return AnswerForMissingSession(session_id, session.status(), context);
   if (absl::Status s = CheckOwner(**session, *principal); !s.ok()) return s;
   return session;
@@ -144,8 +153,8 @@ grpc::ServerUnaryReactor* VoService::CreateSession(grpc::CallbackServerContext* 
   }
   // Rectification maps and the engine take milliseconds to build: not on a
   // gRPC callback thread.
-  pool_->Post([this, request, response, reactor, principal = *std::move(principal)] {
-    absl::Status status = CreateSessionOnWorker(*request, principal, response);
+  pool_->Post([this, context, request, response, reactor, principal = *std::move(principal)] {
+    absl::Status status = CreateSessionOnWorker(*request, principal, context, response);
     if (!status.ok()) {
       metrics_->SessionCreateFailed(status.code());
       LOG(INFO) << "CreateSession refused: " << status;
@@ -157,6 +166,7 @@ grpc::ServerUnaryReactor* VoService::CreateSession(grpc::CallbackServerContext* 
 
 absl::Status VoService::CreateSessionOnWorker(const v1::CreateSessionRequest& request,
                                               const std::string& principal,
+                                              grpc::CallbackServerContext* context,
                                               v1::CreateSessionResponse* response) {
   absl::StatusOr<std::string> id = registry_->NewSessionId();
   if (!id.ok()) return id.status();
@@ -179,6 +189,8 @@ absl::Status VoService::CreateSessionOnWorker(const v1::CreateSessionRequest& re
   }
 
   response->set_session_id(*id);
+  // Initial metadata goes out with Finish, which has not run yet.
+  context->AddInitialMetadata(kSessionMetadataKey, *id);
   wire::OptionsToProto(engine_options, response->mutable_resolved_options());
   wire::RigToProto(session->config().rig, response->mutable_rectified_calibration());
   v1::ServerLimits* limits = response->mutable_limits();
@@ -196,6 +208,18 @@ absl::Status VoService::CreateSessionOnWorker(const v1::CreateSessionRequest& re
   return absl::OkStatus();
 }
 
+absl::Status VoService::ContinueStored(CheckpointStore::StoredSession& stored) const {
+  absl::StatusOr<std::shared_ptr<Session>> session =
+      BuildSession(stored.request, stored.principal, stored.id, options_, pool_, metrics_);
+  if (!session.ok()) return session.status();
+  if (absl::Status s = (*session)->RestoreCheckpoint(stored.trajectory, stored.engine_state);
+      !s.ok()) {
+    return s;
+  }
+  (*session)->EnableCheckpoints(options_.checkpoints);
+  return registry_->Insert(*session);
+}
+
 int VoService::RestoreCheckpoints() {
   if (options_.checkpoints == nullptr) return 0;
   int restored = 0;
@@ -204,24 +228,10 @@ int VoService::RestoreCheckpoints() {
       LOG(ERROR) << "not continued: " << stored.status();
       continue;
     }
-    auto fail = [&](const absl::Status& s) {
+    if (absl::Status s = ContinueStored(*stored); !s.ok()) {
       LOG(ERROR) << "checkpointed session " << ShortSessionId(stored->id)
                  << " not continued: " << s;
-    };
-    absl::StatusOr<std::shared_ptr<Session>> session =
-        BuildSession(stored->request, stored->principal, stored->id, options_, pool_, metrics_);
-    if (!session.ok()) {
-      fail(session.status());
-      continue;
-    }
-    if (absl::Status s = (*session)->RestoreCheckpoint(stored->trajectory, stored->engine_state);
-        !s.ok()) {
-      fail(s);
-      continue;
-    }
-    (*session)->EnableCheckpoints(options_.checkpoints);
-    if (absl::Status s = registry_->Insert(*session); !s.ok()) {
-      fail(s);
+      options_.checkpoints->ForgetSession(stored->id);
       continue;
     }
     LOG(INFO) << "session " << ShortSessionId(stored->id) << " continued from its checkpoint at "
@@ -229,6 +239,36 @@ int VoService::RestoreCheckpoints() {
     ++restored;
   }
   return restored;
+}
+
+absl::StatusOr<std::shared_ptr<Session>> VoService::Adopt(absl::string_view id) const {
+  // One adoption at a time here: two streams of one session arriving
+  // together must not both load it. Loading reads the trajectory and builds
+  // the engine on this callback thread, once per session and failover,
+  // which is cheaper than bouncing the client until a worker did it.
+  std::lock_guard<std::mutex> lock(adopt_mu_);
+  if (absl::StatusOr<std::shared_ptr<Session>> found = registry_->Get(id); found.ok()) {
+    return found;
+  }
+  const absl::Time start = absl::Now();
+  absl::StatusOr<CheckpointStore::StoredSession> stored =
+      options_.checkpoints->Adopt(std::string(id));
+  if (!stored.ok()) {
+    if (!absl::IsNotFound(stored.status())) {
+      LOG(WARNING) << "session " << ShortSessionId(id) << " not adopted: " << stored.status();
+    }
+    return stored.status();
+  }
+  if (absl::Status s = ContinueStored(*stored); !s.ok()) {
+    LOG(ERROR) << "session " << ShortSessionId(id) << " not adopted: " << s;
+    options_.checkpoints->ForgetSession(stored->id);
+    return absl::UnavailableError(absl::StrCat("cannot continue the session here: ", s.message()));
+  }
+  metrics_->SessionAdopted();
+  LOG(INFO) << "session " << ShortSessionId(id) << " adopted from its checkpoint at "
+            << stored->trajectory.size() << " frames (its previous replica's lease had run out; "
+            << absl::FormatDuration(absl::Now() - start) << " to load)";
+  return registry_->Get(id);
 }
 
 grpc::ServerBidiReactor<v1::Frame, v1::PoseUpdate>* VoService::Track(

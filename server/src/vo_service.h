@@ -25,6 +25,11 @@ namespace vo::server {
 // Trailing metadata of a call for a session another replica owns: that
 // replica's advertised HOST:PORT (see VoService::AnswerForMissingSession).
 inline constexpr char kOwnerMetadataKey[] = "x-vo-owner";
+// The session id: in every client call's request metadata, and in
+// CreateSession's response initial metadata, so that a proxy can learn
+// session -> replica from the response that created it (HAProxy's
+// `stick store-response res.hdr(x-vo-session)`) without parsing protobuf.
+inline constexpr char kSessionMetadataKey[] = "x-vo-session";
 
 struct VoServiceOptions {
   StreamLimits limits;
@@ -51,6 +56,10 @@ struct VoServiceOptions {
   // Which replica owns a session id (--advertise_address, --peer_addresses);
   // the default is a single replica that owns everything.
   ReplicaMap replicas;
+  // With checkpoints in a folder replicas share (and leases on): a call for
+  // a session this replica lacks adopts it from its checkpoint once its
+  // owner's lease has run out (CheckpointStore::Adopt).
+  bool adopt_sessions = false;
 };
 
 // A streaming RPC the service can drain on shutdown. The service pins it
@@ -144,9 +153,17 @@ class VoService final : public vo::v1::VisualOdometry::CallbackService {
   // Runs on the pool: everything CreateSession does after the quick checks.
   absl::Status CreateSessionOnWorker(const vo::v1::CreateSessionRequest& request,
                                      const std::string& principal,
+                                     grpc::CallbackServerContext* context,
                                      vo::v1::CreateSessionResponse* response);
 
+  // Registers a session read from the checkpoints.
+  absl::Status ContinueStored(CheckpointStore::StoredSession& stored) const;
+  // The session `id` from another replica's checkpoint: NOT_FOUND when there
+  // is none, UNAVAILABLE while its lease is live.
+  absl::StatusOr<std::shared_ptr<Session>> Adopt(absl::string_view id) const;
+
   const VoServiceOptions options_;
+  mutable std::mutex adopt_mu_;
   SessionRegistry* const registry_;
   WorkerPool* const pool_;
   Metrics* const metrics_;

@@ -64,6 +64,13 @@ struct VoServerOptions {
   // fsync of the checkpoint files, at most this often per session (seconds):
   // a crash of the process loses nothing, a power cut at most this interval.
   double checkpoint_fsync_interval_s = 1.0;
+  // Replicas sharing checkpoint_dir: each session has a lease there
+  // (server/src/session_lease.h) held by `replica_id` (empty: host, pid and
+  // random bits) for `lease_ttl_s` after each renewal. A call for a session
+  // this replica lacks adopts it once its lease has run out (its replica
+  // died) or was released (drained); a live replica's stays its own.
+  std::string replica_id;
+  double lease_ttl_s = 2.0;
   // Session affinity for several replicas behind one address. Empty: a
   // single replica (session ids are 32 hex digits, as always). Set to the
   // HOST:PORT clients can reach this replica at (in Kubernetes: the pod IP):
