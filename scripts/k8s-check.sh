@@ -91,6 +91,11 @@ fi
 cat "${TMP}/service.yaml" > "${TMP}/all.yaml"
 echo "---" >> "${TMP}/all.yaml"
 cat "${K8S}/batch-job.yaml" >> "${TMP}/all.yaml"
+# HAProxy in front (deploy/k8s/lb): its own kustomization, its resources as
+# written (the ConfigMap is generated from haproxy.cfg, which
+# scripts/haproxy-check.sh checks with haproxy -c).
+echo "---" >> "${TMP}/all.yaml"
+cat "${K8S}/lb/haproxy.yaml" >> "${TMP}/all.yaml"
 log "render: $(grep -c '^kind:' "${TMP}/all.yaml") objects"
 
 # --- 2. schema ----------------------------------------------------------------
@@ -142,7 +147,7 @@ fi
 
 # --- 3. consistency -------------------------------------------------------------
 log "consistency:"
-"${PYTHON}" - "${TMP}/all.yaml" "${ROOT}/deploy/Dockerfile" <<'EOF'
+"${PYTHON}" - "${TMP}/all.yaml" "${ROOT}/deploy/Dockerfile" "${K8S}/lb/haproxy.cfg" <<'EOF'
 import re, sys, yaml
 
 docs = [d for d in yaml.safe_load_all(open(sys.argv[1])) if d]
@@ -155,8 +160,10 @@ def check(ok, message):
     print(f"  {'ok  ' if ok else 'FAIL'} {message}")
     if not ok:
         errors.append(message)
+def is_lb(d):
+    return d["metadata"].get("labels", {}).get("app.kubernetes.io/name") == "vo-lb"
 def one(kind):
-    items = by_kind.get(kind, [])
+    items = [d for d in by_kind.get(kind, []) if not is_lb(d)]
     check(len(items) == 1, f"exactly one {kind} (found {len(items)})")
     return items[0] if items else {}
 def flag(args, name):
@@ -253,6 +260,32 @@ check(env.get("VO_SEQUENCES") in mounts.values() and env.get("VO_POSES") in moun
       "VO_SEQUENCES and VO_POSES are mounted volumes")
 script = " ".join(jcontainer.get("args", []))
 check("JOB_COMPLETION_INDEX" in script, "the Job script uses JOB_COMPLETION_INDEX")
+# HAProxy (deploy/k8s/lb): in front of the headless Service, two proxies
+# that find each other as peers.
+lb_set = next((d for d in docs if d["kind"] == "StatefulSet" and is_lb(d)), {})
+lb_services = {d["metadata"]["name"]: d for d in docs if d["kind"] == "Service" and is_lb(d)}
+check(lb_set.get("spec", {}).get("replicas") == 2, "two HAProxy replicas (StatefulSet vo-lb)")
+lb_pod = lb_set.get("spec", {}).get("template", {})
+lb_container = lb_pod.get("spec", {}).get("containers", [{}])[0]
+lb_ports = {p["name"]: p["containerPort"] for p in lb_container.get("ports", [])}
+check(matches(lb_set.get("spec", {}).get("selector", {}).get("matchLabels"),
+              lb_pod.get("metadata", {}).get("labels", {})), "vo-lb selector matches its pods")
+peers = lb_services.get(lb_set.get("spec", {}).get("serviceName"), {})
+check(peers.get("spec", {}).get("clusterIP") == "None" and
+      peers.get("spec", {}).get("publishNotReadyAddresses") is True,
+      "the peers Service is headless and publishes pods before they are ready")
+front = lb_services.get("vo-lb", {})
+check(front.get("spec", {}).get("clusterIP") != "None" and
+      all(p.get("targetPort") in lb_ports for p in front.get("spec", {}).get("ports", [])),
+      "Service vo-lb is a ClusterIP on the proxies' named ports")
+lb_script = " ".join(lb_container.get("args", []))
+lb_cfg = open(sys.argv[3]).read()
+check(f"{service['metadata']['name']}." in lb_script and "server-template" in lb_cfg and
+      "resolvers" in lb_cfg, "HAProxy discovers the vo_server pods by DNS of the headless Service")
+check("stick store-response res.hdr(x-vo-session)" in lb_cfg and "peers vo_lb" in lb_cfg,
+      "the stick table learns x-vo-session and is shared through peers")
+check(f":{lb_ports.get('grpc')} proto h2" in lb_cfg and
+      f":{ports.get('grpc')}" in lb_script, "h2 on both sides, on the grpc ports")
 for d in docs:
     for c in d.get("spec", {}).get("template", {}).get("spec", {}).get("containers", []):
         check(c.get("securityContext", {}).get("readOnlyRootFilesystem") is True,

@@ -18,6 +18,7 @@ PACKAGES=(
   libgrpc++-dev protobuf-compiler-grpc libprotobuf-dev protobuf-compiler grpc-proto
   libcpp-httplib-dev python3-grpcio python3-protobuf
   python3-numpy python3-pytest python3-pip python3-setuptools python3-wheel python3-venv openssl
+  haproxy
 )
 for arg in "$@"; do
   case "${arg}" in

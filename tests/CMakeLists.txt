@@ -80,3 +80,8 @@ add_test(NAME e2e/install_package
 vo_test_labels(VO_INSTALL_TEST_LABELS e2e/install_package e2e)
 set_tests_properties(e2e/install_package PROPERTIES LABELS "${VO_INSTALL_TEST_LABELS}"
   RUN_SERIAL TRUE TIMEOUT 900)
+
+# The shipped HAProxy configs parse (deploy/haproxy, deploy/k8s/lb); the
+# proxy itself is exercised by e2e/load_balancer_test.
+add_test(NAME deploy/haproxy_config COMMAND ${PROJECT_SOURCE_DIR}/scripts/haproxy-check.sh)
+set_tests_properties(deploy/haproxy_config PROPERTIES LABELS "e2e" SKIP_RETURN_CODE 77 TIMEOUT 60)
