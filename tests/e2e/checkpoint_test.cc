@@ -49,8 +49,11 @@ TEST_F(CheckpointTest, RestartedServerContinuesTheSessionWithIdenticalPoses) {
   ASSERT_EQ(run.exit_code, 0) << run.err;
 
   const std::string checkpoints = dir_ + "/checkpoints";
+  // One --replica_id for the server and its restart: the restart owns the
+  // session's lease and continues it at once, without waiting it out.
   auto server = std::make_unique<ServerProcess>(
-      dir_, std::vector<std::string>{"--checkpoint_dir=" + checkpoints}, "server1");
+      dir_, std::vector<std::string>{"--checkpoint_dir=" + checkpoints, "--replica_id=server"},
+      "server1");
   ASSERT_GT(server->port(), 0);
   const int port = server->port();
   const std::string address = server->address();
@@ -64,7 +67,7 @@ TEST_F(CheckpointTest, RestartedServerContinuesTheSessionWithIdenticalPoses) {
   // Same port, same folder: the client's reconnects find the session again.
   auto restarted = std::make_unique<ServerProcess>(
       dir_,
-      std::vector<std::string>{"--checkpoint_dir=" + checkpoints,
+      std::vector<std::string>{"--checkpoint_dir=" + checkpoints, "--replica_id=server",
                                "--listen=127.0.0.1:" + std::to_string(port)},
       "server2");
   ASSERT_EQ(restarted->port(), port) << restarted->Log();
