@@ -7,6 +7,7 @@
 #   failover:   ROBOTS robots at 10 Hz over 3 replicas, one SIGKILLed after
 #               2 s, RUNS times: SIGKILL -> adoption elsewhere, and frames lost
 # Usage: scripts/bench-lb.sh [--build=DIR] [--robots=N] [--runs=N] [--frames=N]
+#          [--parts=latency,throughput,failover]
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -14,12 +15,14 @@ BUILD="${ROOT}/build"
 ROBOTS=6
 RUNS=3
 FRAMES=60
+PARTS=latency,throughput,failover
 for arg in "$@"; do
   case "${arg}" in
     --build=*) BUILD="${arg#*=}" ;;
     --robots=*) ROBOTS="${arg#*=}" ;;
     --runs=*) RUNS="${arg#*=}" ;;
     --frames=*) FRAMES="${arg#*=}" ;;
+    --parts=*) PARTS="${arg#*=}" ;;
     *) echo "bench-lb: unknown argument '${arg}'" >&2; exit 2 ;;
   esac
 done
@@ -82,18 +85,26 @@ robots() {
   done
   for pid in "${pids[@]}"; do wait "${pid}" || echo "robot ${pid} failed" >&2; done
 }
+want() { [[ ",${PARTS}," == *",$1,"* ]]; }
 field() { /usr/bin/python3 -c 'import json,sys; print(json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])[sys.argv[2]])' "$1" "$2"; }
 
-echo "== latency (1 robot, 10 Hz, ${FRAMES} frames, 1 replica)"
+if want latency; then
+echo "== latency (1 robot, 10 Hz, ${FRAMES} frames, 1 replica; added = latency minus Track time)"
 start_replicas 1 lat
-robots "${REPLICAS[0]}" 10 1 direct
 start_proxy
-robots "${LB}" 10 1 proxied
-echo "direct : p50 $(field "${TMP}/direct.1.json" latency_p50_ms) ms, p99 $(field "${TMP}/direct.1.json" latency_p99_ms) ms"
-echo "proxied: p50 $(field "${TMP}/proxied.1.json" latency_p50_ms) ms, p99 $(field "${TMP}/proxied.1.json" latency_p99_ms) ms"
+for pass in 1 2; do
+  robots "${REPLICAS[0]}" 10 1 "direct${pass}"
+  robots "${LB}" 10 1 "proxied${pass}"
+  for path in direct proxied; do
+    json="${TMP}/${path}${pass}.1.json"
+    echo "pass ${pass} ${path}: latency p50 $(field "${json}" latency_p50_ms) ms, p99 $(field "${json}" latency_p99_ms) ms; added p50 $(field "${json}" added_latency_p50_ms) ms, p99 $(field "${json}" added_latency_p99_ms) ms"
+  done
+done
 stop_all
+fi
 
-echo "== throughput (${ROBOTS} unpaced robots x ${FRAMES} frames)"
+if want throughput; then
+echo "== throughput (${ROBOTS} unpaced robots x ${FRAMES} frames; load before: $(cut -d' ' -f1-3 /proc/loadavg))"
 for n in 1 2 3; do
   start_replicas "${n}" "tp${n}"
   start_proxy
@@ -108,7 +119,9 @@ print(f"{n} replica(s): {frames} frames in {wall:.2f} s = {frames / wall:.1f} fr
 PY
   stop_all
 done
+fi
 
+want failover || exit 0
 echo "== failover (${ROBOTS} robots at 10 Hz, 3 replicas, one SIGKILLed after 2 s, ${RUNS} runs)"
 for run in $(seq 1 "${RUNS}"); do
   start_replicas 3 "fo${run}"
