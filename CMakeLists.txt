@@ -78,7 +78,7 @@ set(VO_SLOW_TESTS
   [[^e2e/concurrent_sessions_test\.ConcurrentSessions\.EightStreamsEachMatchTheirSoloRun$]]
   # 22 s: the bundled sequence streamed once per lossless encoding and run.
   [[^e2e/stream_vs_run_test\.StreamVsRun\.StreamGivesTheSamePosesAsRunForEveryLosslessEncoding$]]
-  # 38 s, 27 s: three replicas behind HAProxy, twelve robots; one replica killed.
+  # 38 s, 27 s, 37 s: three replicas behind HAProxy, twelve robots; one killed, one drained.
   [[^e2e/load_balancer_test\.]]
   # 37 s: cmake --install, then builds a consumer project against the package
   # (a packaging check; a consumer without -fsanitize cannot link sanitizer builds).

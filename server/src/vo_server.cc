@@ -45,6 +45,23 @@ void EnableHealthAndReflectionOnce() {
   });
 }
 
+// Leases in the checkpoint folder, so replicas sharing it never run one
+// session twice and adopt a dead one's sessions.
+std::unique_ptr<SessionLeases> StartLeases(const VoServerOptions& options,
+                                           SessionRegistry* registry) {
+  SessionLeasesOptions lease_options;
+  lease_options.owner = options.replica_id.empty() ? DefaultLeaseOwner() : options.replica_id;
+  lease_options.ttl = absl::Seconds(options.lease_ttl_s);
+  // Another replica runs it now: forget it here without touching its files.
+  lease_options.on_lost = [registry](const std::vector<std::string>& ids) {
+    for (const std::string& id : ids) (void)registry->Remove(id);
+  };
+  auto leases = std::make_unique<SessionLeases>(std::move(lease_options));
+  LOG(INFO) << "session leases in " << options.checkpoint_dir << " as replica " << leases->owner()
+            << ", ttl " << absl::FormatDuration(leases->ttl());
+  return leases;
+}
+
 }  // namespace
 
 absl::Status VoServerOptions::Validate() const {
@@ -234,18 +251,9 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
     }
     impl.checkpoints = *std::move(store);
     service_options.checkpoints = impl.checkpoints.get();
-    SessionLeasesOptions lease_options;
-    lease_options.owner = options.replica_id.empty() ? DefaultLeaseOwner() : options.replica_id;
-    lease_options.ttl = absl::Seconds(options.lease_ttl_s);
-    // Another replica runs it now: forget it here without touching its files.
-    lease_options.on_lost = [registry = impl.registry.get()](const std::vector<std::string>& ids) {
-      for (const std::string& id : ids) (void)registry->Remove(id);
-    };
-    impl.leases = std::make_unique<SessionLeases>(std::move(lease_options));
+    impl.leases = StartLeases(options, impl.registry.get());
     impl.checkpoints->EnableLeases(impl.leases.get());
     service_options.adopt_sessions = true;
-    LOG(INFO) << "session leases in " << options.checkpoint_dir << " as replica "
-              << impl.leases->owner() << ", ttl " << absl::FormatDuration(impl.leases->ttl());
   }
   impl.service = std::make_unique<VoService>(service_options, impl.registry.get(), impl.pool.get(),
                                              impl.metrics.get());

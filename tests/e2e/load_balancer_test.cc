@@ -113,6 +113,24 @@ class LoadBalancer : public ::testing::Test {
     ASSERT_TRUE(up) << ReadWholeFile(dir_ + "/haproxy.log");
   }
 
+  virtual int LeaseTtlSeconds() const { return 2; }
+
+  // Waits until replica `r` runs at least two sessions past their first
+  // frames, so that stopping it lands mid-stream.
+  bool WaitUntilBusy(int r) {
+    std::vector<bool> only(kReplicas, false);
+    only[r] = true;
+    return PollUntil(
+        [&] {
+          int started = 0;
+          for (const auto& [label, rows] : SessionsByLabel(addresses_, only, dir_)) {
+            started += rows[0].processed >= 3 ? 1 : 0;
+          }
+          return started >= 2;
+        },
+        absl::Seconds(120));
+  }
+
   std::unique_ptr<ChildProcess> StartRobot(int i, double rate_hz) {
     return std::make_unique<ChildProcess>(
         std::vector<std::string>{VO_CLIENT_BINARY, "stream", "--server=" + proxy_->address(),
@@ -178,15 +196,7 @@ TEST_F(LoadBalancer, NoRobotLosesItsSessionWhenAReplicaIsKilledMidStream) {
   std::vector<std::unique_ptr<ChildProcess>> robots;
   for (int i = 0; i < kRobots; ++i) robots.push_back(StartRobot(i, 8.0));
   const int victim = 1;
-  const bool busy = PollUntil(
-      [&] {
-        const auto sessions = SessionsByLabel(addresses_, {false, true, false}, dir_);
-        int started = 0;
-        for (const auto& [label, rows] : sessions) started += rows[0].processed >= 3 ? 1 : 0;
-        return started >= 2;
-      },
-      absl::Seconds(120));
-  ASSERT_TRUE(busy);
+  ASSERT_TRUE(WaitUntilBusy(victim));
   servers_[victim]->process().Signal(SIGKILL);
   ASSERT_TRUE(servers_[victim]->process().WaitFor(absl::Seconds(10)).has_value());
   ExpectEveryRobotComplete(robots);
@@ -226,6 +236,36 @@ TEST_F(LoadBalancer, NoRobotLosesItsSessionWhenAReplicaIsKilledMidStream) {
     return at == std::string::npos ? 0 : std::atoi(m->body.c_str() + at + 27);
   };
   EXPECT_GE(metrics_of(0) + metrics_of(2), 2);
+}
+
+// Leases far longer than the test: only a released lease lets a session
+// move in time.
+class LoadBalancerLongLeases : public LoadBalancer {
+ protected:
+  int LeaseTtlSeconds() const override { return 120; }
+};
+
+TEST_F(LoadBalancerLongLeases, DrainedReplicaReleasesItsSessionsAtOnce) {
+  VO_REQUIRE_HAPROXY();
+  std::vector<std::unique_ptr<ChildProcess>> robots;
+  for (int i = 0; i < kRobots; ++i) robots.push_back(StartRobot(i, 8.0));
+  const int victim = 1;
+  ASSERT_TRUE(WaitUntilBusy(victim));
+  const absl::Time drained = absl::Now();
+  servers_[victim]->process().Signal(SIGTERM);
+  EXPECT_EQ(servers_[victim]->process().WaitFor(absl::Seconds(30)), 0) << servers_[victim]->Log();
+  EXPECT_NE(servers_[victim]->Log().find("released"), std::string::npos);
+  ExpectEveryRobotComplete(robots);
+  EXPECT_LT(absl::Now() - drained, absl::Seconds(60)) << "sessions waited for their leases";
+  int adopted = 0;
+  for (int r : {0, 2}) {
+    const std::string log = servers_[r]->Log();
+    for (size_t at = log.find("adopted from its checkpoint"); at != std::string::npos;
+         at = log.find("adopted from its checkpoint", at + 1)) {
+      ++adopted;
+    }
+  }
+  EXPECT_GE(adopted, 2);
 }
 
 }  // namespace
