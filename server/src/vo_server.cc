@@ -92,6 +92,11 @@ absl::Status VoServerOptions::Validate() const {
   if (!(checkpoint_fsync_interval_s >= 0.0) || checkpoint_fsync_interval_s > 3600.0) {
     return bad("checkpoint_fsync_interval_s", checkpoint_fsync_interval_s, "0..3600");
   }
+  // The lease file is one space-separated line (session_lease.h).
+  if (replica_id.find_first_of(" \t\r\n") != std::string::npos) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("replica_id is '", replica_id, "', expected a name without whitespace"));
+  }
   if (!(lease_ttl_s >= 0.2) || lease_ttl_s > 600.0) {
     return bad("lease_ttl_s", lease_ttl_s, "0.2..600");
   }

@@ -73,6 +73,7 @@ std::map<std::string, std::vector<SessionRow>> SessionsByLabel(
 class LoadBalancer : public ::testing::Test {
  protected:
   void SetUp() override {
+    VO_REQUIRE_HAPROXY();
     dir_ = vo::testing::MakeTempDir("e2e_lb");
     const std::string drive = dir_ + "/drive";
     const CommandResult synth =
@@ -161,7 +162,6 @@ class LoadBalancer : public ::testing::Test {
 };
 
 TEST_F(LoadBalancer, SessionsSpreadStickAndEveryFrameIsProcessedOnce) {
-  VO_REQUIRE_HAPROXY();
   std::vector<std::unique_ptr<ChildProcess>> robots;
   for (int i = 0; i < kRobots; ++i) robots.push_back(StartRobot(i, 0.0));
   ExpectEveryRobotComplete(robots);
@@ -191,7 +191,6 @@ TEST_F(LoadBalancer, SessionsSpreadStickAndEveryFrameIsProcessedOnce) {
 }
 
 TEST_F(LoadBalancer, NoRobotLosesItsSessionWhenAReplicaIsKilledMidStream) {
-  VO_REQUIRE_HAPROXY();
   // Paced so a sequence lasts ~2 s and the kill lands mid-stream.
   std::vector<std::unique_ptr<ChildProcess>> robots;
   for (int i = 0; i < kRobots; ++i) robots.push_back(StartRobot(i, 8.0));
@@ -246,7 +245,6 @@ class LoadBalancerLongLeases : public LoadBalancer {
 };
 
 TEST_F(LoadBalancerLongLeases, DrainedReplicaReleasesItsSessionsAtOnce) {
-  VO_REQUIRE_HAPROXY();
   std::vector<std::unique_ptr<ChildProcess>> robots;
   for (int i = 0; i < kRobots; ++i) robots.push_back(StartRobot(i, 8.0));
   const int victim = 1;
