@@ -74,6 +74,12 @@ TEST(VoService, CreateSessionReturnsRandomIdAndResolvedOptions) {
   EXPECT_EQ(response.rectified_calibration().width(), 1241u);
   EXPECT_EQ(response.rectified_calibration().height(), 376u);
   EXPECT_EQ(response.limits().max_frames_in_flight(), 4u);
+  // Also in the response's initial metadata, where a proxy learns the route
+  // (HAProxy: stick store-response res.hdr(x-vo-session)).
+  const auto& initial = context.GetServerInitialMetadata();
+  const auto header = initial.find(kSessionMetadataKey);
+  ASSERT_NE(header, initial.end());
+  EXPECT_EQ(std::string(header->second.data(), header->second.size()), response.session_id());
 
   const std::string second = CreateSampleSession(harness.stub());
   EXPECT_NE(second, response.session_id());
