@@ -80,6 +80,8 @@ set(VO_SLOW_TESTS
   [[^e2e/stream_vs_run_test\.StreamVsRun\.StreamGivesTheSamePosesAsRunForEveryLosslessEncoding$]]
   # 15-30 s: two to four rounds of two concurrent runs, one with a stalled web viewer.
   [[^e2e/web_view_test\.WebView\.StalledViewerDoesNotSlowTrackingAndIsResynchronisedFromTheTrajectory$]]
+  # 38 s, 27 s, 37 s: three replicas behind HAProxy, twelve robots; one killed, one drained.
+  [[^e2e/load_balancer_test\.]]
   # 37 s: cmake --install, then builds a consumer project against the package
   # (a packaging check; a consumer without -fsanitize cannot link sanitizer builds).
   [[^e2e/install_package$]]

@@ -124,3 +124,7 @@ foreach(mode stream auth)
   set_tests_properties(e2e/foxglove_${mode} PROPERTIES LABELS "${VO_FOXGLOVE_TEST_LABELS}"
     RUN_SERIAL TRUE TIMEOUT 300 SKIP_RETURN_CODE 77)
 endforeach()
+# The shipped HAProxy configs parse (deploy/haproxy, deploy/k8s/lb); the
+# proxy itself is exercised by e2e/load_balancer_test.
+add_test(NAME deploy/haproxy_config COMMAND ${PROJECT_SOURCE_DIR}/scripts/haproxy-check.sh)
+set_tests_properties(deploy/haproxy_config PROPERTIES LABELS "e2e" SKIP_RETURN_CODE 77 TIMEOUT 60)
