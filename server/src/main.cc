@@ -117,6 +117,57 @@ bool WriteFileAtomically(const std::string& path, const std::string& text) {
 
 }  // namespace
 
+vo::server::VoServerOptions OptionsFromFlags() {
+  vo::server::VoServerOptions options;
+  options.listen = absl::GetFlag(FLAGS_listen);
+  options.workers = absl::GetFlag(FLAGS_workers);
+  options.engine_threads = absl::GetFlag(FLAGS_engine_threads);
+  options.max_sessions = absl::GetFlag(FLAGS_max_sessions);
+  options.session_idle_timeout_s = absl::GetFlag(FLAGS_session_idle_timeout_s);
+  options.max_frames_in_flight = absl::GetFlag(FLAGS_max_frames_in_flight);
+  options.max_image_pixels = absl::GetFlag(FLAGS_max_image_pixels);
+  options.max_message_bytes = absl::GetFlag(FLAGS_max_message_bytes);
+  options.metrics_listen = absl::GetFlag(FLAGS_metrics_listen);
+  options.http_listen = absl::GetFlag(FLAGS_http_listen);
+  options.max_viewers = absl::GetFlag(FLAGS_max_viewers);
+  options.tls_cert_file = absl::GetFlag(FLAGS_tls_cert);
+  options.tls_key_file = absl::GetFlag(FLAGS_tls_key);
+  options.tls_client_ca_file = absl::GetFlag(FLAGS_tls_client_ca);
+  options.auth_tokens_file = absl::GetFlag(FLAGS_auth_tokens_file);
+  options.max_sessions_per_principal = absl::GetFlag(FLAGS_max_sessions_per_principal);
+  options.max_stream_duration_s = absl::GetFlag(FLAGS_max_stream_duration_s);
+  options.checkpoint_dir = absl::GetFlag(FLAGS_checkpoint_dir);
+  options.checkpoint_fsync_interval_s = absl::GetFlag(FLAGS_checkpoint_fsync_interval_s);
+  options.replica_id = absl::GetFlag(FLAGS_replica_id);
+  options.lease_ttl_s = absl::GetFlag(FLAGS_lease_ttl_s);
+  options.advertise_address = absl::GetFlag(FLAGS_advertise_address);
+  for (const std::string& peer : absl::GetFlag(FLAGS_peer_addresses)) {
+    if (!peer.empty()) options.peer_addresses.push_back(peer);  // tolerate "a,,b" and "a,"
+  }
+  options.foxglove_listen = absl::GetFlag(FLAGS_foxglove_listen);
+  options.foxglove_max_clients = absl::GetFlag(FLAGS_foxglove_max_clients);
+  return options;
+}
+
+// The listeners' ports into the files asked for. The metrics port first:
+// --port_file is the "ready" signal tests and scripts wait for, so once it
+// exists the other ports must be known too (a test read the metrics file
+// between the two writes once).
+bool WritePortFiles(const vo::server::VoServer& server) {
+  // Empty `path`: nothing asked for, nothing to write.
+  const auto write_port = [](const std::string& path, int port, const char* flag) {
+    if (path.empty() || WriteFileAtomically(path, absl::StrCat(port, "\n"))) return true;
+    LOG(ERROR) << "cannot write --" << flag << " " << path;
+    return false;
+  };
+  return write_port(absl::GetFlag(FLAGS_metrics_port_file), server.metrics_port(),
+                    "metrics_port_file") &&
+         write_port(absl::GetFlag(FLAGS_http_port_file), server.http_port(), "http_port_file") &&
+         write_port(absl::GetFlag(FLAGS_foxglove_port_file), server.foxglove_port(),
+                    "foxglove_port_file") &&
+         write_port(absl::GetFlag(FLAGS_port_file), server.port(), "port_file");
+}
+
 int main(int argc, char** argv) {
   // Block the shutdown signals before any thread exists (gRPC, OpenCV and
   // glog start threads), so every thread inherits the mask and only the
@@ -149,34 +200,7 @@ int main(int argc, char** argv) {
   // top would oversubscribe the cores.
   cv::setNumThreads(1);
 
-  vo::server::VoServerOptions options;
-  options.listen = absl::GetFlag(FLAGS_listen);
-  options.workers = absl::GetFlag(FLAGS_workers);
-  options.engine_threads = absl::GetFlag(FLAGS_engine_threads);
-  options.max_sessions = absl::GetFlag(FLAGS_max_sessions);
-  options.session_idle_timeout_s = absl::GetFlag(FLAGS_session_idle_timeout_s);
-  options.max_frames_in_flight = absl::GetFlag(FLAGS_max_frames_in_flight);
-  options.max_image_pixels = absl::GetFlag(FLAGS_max_image_pixels);
-  options.max_message_bytes = absl::GetFlag(FLAGS_max_message_bytes);
-  options.metrics_listen = absl::GetFlag(FLAGS_metrics_listen);
-  options.http_listen = absl::GetFlag(FLAGS_http_listen);
-  options.max_viewers = absl::GetFlag(FLAGS_max_viewers);
-  options.tls_cert_file = absl::GetFlag(FLAGS_tls_cert);
-  options.tls_key_file = absl::GetFlag(FLAGS_tls_key);
-  options.tls_client_ca_file = absl::GetFlag(FLAGS_tls_client_ca);
-  options.auth_tokens_file = absl::GetFlag(FLAGS_auth_tokens_file);
-  options.max_sessions_per_principal = absl::GetFlag(FLAGS_max_sessions_per_principal);
-  options.max_stream_duration_s = absl::GetFlag(FLAGS_max_stream_duration_s);
-  options.checkpoint_dir = absl::GetFlag(FLAGS_checkpoint_dir);
-  options.checkpoint_fsync_interval_s = absl::GetFlag(FLAGS_checkpoint_fsync_interval_s);
-  options.replica_id = absl::GetFlag(FLAGS_replica_id);
-  options.lease_ttl_s = absl::GetFlag(FLAGS_lease_ttl_s);
-  options.advertise_address = absl::GetFlag(FLAGS_advertise_address);
-  for (const std::string& peer : absl::GetFlag(FLAGS_peer_addresses)) {
-    if (!peer.empty()) options.peer_addresses.push_back(peer);  // tolerate "a,,b" and "a,"
-  }
-  options.foxglove_listen = absl::GetFlag(FLAGS_foxglove_listen);
-  options.foxglove_max_clients = absl::GetFlag(FLAGS_foxglove_max_clients);
+  const vo::server::VoServerOptions options = OptionsFromFlags();
   const double grace_s = absl::GetFlag(FLAGS_shutdown_grace_s);
   if (!(grace_s >= 0.0)) {
     LOG(ERROR) << "--shutdown_grace_s is " << grace_s << ", expected >= 0";
@@ -189,21 +213,7 @@ int main(int argc, char** argv) {
     LOG(ERROR) << "cannot start: " << server.status();
     return server.status().code() == absl::StatusCode::kInvalidArgument ? 2 : 1;
   }
-  // The metrics port first: --port_file is the "ready" signal tests and
-  // scripts wait for, so once it exists the metrics port must be known too (a
-  // test read the metrics file between the two writes once).
-  // Empty `path`: nothing asked for, nothing to write.
-  const auto write_port = [](const std::string& path, int port, const char* flag) {
-    if (path.empty() || WriteFileAtomically(path, absl::StrCat(port, "\n"))) return true;
-    LOG(ERROR) << "cannot write --" << flag << " " << path;
-    return false;
-  };
-  if (!write_port(absl::GetFlag(FLAGS_metrics_port_file), (*server)->metrics_port(),
-                  "metrics_port_file") ||
-      !write_port(absl::GetFlag(FLAGS_http_port_file), (*server)->http_port(), "http_port_file") ||
-      !write_port(absl::GetFlag(FLAGS_foxglove_port_file), (*server)->foxglove_port(),
-                  "foxglove_port_file") ||
-      !write_port(absl::GetFlag(FLAGS_port_file), (*server)->port(), "port_file")) {
+  if (!WritePortFiles(**server)) {
     (*server)->Shutdown(absl::ZeroDuration());
     return 1;
   }

@@ -180,6 +180,17 @@ int64_t VoServerOptions::ResolvedMaxMessageBytes() const {
   return max_message_bytes > 0 ? max_message_bytes : DefaultMaxMessageBytes(max_image_pixels);
 }
 
+namespace {
+
+// What Start reads from files before any thread starts, so a bad file is a
+// startup error: the TLS credentials and the token table (both may be null).
+struct Security {
+  std::shared_ptr<grpc::ServerCredentials> credentials;
+  std::shared_ptr<const TokenTable> tokens;
+};
+
+}  // namespace
+
 struct VoServer::Impl {
   std::unique_ptr<Metrics> metrics;
   // Before checkpoints and registry: both call it until they are destroyed.
@@ -199,6 +210,13 @@ struct VoServer::Impl {
   bool stop_reaper = false;
   bool shutdown_started = false;
   bool shutdown_done = false;
+
+  // Metrics, the worker pool, the registry, checkpoints and leases, and the
+  // service over them; fills *registry_options (for the reaper and the log).
+  absl::Status StartService(const VoServerOptions& options, const Security& security,
+                            int64_t max_message_bytes, SessionRegistryOptions* registry_options);
+  // /metrics, the web view and the Foxglove endpoint, each when asked for.
+  absl::Status StartListeners(const VoServerOptions& options, const Security& security);
 
   void ReaperLoop(absl::Duration idle_timeout) {
     // Eviction is checked a few times per timeout, at most once a second.
@@ -225,57 +243,80 @@ struct VoServer::Impl {
 VoServer::VoServer(const VoServerOptions& options)
     : options_(options), impl_(std::make_unique<Impl>()) {}
 
-absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions& options) {
-  if (absl::Status s = options.Validate(); !s.ok()) return s;
-  // Files first: a bad one is a startup error before any thread starts.
-  std::shared_ptr<grpc::ServerCredentials> credentials = options.credentials;
-  if (credentials == nullptr && !options.tls_cert_file.empty()) {
+namespace {
+
+absl::StatusOr<Security> LoadSecurity(const VoServerOptions& options) {
+  Security security;
+  security.credentials = options.credentials;
+  if (security.credentials == nullptr && !options.tls_cert_file.empty()) {
     absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> tls = MakeServerTlsCredentials(
         TlsFiles{options.tls_cert_file, options.tls_key_file, options.tls_client_ca_file});
     if (!tls.ok()) return tls.status();
-    credentials = *std::move(tls);
+    security.credentials = *std::move(tls);
   }
-  std::shared_ptr<const TokenTable> tokens;
   if (!options.auth_tokens_file.empty()) {
     absl::StatusOr<TokenTable> table = TokenTable::LoadFile(options.auth_tokens_file);
     if (!table.ok()) {
       return absl::InvalidArgumentError(
           absl::StrCat("--auth_tokens_file: ", table.status().message()));
     }
-    tokens = std::make_shared<const TokenTable>(*std::move(table));
+    security.tokens = std::make_shared<const TokenTable>(*std::move(table));
   }
+  return security;
+}
 
-  std::unique_ptr<VoServer> server(new VoServer(options));
-  Impl& impl = *server->impl_;
-
-  const int workers = options.workers > 0
-                          ? options.workers
-                          : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
-  const int64_t max_message_bytes = options.ResolvedMaxMessageBytes();
-
-  impl.metrics = std::make_unique<Metrics>();
-  impl.pool = std::make_unique<WorkerPool>(workers);
+SessionRegistryOptions RegistryOptions(const VoServerOptions& options, bool with_auth,
+                                       const ReplicaMap& replicas) {
   SessionRegistryOptions registry_options;
   registry_options.max_sessions = options.max_sessions;
   registry_options.idle_timeout = absl::Seconds(options.session_idle_timeout_s);
   // Without auth every session is the anonymous principal's: only the
   // global limit applies, as before auth existed.
-  registry_options.max_sessions_per_principal =
-      tokens != nullptr ? options.max_sessions_per_principal : 0;
+  registry_options.max_sessions_per_principal = with_auth ? options.max_sessions_per_principal : 0;
+  registry_options.replica_tag = replicas.self_tag();
+  return registry_options;
+}
+
+void ConfigureGrpc(const VoServerOptions& options, const Security& security,
+                   int64_t max_message_bytes, grpc::ServerBuilder* builder, int* port) {
+  builder->AddListeningPort(
+      options.listen,
+      security.credentials != nullptr ? security.credentials : grpc::InsecureServerCredentials(),
+      port);
+  builder->SetMaxReceiveMessageSize(static_cast<int>(max_message_bytes));
+  builder->AddChannelArgument(GRPC_ARG_KEEPALIVE_TIME_MS, kKeepaliveTimeMs);
+  builder->AddChannelArgument(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, kKeepaliveTimeoutMs);
+  builder->AddChannelArgument(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
+  builder->AddChannelArgument(GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS,
+                              kMinClientPingIntervalMs);
+  builder->AddChannelArgument(GRPC_ARG_HTTP2_MAX_PING_STRIKES, 0);
+  builder->AddChannelArgument(GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0);
+}
+
+}  // namespace
+
+absl::Status VoServer::Impl::StartService(const VoServerOptions& options, const Security& security,
+                                          int64_t max_message_bytes,
+                                          SessionRegistryOptions* registry_options) {
+  const int workers = options.workers > 0
+                          ? options.workers
+                          : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+  metrics = std::make_unique<Metrics>();
+  pool = std::make_unique<WorkerPool>(workers);
   // Validate() has built it once already.
   absl::StatusOr<ReplicaMap> replicas =
       ReplicaMap::Create(options.advertise_address, options.peer_addresses);
   if (!replicas.ok()) return replicas.status();
-  registry_options.replica_tag = replicas->self_tag();
-  impl.registry = std::make_unique<SessionRegistry>(registry_options, impl.metrics.get(),
-                                                    [] { return absl::Now(); });
+  *registry_options = RegistryOptions(options, security.tokens != nullptr, *replicas);
+  registry = std::make_unique<SessionRegistry>(*registry_options, metrics.get(),
+                                               [] { return absl::Now(); });
   VoServiceOptions service_options;
   service_options.limits.max_frames_in_flight = options.max_frames_in_flight;
   service_options.limits.max_image_pixels = options.max_image_pixels;
   service_options.limits.max_message_bytes = max_message_bytes;
   service_options.limits.session_idle_timeout_s = options.session_idle_timeout_s;
   service_options.engine_defaults.num_threads = options.engine_threads;
-  service_options.tokens = tokens;
+  service_options.tokens = security.tokens;
   service_options.replicas = *std::move(replicas);
   service_options.max_stream_duration = absl::Seconds(options.max_stream_duration_s);
   if (!options.checkpoint_dir.empty()) {
@@ -285,35 +326,66 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
       return absl::InvalidArgumentError(
           absl::StrCat("--checkpoint_dir: ", store.status().message()));
     }
-    impl.checkpoints = *std::move(store);
-    service_options.checkpoints = impl.checkpoints.get();
-    impl.leases = StartLeases(options, impl.registry.get());
-    impl.checkpoints->EnableLeases(impl.leases.get());
+    checkpoints = *std::move(store);
+    service_options.checkpoints = checkpoints.get();
+    leases = StartLeases(options, registry.get());
+    checkpoints->EnableLeases(leases.get());
     service_options.adopt_sessions = true;
   }
-  impl.service = std::make_unique<VoService>(service_options, impl.registry.get(), impl.pool.get(),
-                                             impl.metrics.get());
-  if (impl.checkpoints != nullptr) {
-    const int restored = impl.service->RestoreCheckpoints();
+  service = std::make_unique<VoService>(service_options, registry.get(), pool.get(), metrics.get());
+  if (checkpoints != nullptr) {
+    const int restored = service->RestoreCheckpoints();
     LOG(INFO) << "checkpoints in " << options.checkpoint_dir << ": " << restored
               << " session(s) continued";
+  }
+  return absl::OkStatus();
+}
+
+absl::Status VoServer::Impl::StartListeners(const VoServerOptions& options,
+                                            const Security& security) {
+  if (!options.metrics_listen.empty()) {
+    absl::StatusOr<std::unique_ptr<MetricsHttpServer>> http =
+        MetricsHttpServer::Start(options.metrics_listen, metrics.get());
+    if (!http.ok()) return http.status();
+    metrics_http = *std::move(http);
+  }
+  if (!options.http_listen.empty()) {
+    absl::StatusOr<std::unique_ptr<WebServer>> started =
+        WebServer::Start(WebServerOptions{options.http_listen, options.tls_cert_file,
+                                          options.tls_key_file, options.max_viewers},
+                         service.get(), metrics.get());
+    if (!started.ok()) return started.status();
+    web = *std::move(started);
+    LOG(INFO) << "web view on " << options.http_listen << " (port " << web->port() << ")";
+  }
+  if (!options.foxglove_listen.empty()) {
+    absl::StatusOr<std::unique_ptr<FoxgloveServer>> started =
+        StartFoxglove(options, security.tokens, registry.get(), security.credentials != nullptr);
+    if (!started.ok()) return started.status();
+    foxglove = *std::move(started);
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions& options) {
+  if (absl::Status s = options.Validate(); !s.ok()) return s;
+  absl::StatusOr<Security> security = LoadSecurity(options);
+  if (!security.ok()) return security.status();
+
+  std::unique_ptr<VoServer> server(new VoServer(options));
+  Impl& impl = *server->impl_;
+  const int64_t max_message_bytes = options.ResolvedMaxMessageBytes();
+  SessionRegistryOptions registry_options;
+  if (absl::Status s = impl.StartService(options, *security, max_message_bytes, &registry_options);
+      !s.ok()) {
+    return s;
   }
 
   EnableHealthAndReflectionOnce();
   grpc::ServerBuilder builder;
   int port = 0;
-  builder.AddListeningPort(options.listen,
-                           credentials != nullptr ? credentials : grpc::InsecureServerCredentials(),
-                           &port);
+  ConfigureGrpc(options, *security, max_message_bytes, &builder, &port);
   builder.RegisterService(impl.service.get());
-  builder.SetMaxReceiveMessageSize(static_cast<int>(max_message_bytes));
-  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIME_MS, kKeepaliveTimeMs);
-  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_TIMEOUT_MS, kKeepaliveTimeoutMs);
-  builder.AddChannelArgument(GRPC_ARG_KEEPALIVE_PERMIT_WITHOUT_CALLS, 1);
-  builder.AddChannelArgument(GRPC_ARG_HTTP2_MIN_RECV_PING_INTERVAL_WITHOUT_DATA_MS,
-                             kMinClientPingIntervalMs);
-  builder.AddChannelArgument(GRPC_ARG_HTTP2_MAX_PING_STRIKES, 0);
-  builder.AddChannelArgument(GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0);
   impl.server = builder.BuildAndStart();
   if (impl.server == nullptr || port == 0) {
     impl.pool->Shutdown();
@@ -325,53 +397,24 @@ absl::StatusOr<std::unique_ptr<VoServer>> VoServer::Start(const VoServerOptions&
     health->SetServingStatus(true);
     health->SetServingStatus(vo::v1::VisualOdometry::service_full_name(), true);
   }
-
-  if (!options.metrics_listen.empty()) {
-    absl::StatusOr<std::unique_ptr<MetricsHttpServer>> http =
-        MetricsHttpServer::Start(options.metrics_listen, impl.metrics.get());
-    if (!http.ok()) {
-      impl.server->Shutdown(std::chrono::system_clock::now());
-      impl.pool->Shutdown();
-      return http.status();
-    }
-    impl.metrics_http = *std::move(http);
-  }
-  if (!options.http_listen.empty()) {
-    absl::StatusOr<std::unique_ptr<WebServer>> web =
-        WebServer::Start(WebServerOptions{options.http_listen, options.tls_cert_file,
-                                          options.tls_key_file, options.max_viewers},
-                         impl.service.get(), impl.metrics.get());
-    if (!web.ok()) {
-      impl.server->Shutdown(std::chrono::system_clock::now());
-      impl.pool->Shutdown();
-      return web.status();
-    }
-    impl.web = *std::move(web);
-    LOG(INFO) << "web view on " << options.http_listen << " (port " << impl.web->port() << ")";
-  }
-
-  if (!options.foxglove_listen.empty()) {
-    absl::StatusOr<std::unique_ptr<FoxgloveServer>> foxglove =
-        StartFoxglove(options, tokens, impl.registry.get(), credentials != nullptr);
-    if (!foxglove.ok()) {
-      impl.server->Shutdown(std::chrono::system_clock::now());
-      impl.pool->Shutdown();
-      return foxglove.status();
-    }
-    impl.foxglove = *std::move(foxglove);
+  if (absl::Status s = impl.StartListeners(options, *security); !s.ok()) {
+    impl.server->Shutdown(std::chrono::system_clock::now());
+    impl.pool->Shutdown();
+    return s;
   }
 
   impl.reaper =
       std::thread([&impl, timeout = registry_options.idle_timeout] { impl.ReaperLoop(timeout); });
-  LOG(INFO) << "vo_server listening on " << options.listen << " (port " << port << "), " << workers
-            << " workers, " << options.engine_threads << " engine threads, "
+  LOG(INFO) << "vo_server listening on " << options.listen << " (port " << port << "), "
+            << impl.pool->num_threads() << " workers, " << options.engine_threads
+            << " engine threads, "
             << "max " << options.max_sessions << " sessions, " << options.max_frames_in_flight
             << " frames in flight, messages up to " << max_message_bytes << " bytes, "
-            << (credentials == nullptr               ? "plaintext"
+            << (security->credentials == nullptr     ? "plaintext"
                 : options.tls_client_ca_file.empty() ? "TLS"
                                                      : "mutual TLS")
-            << (tokens != nullptr
-                    ? absl::StrCat(", bearer-token auth (", tokens->size(), " tokens)")
+            << (security->tokens != nullptr
+                    ? absl::StrCat(", bearer-token auth (", security->tokens->size(), " tokens)")
                     : std::string(", no auth"))
             << (impl.metrics_http != nullptr
                     ? absl::StrCat(", metrics on port ", impl.metrics_http->port())
