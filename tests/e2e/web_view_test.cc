@@ -4,10 +4,12 @@
 // checked as on gRPC, and the limits answer with their codes.
 
 #include <arpa/inet.h>
+#include <gmock/gmock.h>
 #include <google/protobuf/util/json_util.h>
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 #include <netinet/in.h>
+#include <poll.h>
 #include <sys/socket.h>
 #include <unistd.h>
 
@@ -153,6 +155,20 @@ int OpenStalledViewer(int port, const std::string& id) {
       absl::StrCat("GET /api/sessions/", id, "/events?from_frame=0 HTTP/1.1\r\nHost: x\r\n\r\n");
   EXPECT_EQ(write(fd, request.data(), request.size()), static_cast<ssize_t>(request.size()));
   return fd;
+}
+
+// The first line of the answer on `fd`, or what arrived before `timeout`.
+std::string ReadStatusLine(int fd, absl::Duration timeout) {
+  std::string got;
+  const absl::Time deadline = absl::Now() + timeout;
+  while (got.find("\r\n") == std::string::npos && absl::Now() < deadline) {
+    pollfd p{fd, POLLIN, 0};
+    if (poll(&p, 1, 100) <= 0) continue;
+    char c = 0;
+    if (read(fd, &c, 1) != 1) break;
+    got.push_back(c);
+  }
+  return got;
 }
 
 void CloseSession(const ServerProcess& server, const std::string& id) {
@@ -311,13 +327,17 @@ TEST(WebView, LimitsAnswerWithTheirCodes) {
   EXPECT_EQ(http.Get("/", big)->status, 431);
   EXPECT_EQ(http.Get("/metrics")->status, 200);
   // One viewer at a time: a second one is refused while the first watches.
+  // The first counts once its answer has begun, so wait for its status line
+  // before asking for a second (which, accepted, would stream and never end).
   const int fd = OpenStalledViewer(web.http_port, id);
+  EXPECT_THAT(ReadStatusLine(fd, absl::Seconds(10)), ::testing::HasSubstr(" 200 "));
+  http.set_read_timeout(3, 0);  // an accepted stream then ends the call
   EXPECT_TRUE(PollUntil(
       [&] {
         httplib::Result second = http.Get(absl::StrCat("/api/sessions/", id, "/events"));
         return second && second->status == 503;
       },
-      absl::Seconds(5)));
+      absl::Seconds(10)));
   close(fd);
 }
 
