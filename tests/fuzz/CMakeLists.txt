@@ -79,6 +79,7 @@ if(VO_FUZZ_FRAME AND EXISTS ${VO_SOURCE}/server/src/proto_conversion.h)
   add_library(vo_fuzz_server_conversion STATIC
     ${VO_FUZZ_GEN}/vo/v1/visual_odometry.pb.cc
     ${VO_SOURCE}/proto/src/core_conversion.cc
+    ${VO_SOURCE}/proto/src/track_result_conversion.cc
     ${VO_SOURCE}/server/src/proto_conversion.cc
     ${VO_SOURCE}/server/src/status_conversion.cc)
   target_include_directories(vo_fuzz_server_conversion PUBLIC ${VO_SOURCE}/server/src
